@@ -1,0 +1,24 @@
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.setup-done
+
+.PHONY: setup demo test bench clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml scripts/setup.sh
+	VENV=$(VENV) scripts/setup.sh
+	touch $(STAMP)
+
+# Main job on the twin (no robot, no GPU).
+demo: setup
+	$(VENV)/bin/deploy robot info --robot xarm7 --hand leap
+
+test: setup
+	$(PY) -m pytest
+
+bench: setup
+	$(PY) bench/kinematics.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info

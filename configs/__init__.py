@@ -1,0 +1,1 @@
+"""Packaged YAML configs (robots, later cameras, graphs, models)."""

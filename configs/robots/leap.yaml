@@ -1,0 +1,56 @@
+# LEAP Hand, right. Description authored by this project
+# (planner/robots/descriptions/build_leap_urdf.py): real kinematics, limits and
+# masses, upstream link/joint names, box + sphere collision.
+# Joints 1/5/9 MCP flexion, 0/4/8 MCP side-to-side, 2/6/10 PIP, 3/7/11 DIP;
+# 12-15 thumb. Effort 0.95 N m is the URDF's (it decides grasp verdicts in
+# simulation); the driver's current limit bounds it on hardware.
+name: leap
+kind: hand
+description:
+  package: tro-deploy
+  path: leap_hand_right.urdf
+root_link: base
+tip_link: palm_lower
+joints:
+  - {name: "0",  lower: -1.047, upper: 1.047, velocity: 6.0, acceleration: 60.0, jerk: 600.0, effort: 0.95}
+  - {name: "1",  lower: -0.314, upper: 2.23,  velocity: 6.0, acceleration: 60.0, jerk: 600.0, effort: 0.95}
+  - {name: "2",  lower: -0.506, upper: 1.885, velocity: 6.0, acceleration: 60.0, jerk: 600.0, effort: 0.95}
+  - {name: "3",  lower: -0.366, upper: 2.042, velocity: 6.0, acceleration: 60.0, jerk: 600.0, effort: 0.95}
+  - {name: "4",  lower: -1.047, upper: 1.047, velocity: 6.0, acceleration: 60.0, jerk: 600.0, effort: 0.95}
+  - {name: "5",  lower: -0.314, upper: 2.23,  velocity: 6.0, acceleration: 60.0, jerk: 600.0, effort: 0.95}
+  - {name: "6",  lower: -0.506, upper: 1.885, velocity: 6.0, acceleration: 60.0, jerk: 600.0, effort: 0.95}
+  - {name: "7",  lower: -0.366, upper: 2.042, velocity: 6.0, acceleration: 60.0, jerk: 600.0, effort: 0.95}
+  - {name: "8",  lower: -1.047, upper: 1.047, velocity: 6.0, acceleration: 60.0, jerk: 600.0, effort: 0.95}
+  - {name: "9",  lower: -0.314, upper: 2.23,  velocity: 6.0, acceleration: 60.0, jerk: 600.0, effort: 0.95}
+  - {name: "10", lower: -0.506, upper: 1.885, velocity: 6.0, acceleration: 60.0, jerk: 600.0, effort: 0.95}
+  - {name: "11", lower: -0.366, upper: 2.042, velocity: 6.0, acceleration: 60.0, jerk: 600.0, effort: 0.95}
+  - {name: "12", lower: -0.349, upper: 2.094, velocity: 6.0, acceleration: 60.0, jerk: 600.0, effort: 0.95}
+  - {name: "13", lower: -0.47,  upper: 2.443, velocity: 6.0, acceleration: 60.0, jerk: 600.0, effort: 0.95}
+  - {name: "14", lower: -1.20,  upper: 1.90,  velocity: 6.0, acceleration: 60.0, jerk: 600.0, effort: 0.95}
+  - {name: "15", lower: -1.34,  upper: 1.88,  velocity: 6.0, acceleration: 60.0, jerk: 600.0, effort: 0.95}
+home: {}  # all zeros: the flat, open hand
+fingertip_links: [index_tip_head, middle_tip_head, ring_tip_head, thumb_tip_head]
+mounts:
+  # `base` is the wrist end of the palm, fingers along +z: it sits on the
+  # xArm7 flange (link7) with a 10 mm adapter plate. Measure yours.
+  xarm7: {parent_link: link7, xyz: [0.0, 0.0, 0.010], rpy: [0.0, 0.0, 0.0]}
+contact:
+  points_per_link: 16
+  max_angle_deg: 60.0
+  # Palmar (grasping) side of each link in the link frame: the direction the
+  # link moves when its own joint flexes (fingers towards the palm, thumb
+  # towards the fingers).
+  links:
+    palm_lower: [0.0, 0.0, -1.0]
+    dip: [-1.0, 0.0, 0.0]
+    fingertip: [-1.0, 0.0, 0.0]
+    dip_2: [-1.0, 0.0, 0.0]
+    fingertip_2: [-1.0, 0.0, 0.0]
+    dip_3: [-1.0, 0.0, 0.0]
+    fingertip_3: [-1.0, 0.0, 0.0]
+    thumb_dip: [1.0, 0.0, 0.0]
+    thumb_fingertip: [-1.0, 0.0, 0.0]
+driver:
+  # Dynamixel ids 0-15 in joint-name order; the motors read pi at the flat hand.
+  device_ids: {"0": 0, "1": 1, "2": 2, "3": 3, "4": 4, "5": 5, "6": 6, "7": 7, "8": 8, "9": 9, "10": 10, "11": 11, "12": 12, "13": 13, "14": 14, "15": 15}
+  offsets: {"0": 3.141593, "1": 3.141593, "2": 3.141593, "3": 3.141593, "4": 3.141593, "5": 3.141593, "6": 3.141593, "7": 3.141593, "8": 3.141593, "9": 3.141593, "10": 3.141593, "11": 3.141593, "12": 3.141593, "13": 3.141593, "14": 3.141593, "15": 3.141593}

@@ -1,0 +1,1 @@
+"""Command line, graph runtime, transport, messages, MCAP record and replay."""

@@ -1,0 +1,91 @@
+"""`deploy` command line. Subcommands are thin: parse, call a library function, print."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+from planner.config_loader import ConfigError
+from planner.robots.config import UnknownRobotError
+from planner.robots.description import Assembly, DescriptionError, load_assembly
+
+
+def _add_robot_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--robot", default="xarm7", help="arm name (configs/robots) or YAML path; 'none' for the hand alone")
+    parser.add_argument("--hand", default="leap", help="hand name (configs/robots) or YAML path")
+
+
+def _assembly(args) -> Assembly:
+    robot = None if args.robot in ("none", "") else args.robot
+    return load_assembly(hand=args.hand, robot=robot)
+
+
+def format_robot_info(assembly: Assembly) -> str:
+    lines = [f"assembly {assembly.name}"]
+    dofs = " + ".join(str(p.config.dof) for p in assembly.parts)
+    lines.append(f"DoF: {dofs} = {len(assembly.joint_names)}")
+    for part in assembly.parts:
+        cfg = part.config
+        lines.append("")
+        lines.append(f"{cfg.kind} {cfg.name}: {cfg.dof} joints, root {cfg.root_link}, tip {cfg.tip_link}")
+        lines.append(f"  config {cfg.source}")
+        lines.append(f"  URDF   {part.path}")
+        header = f"  {'joint':<12}{'lower':>9}{'upper':>9}{'vel':>8}{'acc':>8}{'jerk':>8}{'effort':>8}{'home':>8}"
+        lines.append(header + "   (rad, rad/s, rad/s^2, rad/s^3, N m)")
+        for j, home in zip(cfg.joints, cfg.home_vector()):
+            lines.append(
+                f"  {j.name:<12}{j.lower:>9.3f}{j.upper:>9.3f}{j.velocity:>8.2f}{j.acceleration:>8.1f}"
+                f"{j.jerk:>8.0f}{j.effort:>8.2f}{home:>8.3f}"
+            )
+    if assembly.mount:
+        m = assembly.mount
+        deg = ", ".join(f"{math.degrees(v):.1f}" for v in m.rpy)
+        lines.append("")
+        lines.append(
+            f"mount {m.parent_link} -> {assembly.hand.config.root_link}: "
+            f"xyz [{', '.join(f'{v:.4f}' for v in m.xyz)}] m, rpy [{deg}] deg"
+        )
+    return "\n".join(lines)
+
+
+def cmd_robot_info(args) -> int:
+    print(format_robot_info(_assembly(args)))
+    return 0
+
+
+def cmd_robot_export(args) -> int:
+    path = _assembly(args).export(args.output, visuals=not args.no_visuals)
+    print(f"wrote {path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="deploy", description="Dexterous grasping deployment stack (xArm7 + LEAP/Allegro).")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    robot = sub.add_parser("robot", help="robot descriptions and configs")
+    robot_sub = robot.add_subparsers(dest="robot_command", required=True)
+    info = robot_sub.add_parser("info", help="print DoF, joints, limits and mount of an arm + hand")
+    _add_robot_args(info)
+    info.set_defaults(func=cmd_robot_info)
+    export = robot_sub.add_parser("export", help="write the composed URDF (for PlaCo, SAPIEN, viewers)")
+    _add_robot_args(export)
+    export.add_argument("-o", "--output", type=Path, required=True)
+    export.add_argument("--no-visuals", action="store_true", help="collision-only copy (SAPIEN without a renderer)")
+    export.set_defaults(func=cmd_robot_export)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (UnknownRobotError, ConfigError, DescriptionError) as exc:
+        print(f"deploy: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

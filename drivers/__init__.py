@@ -1,0 +1,1 @@
+"""Hardware drivers behind the driver interfaces, safety limits, watchdogs."""

@@ -1,0 +1,1 @@
+"""Camera sources, cloud processing, segmentation, tracking, calibration."""

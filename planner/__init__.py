@@ -1,0 +1,1 @@
+"""Robot models, grasp data and models, metrics, IK, trajectories, grasp execution."""

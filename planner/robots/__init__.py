@@ -1,0 +1,1 @@
+"""Robot descriptions, configs and kinematics services (imports no torch)."""

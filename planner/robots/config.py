@@ -1,0 +1,184 @@
+"""Typed robot configs (`configs/robots/*.yaml`): joints, limits, home pose,
+mounts and driver joint mapping, validated on load.
+
+Joint order everywhere in the stack is the order of `joints` here; every
+library adapter (pytorch-kinematics, PlaCo, SAPIEN, drivers) maps by name.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Literal
+
+from planner.config_loader import ConfigError, from_dict, load_yaml
+
+
+@dataclass(frozen=True)
+class JointConfig:
+    """Operating limits of one joint: radians, rad/s, rad/s^2, rad/s^3, N m."""
+
+    name: str
+    lower: float
+    upper: float
+    velocity: float
+    acceleration: float
+    jerk: float
+    effort: float
+
+
+@dataclass(frozen=True)
+class DescriptionSource:
+    """Where the URDF comes from: a registry package's data or this project."""
+
+    package: Literal["example-robot-data", "tro-deploy"]
+    path: str
+
+
+@dataclass(frozen=True)
+class MountConfig:
+    """Fixed transform from an arm link to the hand's root link (metres, radians, XYZ-fixed rpy)."""
+
+    parent_link: str
+    xyz: tuple[float, float, float]
+    rpy: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class DriverMapping:
+    """Joint name -> device id, and device-unit offsets, filled in by the driver issue.
+
+    position_device = direction * position_urdf + offset (radians).
+    """
+
+    device_ids: dict[str, int] = field(default_factory=dict)
+    offsets: dict[str, float] = field(default_factory=dict)
+    directions: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ContactConfig:
+    """Contact-candidate surfaces: link -> inward (grasping) direction in the link frame."""
+
+    points_per_link: int
+    max_angle_deg: float
+    links: dict[str, tuple[float, float, float]]
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    name: str
+    kind: Literal["arm", "hand"]
+    description: DescriptionSource
+    root_link: str
+    """arm: base link (REP-103 `base`); hand: wrist frame the mount attaches to."""
+    tip_link: str
+    """arm: flange link; hand: palm link (the 6D target of whole-body IK)."""
+    joints: list[JointConfig]
+    home: dict[str, float]
+    driver: DriverMapping = field(default_factory=DriverMapping)
+    mounts: dict[str, MountConfig] = field(default_factory=dict)
+    fingertip_links: list[str] = field(default_factory=list)
+    contact: ContactConfig | None = None
+    source: str = ""
+
+    @property
+    def joint_names(self) -> list[str]:
+        return [j.name for j in self.joints]
+
+    @property
+    def dof(self) -> int:
+        return len(self.joints)
+
+    def joint(self, name: str) -> JointConfig:
+        for j in self.joints:
+            if j.name == name:
+                return j
+        raise KeyError(f"{self.name} has no joint {name!r} (joints: {self.joint_names})")
+
+    def home_vector(self) -> list[float]:
+        return [self.home.get(n, 0.0) for n in self.joint_names]
+
+
+def configs_dir() -> Path:
+    """The packaged `configs/` directory (works for installed and editable installs)."""
+    return Path(str(resources.files("configs")))
+
+
+def known_robots(kind: str) -> list[str]:
+    names = []
+    for path in sorted((configs_dir() / "robots").glob("*.yaml")):
+        data = load_yaml(path)
+        if isinstance(data, dict) and data.get("kind") == kind:
+            names.append(path.stem)
+    return names
+
+
+def resolve_config_path(name_or_path: str, kind: str) -> Path:
+    """A known robot name (e.g. `xarm7`, `leap`) or a path to a YAML file."""
+    candidate = Path(name_or_path)
+    if candidate.suffix in (".yaml", ".yml"):
+        if not candidate.is_file():
+            raise ConfigError(candidate, "", "file not found")
+        return candidate
+    path = configs_dir() / "robots" / f"{name_or_path}.yaml"
+    if not path.is_file() or name_or_path not in known_robots(kind):
+        raise UnknownRobotError(kind, name_or_path, known_robots(kind))
+    return path
+
+
+class UnknownRobotError(LookupError):
+    def __init__(self, kind: str, name: str, known: list[str]):
+        self.known = known
+        super().__init__(f"unknown {kind} {name!r}; known {kind}s: {', '.join(known) or '(none)'}")
+
+
+def load_robot_config(name_or_path: str | Path, kind: str) -> RobotConfig:
+    path = resolve_config_path(str(name_or_path), kind)
+    data = load_yaml(path)
+    cfg = from_dict(RobotConfig, data, path)
+    if cfg.kind != kind:
+        raise ConfigError(path, "kind", f"expected {kind!r}, got {cfg.kind!r}")
+    cfg = RobotConfig(**{**cfg.__dict__, "source": str(path)})
+    validate_robot_config(cfg)
+    return cfg
+
+
+def validate_robot_config(cfg: RobotConfig) -> None:
+    """Checks that need no URDF: limits, duplicates, home pose, mapping names."""
+    src = cfg.source
+    if not cfg.joints:
+        raise ConfigError(src, "joints", "at least one joint is required")
+    seen: set[str] = set()
+    for i, j in enumerate(cfg.joints):
+        where = f"joints[{i}]"
+        if j.name in seen:
+            raise ConfigError(src, f"{where}.name", f"duplicate joint {j.name!r}")
+        seen.add(j.name)
+        for attr in ("lower", "upper", "velocity", "acceleration", "jerk", "effort"):
+            if not math.isfinite(getattr(j, attr)):
+                raise ConfigError(src, f"{where}.{attr}", "must be finite")
+        if j.lower > j.upper:
+            raise ConfigError(src, f"{where}.lower", f"lower limit {j.lower} > upper limit {j.upper} for joint {j.name!r}")
+        for attr in ("velocity", "acceleration", "jerk", "effort"):
+            if getattr(j, attr) <= 0:
+                raise ConfigError(src, f"{where}.{attr}", f"must be > 0 for joint {j.name!r}")
+    for name, value in cfg.home.items():
+        if name not in seen:
+            raise ConfigError(src, f"home.{name}", f"unknown joint {name!r} (joints: {cfg.joint_names})")
+        j = cfg.joint(name)
+        if not j.lower <= value <= j.upper:
+            raise ConfigError(src, f"home.{name}", f"{value} outside limits [{j.lower}, {j.upper}]")
+    for section in ("device_ids", "offsets", "directions"):
+        for name in getattr(cfg.driver, section):
+            if name not in seen:
+                raise ConfigError(src, f"driver.{section}.{name}", f"unknown joint {name!r}")
+    for name, d in cfg.driver.directions.items():
+        if d not in (-1, 1):
+            raise ConfigError(src, f"driver.directions.{name}", f"must be +1 or -1, got {d}")
+    if cfg.kind == "arm" and (cfg.mounts or cfg.fingertip_links or cfg.contact):
+        raise ConfigError(src, "mounts", "only hands have mounts, fingertip_links and contact")
+    if cfg.kind == "hand" and not cfg.mounts:
+        raise ConfigError(src, "mounts", "a hand needs at least one mount (arm name -> transform)")

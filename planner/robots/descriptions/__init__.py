@@ -1,0 +1,1 @@
+"""Robot descriptions authored by this project (package data)."""

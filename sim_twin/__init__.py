@@ -1,0 +1,1 @@
+"""SAPIEN digital twin: scenes, simulated drivers and camera, success harness."""
