@@ -71,7 +71,8 @@ LINKS: dict[str, tuple[float, tuple]] = {
         0.237,
         (
             Box((-0.0112, -0.0360, -0.0110), (0.0276, 0.1180, 0.0334)),  # row of MCP flexion motors
-            Box((-0.0620, -0.0450, -0.0117), (0.0730, 0.1060, 0.0460)),  # palm body and thumb base
+            Box((-0.0620, -0.0570, -0.0117), (0.0730, 0.0820, 0.0460)),  # palm body, up to the thumb motor
+            Box((-0.0620, -0.0040, 0.0080), (0.0730, 0.0240, 0.0060)),  # back plate behind the thumb motor
         ),
     ),
     "thumb_temp_base": (0.032, (Box((-0.0075, 0.0001, -0.0114), (0.0330, 0.0290, 0.0227)),)),

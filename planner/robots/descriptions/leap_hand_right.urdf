@@ -7,12 +7,14 @@
   <link name="palm_lower">
     <visual><origin xyz="-0.0112 -0.036 -0.011" rpy="0 0 0"/><geometry><box size="0.0276 0.118 0.0334"/></geometry><material name="leap_black"/></visual>
     <collision><origin xyz="-0.0112 -0.036 -0.011" rpy="0 0 0"/><geometry><box size="0.0276 0.118 0.0334"/></geometry></collision>
-    <visual><origin xyz="-0.062 -0.045 -0.0117" rpy="0 0 0"/><geometry><box size="0.073 0.106 0.046"/></geometry><material name="leap_black"/></visual>
-    <collision><origin xyz="-0.062 -0.045 -0.0117" rpy="0 0 0"/><geometry><box size="0.073 0.106 0.046"/></geometry></collision>
+    <visual><origin xyz="-0.062 -0.057 -0.0117" rpy="0 0 0"/><geometry><box size="0.073 0.082 0.046"/></geometry><material name="leap_black"/></visual>
+    <collision><origin xyz="-0.062 -0.057 -0.0117" rpy="0 0 0"/><geometry><box size="0.073 0.082 0.046"/></geometry></collision>
+    <visual><origin xyz="-0.062 -0.004 0.008" rpy="0 0 0"/><geometry><box size="0.073 0.024 0.006"/></geometry><material name="leap_black"/></visual>
+    <collision><origin xyz="-0.062 -0.004 0.008" rpy="0 0 0"/><geometry><box size="0.073 0.024 0.006"/></geometry></collision>
     <inertial>
-      <origin xyz="-0.0118759 -0.0101657 -0.00273407" rpy="0 0 0"/>
+      <origin xyz="-0.0113755 -0.0118026 -0.00260281" rpy="0 0 0"/>
       <mass value="0.237"/>
-      <inertia ixx="0.000547178" ixy="-0.000315982" ixz="-8.12695e-05" iyy="0.000595779" iyz="-6.85407e-05" izz="0.00103186"/>
+      <inertia ixx="0.000599447" ixy="-0.000375594" ixz="-7.26713e-05" iyy="0.000574614" iyz="-8.17875e-05" izz="0.00106556"/>
     </inertial>
   </link>
   <link name="thumb_temp_base">

@@ -1,0 +1,45 @@
+"""Point-set utilities shared by the robot model, grasp models and perception:
+farthest-point sampling and basis point set (BPS) encoding.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+
+def farthest_point_indices(points: np.ndarray, k: int, start: int = 0) -> np.ndarray:
+    """Greedy farthest-point sampling: k well-spread indices into points (N, 3)."""
+    if k > len(points):
+        raise ValueError(f"cannot pick {k} of {len(points)} points")
+    chosen = np.empty(k, dtype=np.int64)
+    chosen[0] = start
+    dist = np.linalg.norm(points - points[start], axis=1)
+    for i in range(1, k):
+        chosen[i] = int(np.argmax(dist))
+        dist = np.minimum(dist, np.linalg.norm(points - points[chosen[i]], axis=1))
+    return chosen
+
+
+def basis_points(count: int, seed: int) -> np.ndarray:
+    """`count` points uniformly inside the unit ball (seeded): the BPS basis."""
+    rng = np.random.default_rng(seed)
+    direction = rng.normal(size=(count, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    radius = rng.uniform(size=(count, 1)) ** (1.0 / 3.0)  # uniform in volume
+    return direction * radius
+
+
+def normalize_to_unit_ball(points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(..., N, 3) -> points centred on their centroid and scaled into the unit ball, centroid, scale."""
+    centre = points.mean(-2, keepdim=True)
+    scale = (points - centre).norm(dim=-1).amax(-1, keepdim=True).clamp(min=1e-9)
+    return (points - centre) / scale[..., None], centre.squeeze(-2), scale.squeeze(-1)
+
+
+def bps_encode(points: torch.Tensor, basis: torch.Tensor) -> torch.Tensor:
+    """BPS feature: for each basis point, the distance to the nearest point of the cloud.
+
+    points (..., N, 3) already normalised into the unit ball; basis (K, 3) -> (..., K).
+    """
+    return torch.cdist(basis.expand(*points.shape[:-2], *basis.shape), points).amin(-1)

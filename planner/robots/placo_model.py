@@ -1,0 +1,42 @@
+"""The whole-body PlaCo model (`placo.RobotWrapper`) of an assembly, built from
+the same composed URDF as the torch kinematics; joints set and read by name.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import placo
+
+from planner.robots.description import Assembly
+
+
+class WholeBodyModel:
+    """PlaCo always adds a floating base; it is pinned at the identity, so frame
+    poses are in the assembly's root frame (`base` for an arm + hand)."""
+
+    def __init__(self, assembly: Assembly, collisions: bool = False):
+        self.assembly = assembly
+        self.joint_names = assembly.joint_names
+        flags = 0 if collisions else placo.Flags.ignore_collisions
+        self.robot = placo.RobotWrapper("", flags, assembly.urdf(visuals=False))
+        missing = set(self.joint_names) - set(self.robot.joint_names())
+        if missing:
+            raise ValueError(f"PlaCo model of {assembly.name} lacks joints {sorted(missing)}")
+        self.robot.set_T_world_fbase(np.eye(4))
+        self.set_joints(assembly.home())
+
+    def set_joints(self, q: Sequence[float]) -> None:
+        if len(q) != len(self.joint_names):
+            raise ValueError(f"expected {len(self.joint_names)} joints in order {self.joint_names}, got {len(q)}")
+        for name, value in zip(self.joint_names, q):
+            self.robot.set_joint(name, float(value))
+        self.robot.update_kinematics()
+
+    def joints(self) -> np.ndarray:
+        return np.array([self.robot.get_joint(n) for n in self.joint_names])
+
+    def frame_pose(self, frame: str) -> np.ndarray:
+        """4x4 pose of a link frame in the root frame."""
+        return np.asarray(self.robot.get_T_world_frame(frame))
