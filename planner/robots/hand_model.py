@@ -12,7 +12,7 @@ import torch
 
 from planner.pointcloud import basis_points, bps_encode, farthest_point_indices, normalize_to_unit_ball
 from planner.robots.description import Assembly
-from planner.robots.geometry import Primitive, collision_primitives, sample_link_surface
+from planner.robots.geometry import Primitive, box_sdf, collision_primitives, cylinder_sdf, sample_link_surface, sphere_sdf
 from planner.robots.kinematics import Kinematics
 
 
@@ -92,9 +92,9 @@ class HandModel:
         if not sel:
             return None
         link_idx = torch.tensor([i for i, _ in sel], device=self.device)
-        inv = torch.as_tensor(np.stack([np.linalg.inv(p.origin) for _, p in sel]), dtype=self.dtype, device=self.device)
+        origin = torch.as_tensor(np.stack([p.origin for _, p in sel]), dtype=self.dtype, device=self.device)
         size = torch.as_tensor(np.array([p.size for _, p in sel]), dtype=self.dtype, device=self.device)
-        return link_idx, inv, size
+        return link_idx, origin, size
 
     # --- batched queries ----------------------------------------------------------
 
@@ -120,18 +120,14 @@ class HandModel:
 
     def signed_distance(self, points: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
         """(B, N) signed distance from points (B, N, 3) to the hand, negative inside. Differentiable."""
-        from planner.robots.geometry import box_sdf, cylinder_sdf, sphere_sdf
-
         best = None
         for packed, fn in ((self._boxes, "box"), (self._spheres, "sphere"), (self._cylinders, "cylinder")):
             if packed is None:
                 continue
-            link_idx, inv_origin, size = packed
-            # primitive <- world: inv(origin) @ inv(link pose)
-            pose = poses[:, link_idx]  # (B, P, 4, 4)
-            rot_t = pose[..., :3, :3].transpose(-1, -2)
-            local = torch.einsum("bpij,bnj->bpni", rot_t, points) - (rot_t @ pose[..., :3, 3:]).squeeze(-1)[:, :, None]
-            local = torch.einsum("pij,bpnj->bpni", inv_origin[:, :3, :3], local) + inv_origin[None, :, None, :3, 3]
+            link_idx, origin, size = packed
+            prim_pose = poses[:, link_idx] @ origin  # (B, P, 4, 4) world <- primitive
+            # world -> primitive: p_local = (p - t) R, one batched matmul over (B, P)
+            local = (points[:, None] - prim_pose[:, :, None, :3, 3]) @ prim_pose[..., :3, :3]
             if fn == "box":
                 d = box_sdf(local, size[None, :, None] / 2)
             elif fn == "sphere":
