@@ -68,7 +68,7 @@ def test_xarm7_with_leap_matches_reference_arm_and_mount(shared_robots):
     mount[:3, 3] = m.xyz
     arm_links = ["link_base"] + [f"link{i}" for i in range(1, 8)]
     hand_links = assembly.hand.link_names
-    q = _random_joints(kin, 200, seed=2)
+    q = _random_joints(kin, SAMPLES, seed=2)
     poses = kin.forward(q).numpy()
     for b in range(len(q)):
         joints = dict(zip(kin.joint_names, q[b].tolist()))

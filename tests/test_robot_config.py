@@ -85,3 +85,13 @@ def test_missing_and_unparsable_files(tmp_path):
     bad.write_text("name: [unclosed\n")
     with pytest.raises(ConfigError, match="invalid YAML"):
         load_robot_config(bad, "arm")
+
+
+def test_config_and_description_layer_imports_no_heavy_libraries():
+    """Drivers and the twin import robot configs; that must stay cheap (no torch)."""
+    import subprocess
+    import sys
+
+    code = "import sys, planner.robots.description, deploy.cli; print(sorted(m for m in ('torch', 'pinocchio', 'open3d', 'sapien') if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
