@@ -1,0 +1,57 @@
+"""Simulated arm and hand drivers over the twin scene, with the hardware drivers' interface."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from deploy.messages import JointState, JointTargets
+from drivers.interfaces import JointDriver
+from drivers.safety import JointLimits
+from planner.robots.config import RobotConfig
+from sim_twin.scene import TwinScene
+
+
+class SimJointDriver(JointDriver):
+    """The arm or the hand of a `TwinScene`; stamps are simulation time."""
+
+    def __init__(self, scene: TwinScene, part: RobotConfig):
+        self.scene = scene
+        self.config = part
+        self.joint_names = tuple(part.joint_names)
+        self.limits = JointLimits.from_config(part)
+        self._idx = np.array([scene.joint_names.index(n) for n in self.joint_names])
+        self._connected = False
+
+    def connect(self) -> None:
+        self.scene.set_drive_enabled(self.joint_names, True)
+        self.hold()
+        self._connected = True
+
+    def _stamp(self) -> int:
+        return int(round(self.scene.time * 1e9))
+
+    def read_state(self) -> JointState:
+        return JointState(
+            stamp_ns=self._stamp(), frame_id=self.config.root_link, names=self.joint_names,
+            position=self.scene.qpos()[self._idx], velocity=self.scene.qvel()[self._idx],
+            effort=self.scene.drive_effort()[self._idx],
+        )
+
+    def command(self, targets: JointTargets) -> JointTargets:
+        if not self._connected:
+            raise RuntimeError(f"{self.config.name}: command before connect()")
+        sent = self.limits.clamp(targets)
+        self.scene.set_targets(sent.position, sent.names)
+        return sent
+
+    def hold(self) -> None:
+        self.scene.set_targets(self.scene.qpos()[self._idx], self.joint_names)
+
+    def disable(self) -> None:
+        self.scene.set_drive_enabled(self.joint_names, False)
+        self._connected = False
+
+    def close(self) -> None:
+        if self._connected:
+            self.hold()
+        self._connected = False

@@ -1,0 +1,136 @@
+"""The SAPIEN digital twin scene: table, arm + hand, PhysX on the CPU.
+
+Joints are addressed by name (SAPIEN orders the LEAP joints breadth-first,
+unlike the config). Drives are PD with gains from `TwinConfig` and forces
+capped at the robot config's effort limits (SAPIEN ignores the URDF's effort
+attribute, so the cap is set here explicitly).
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import sapien
+
+from planner.robots.description import Assembly
+
+
+ROBOT_IGNORE_BIT = 1
+ROBOT_COLLISION_ID = 1
+
+
+@dataclass(frozen=True)
+class DriveGains:
+    stiffness: float  # N m / rad
+    damping: float  # N m s / rad
+
+
+@dataclass(frozen=True)
+class TwinConfig:
+    timestep: float = 1.0 / 240.0
+    # Real arms run their own gravity compensation and stiff position loops;
+    # the twin disables gravity on the robot and uses stiff drives instead.
+    arm_drive: DriveGains = field(default_factory=lambda: DriveGains(stiffness=2.0e4, damping=4.0e2))
+    hand_drive: DriveGains = field(default_factory=lambda: DriveGains(stiffness=10.0, damping=0.3))
+    table_size: tuple[float, float, float] = (1.0, 1.2, 0.05)
+    table_center_xy: tuple[float, float] = (0.45, 0.0)
+    """Table top at z = 0 of the base frame (the arm stands on it)."""
+
+
+class TwinScene:
+    def __init__(self, assembly: Assembly, config: TwinConfig = TwinConfig()):
+        if assembly.arm is None:
+            raise ValueError("the twin scene needs an arm + hand assembly")
+        self.assembly, self.config = assembly, config
+        self.scene = sapien.Scene([sapien.physx.PhysxCpuSystem()])
+        self.scene.set_timestep(config.timestep)
+        self._add_table()
+        self._urdf_dir = tempfile.TemporaryDirectory(prefix="tro_twin_")
+        path = assembly.export(Path(self._urdf_dir.name) / f"{assembly.name}.urdf", visuals=False)
+        loader = self.scene.create_urdf_loader()
+        loader.fix_root_link = True
+        self.robot = loader.load(str(path))
+        for link in self.robot.get_links():
+            link.disable_gravity = True
+            # No self-collision in the twin: the real hand's parts nest into each
+            # other at the joints, and our box primitives would push the fingers
+            # apart. PlaCo checks arm/hand self-collision when planning. SAPIEN
+            # drops contacts between shapes sharing group[3] and a group[2] bit.
+            for shape in link.get_collision_shapes():
+                g = shape.get_collision_groups()
+                shape.set_collision_groups([g[0], g[1], g[2] | ROBOT_IGNORE_BIT, ROBOT_COLLISION_ID])
+
+        self.joint_names = assembly.joint_names
+        sapien_joints = {j.name: j for j in self.robot.get_active_joints()}
+        sapien_order = [j.name for j in self.robot.get_active_joints()]
+        if sorted(sapien_order) != sorted(self.joint_names):
+            raise ValueError(f"SAPIEN joints {sapien_order} != config joints {self.joint_names}")
+        self._to_sapien = np.array([self.joint_names.index(n) for n in sapien_order])
+        self._from_sapien = np.argsort(self._to_sapien)
+        arm_joints = set(assembly.arm.config.joint_names)
+        self._stiffness = np.zeros(len(self.joint_names))
+        self._damping = np.zeros(len(self.joint_names))
+        self._effort = np.array([j.effort for j in assembly.joints])
+        for i, joint in enumerate(assembly.joints):
+            gains = config.arm_drive if joint.name in arm_joints else config.hand_drive
+            self._stiffness[i], self._damping[i] = gains.stiffness, gains.damping
+            sapien_joints[joint.name].set_drive_property(gains.stiffness, gains.damping, force_limit=joint.effort)
+        self._joints = [sapien_joints[n] for n in self.joint_names]
+        self._targets = np.asarray(assembly.home(), dtype=float)
+        self.reset(self._targets)
+
+    def _add_table(self) -> None:
+        half = np.asarray(self.config.table_size) / 2
+        builder = self.scene.create_actor_builder()
+        builder.add_box_collision(half_size=half)
+        cx, cy = self.config.table_center_xy
+        builder.set_initial_pose(sapien.Pose([cx, cy, -half[2]]))
+        self.table = builder.build_static(name="table")
+
+    # --- state, in config joint order ------------------------------------------
+
+    @property
+    def time(self) -> float:
+        return self._steps * self.config.timestep
+
+    def reset(self, q: Sequence[float]) -> None:
+        q = np.asarray(q, dtype=float)
+        self.robot.set_qpos(q[self._to_sapien])
+        self.robot.set_qvel(np.zeros(len(q)))
+        self.set_targets(q)
+        self._steps = 0
+
+    def set_targets(self, q: Sequence[float], joints: Sequence[str] | None = None) -> None:
+        """Drive targets for `joints` (default: all, config order)."""
+        q = np.asarray(q, dtype=float)
+        idx = range(len(self.joint_names)) if joints is None else [self.joint_names.index(n) for n in joints]
+        for i, value in zip(idx, q):
+            self._targets[i] = value
+            self._joints[i].set_drive_target(float(value))
+
+    def set_drive_enabled(self, joints: Sequence[str], enabled: bool) -> None:
+        """Disabled joints go limp (zero gains), like motors without torque."""
+        for name in joints:
+            i = self.joint_names.index(name)
+            k, d = (self._stiffness[i], self._damping[i]) if enabled else (0.0, 0.0)
+            self._joints[i].set_drive_property(k, d, force_limit=self._effort[i])
+
+    def qpos(self) -> np.ndarray:
+        return self.robot.get_qpos()[self._from_sapien]
+
+    def qvel(self) -> np.ndarray:
+        return self.robot.get_qvel()[self._from_sapien]
+
+    def drive_effort(self) -> np.ndarray:
+        """The PD drive's effort, capped at the effort limits (what a current sensor would report)."""
+        raw = self._stiffness * (self._targets - self.qpos()) - self._damping * self.qvel()
+        return np.clip(raw, -self._effort, self._effort)
+
+    def step(self, n: int = 1) -> None:
+        for _ in range(n):
+            self.scene.step()
+        self._steps += n

@@ -1,0 +1,89 @@
+import numpy as np
+import pytest
+
+from deploy.messages import JointTargets
+from drivers.safety import CommandError
+from planner.robots.description import load_assembly
+from sim_twin.drivers import SimJointDriver
+from sim_twin.scene import TwinScene
+
+
+@pytest.fixture(scope="module")
+def assembly():
+    return load_assembly("leap", "xarm7")
+
+
+def _drivers(assembly):
+    scene = TwinScene(assembly)
+    arm, hand = SimJointDriver(scene, assembly.arm.config), SimJointDriver(scene, assembly.hand.config)
+    arm.connect()
+    hand.connect()
+    return scene, arm, hand
+
+
+def test_home_is_held_and_targets_are_reached(assembly):
+    scene, arm, hand = _drivers(assembly)
+    scene.step(120)
+    assert np.abs(scene.qpos() - assembly.home()).max() < 1e-3
+    target = np.array(assembly.arm.config.home_vector()) + np.array([0.2, -0.1, 0.0, 0.3, 0.0, -0.2, 0.5])
+    arm.command(JointTargets(0, "base", arm.joint_names, target))
+    # LEAP: curl every finger halfway, by name ("1" is index MCP flexion, "12" thumb)
+    curl = {"1": 0.8, "2": 0.6, "5": 0.8, "9": 0.8, "12": 1.0, "13": 0.5}
+    hand.command(JointTargets(0, "base", tuple(curl), np.array(list(curl.values()))))
+    scene.step(480)
+    state = arm.read_state()
+    assert state.stamp_ns == pytest.approx(600 / 240 * 1e9, abs=1)
+    assert np.abs(state.position - target).max() < 5e-3
+    hstate = hand.read_state()
+    for name, value in curl.items():
+        assert hstate.position[hstate.names.index(name)] == pytest.approx(value, abs=0.02), name
+
+
+def test_commands_are_clamped_and_bad_ones_refused(assembly):
+    scene, arm, hand = _drivers(assembly)
+    sent = arm.command(JointTargets(0, "base", ("joint4", "joint2"), np.array([9.0, -9.0])))
+    assert sent.position.tolist() == [3.927, -2.059]
+    sent = hand.command(JointTargets(0, "base", ("15",), np.array([5.0])))
+    assert sent.position.tolist() == [1.88]
+    with pytest.raises(CommandError, match="unknown joints"):
+        hand.command(JointTargets(0, "base", ("joint1",), np.array([0.0])))
+    with pytest.raises(CommandError, match="non-finite"):
+        arm.command(JointTargets(0, "base", ("joint1",), np.array([np.nan])))
+
+
+def test_hand_drive_is_capped_at_the_effort_limit(assembly):
+    """A 1.5 rad step asks the PD drive for ~15 N m; the LEAP motors give 0.95."""
+    scene, arm, hand = _drivers(assembly)
+    hand.command(JointTargets(0, "base", hand.joint_names, np.full(16, 1.0)))
+    scene.step(1)
+    effort = hand.read_state().effort
+    assert np.abs(effort).max() <= 0.95 + 1e-9
+    proximal = [hand.joint_names.index(n) for n in ("1", "5", "9", "12")]  # heavy links: still far from target
+    assert np.allclose(effort[proximal], 0.95)
+
+
+def test_disable_makes_joints_limp_and_hold_freezes(assembly):
+    scene, arm, hand = _drivers(assembly)
+    hand.command(JointTargets(0, "base", ("1",), np.array([1.5])))
+    scene.step(24)
+    hand.hold()
+    held = hand.read_state().position.copy()
+    scene.step(120)
+    assert np.abs(hand.read_state().position - held).max() < 2e-3
+    with pytest.raises(RuntimeError, match="before connect"):
+        hand.disable()
+        hand.command(JointTargets(0, "base", ("1",), np.array([0.0])))
+
+
+def test_same_inputs_give_identical_trajectories(assembly):
+    runs = []
+    for _ in range(2):
+        scene, arm, hand = _drivers(assembly)
+        trace = []
+        for k in range(60):
+            arm.command(JointTargets(0, "base", ("joint1",), np.array([0.01 * k])))
+            hand.command(JointTargets(0, "base", ("1", "5"), np.array([0.02 * k, 0.01 * k])))
+            scene.step(4)
+            trace.append(scene.qpos())
+        runs.append(np.array(trace))
+    assert np.array_equal(runs[0], runs[1])
