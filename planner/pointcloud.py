@@ -43,3 +43,20 @@ def bps_encode(points: torch.Tensor, basis: torch.Tensor) -> torch.Tensor:
     points (..., N, 3) already normalised into the unit ball; basis (K, 3) -> (..., K).
     """
     return torch.cdist(basis.expand(*points.shape[:-2], *basis.shape), points).amin(-1)
+
+
+def sample_mesh_surface(
+    vertices: np.ndarray, triangles: np.ndarray, count: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """`count` points uniformly (by area) on a triangle mesh and their face normals."""
+    tri = vertices[triangles]  # (F, 3, 3)
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area = 0.5 * np.linalg.norm(cross, axis=1)
+    idx = rng.choice(len(tri), size=count, p=area / area.sum())
+    u, v = rng.uniform(size=(2, count))
+    flip = u + v > 1  # fold the unit square onto the triangle
+    u, v = np.where(flip, 1 - u, u), np.where(flip, 1 - v, v)
+    t = tri[idx]
+    points = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    normals = cross[idx] / np.linalg.norm(cross[idx], axis=1, keepdims=True).clip(min=1e-12)
+    return points, normals

@@ -12,6 +12,7 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
 
+from planner.pointcloud import sample_mesh_surface
 from planner.robots.description import Assembly
 
 
@@ -34,7 +35,9 @@ class Primitive:
         if self.kind == "cylinder":
             r, h = self.size
             return 2 * np.pi * r * (r + h)
-        return float(_mesh_triangle_areas(self.mesh)[1].sum())
+        vertices, triangles = _mesh_arrays(self.mesh)
+        tri = vertices[triangles]
+        return float(0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum())
 
 
 def _origin_matrix(elem: ET.Element | None) -> np.ndarray:
@@ -119,15 +122,13 @@ def primitive_sdf(points: torch.Tensor, prim: Primitive) -> torch.Tensor:
 # --- surface sampling (link frame), numpy --------------------------------------
 
 
-def _mesh_triangle_areas(path: str) -> tuple[np.ndarray, np.ndarray]:
+def _mesh_arrays(path: str) -> tuple[np.ndarray, np.ndarray]:
     import open3d as o3d  # heavy; only meshes need it
 
     mesh = o3d.io.read_triangle_mesh(path)
     if not mesh.has_triangles():
         raise ValueError(f"mesh {path} is empty or unreadable")
-    tris = np.asarray(mesh.vertices)[np.asarray(mesh.triangles)]  # (T, 3, 3)
-    areas = 0.5 * np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]), axis=1)
-    return tris, areas
+    return np.asarray(mesh.vertices), np.asarray(mesh.triangles)
 
 
 def _sample_primitive(prim: Primitive, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -156,16 +157,7 @@ def _sample_primitive(prim: Primitive, n: int, rng: np.random.Generator) -> tupl
         normals = np.where(side[:, None], np.stack([np.cos(theta), np.sin(theta), np.zeros(n)], 1),
                            np.stack([np.zeros(n), np.zeros(n), np.sign(z)], 1))
         return pts, normals
-    tris, areas = _mesh_triangle_areas(prim.mesh)
-    idx = rng.choice(len(tris), size=n, p=areas / areas.sum())
-    u, v = rng.uniform(size=(2, n))
-    flip = u + v > 1
-    u, v = np.where(flip, 1 - u, u), np.where(flip, 1 - v, v)
-    t = tris[idx]
-    pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
-    normals = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-    normals /= np.linalg.norm(normals, axis=1, keepdims=True).clip(min=1e-12)
-    return pts, normals
+    return sample_mesh_surface(*_mesh_arrays(prim.mesh), n, rng)
 
 
 def sample_link_surface(
