@@ -116,3 +116,20 @@ def _capsule(radius: float, height: float, resolution: int):
 def surface_points(shape: ObjectShape, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """`count` points uniformly (by area) on the object surface and their outward normals, object frame."""
     return sample_mesh_surface(*triangle_mesh(shape), count, np.random.default_rng(seed))
+
+
+class ObjectSDF:
+    """Exact signed distance to the object's (watertight) surface, negative inside."""
+
+    def __init__(self, shape: ObjectShape):
+        import open3d as o3d
+
+        vertices, triangles = triangle_mesh(shape)
+        self._scene = o3d.t.geometry.RaycastingScene()
+        self._scene.add_triangles(o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(triangles.astype(np.uint32)))
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        import open3d as o3d
+
+        query = o3d.core.Tensor(np.ascontiguousarray(points, dtype=np.float32))
+        return self._scene.compute_signed_distance(query).numpy().astype(np.float64)

@@ -165,7 +165,8 @@ class RaycastDepthRenderer:
         if len(meshes) != len(poses):
             raise ValueError(f"got {len(meshes)} meshes but {len(poses)} poses")
         vertices, triangles = self._optical_frame_soup(meshes, poses, _check_pose("camera_pose", camera_pose))
-        # One scene per frame: rebuilding the BVH is cheaper than tracking per-mesh updates.
+        # RaycastingScene cannot move geometry it holds, so each frame builds a fresh one;
+        # its (single-threaded) BVH build is most of the frame time.
         scene = o3d.t.geometry.RaycastingScene()
         if len(triangles):
             scene.add_triangles(o3c.Tensor(vertices), o3c.Tensor(triangles))

@@ -166,6 +166,24 @@ class Assembly:
     def home(self) -> list[float]:
         return [v for p in self.parts for v in p.config.home_vector()]
 
+    def moved_links(self, joint: str) -> list[str]:
+        """The links a joint moves: its child link and everything below it."""
+        children: dict[str, list[str]] = {}
+        child_of_joint = {}
+        for part in self.parts:
+            for name, elem in part.joints.items():
+                parent, child = elem.find("parent").get("link"), elem.find("child").get("link")
+                children.setdefault(parent, []).append(child)
+                child_of_joint[name] = child
+        if joint not in child_of_joint:
+            raise KeyError(f"{self.name} has no joint {joint!r}")
+        out, stack = [], [child_of_joint[joint]]
+        while stack:
+            link = stack.pop()
+            out.append(link)
+            stack.extend(children.get(link, []))
+        return out
+
     def urdf(self, visuals: bool = True) -> str:
         """The composed URDF: config limits written in, absolute mesh paths.
 
