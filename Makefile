@@ -13,6 +13,7 @@ $(STAMP): pyproject.toml scripts/setup.sh
 # Main job on the twin (no robot, no GPU).
 demo: setup
 	$(VENV)/bin/deploy robot info --robot xarm7 --hand leap
+	$(VENV)/bin/deploy twin --robot xarm7 --hand leap --object cylinder --out runs/twin
 
 test: setup
 	$(PY) -m pytest

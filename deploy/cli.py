@@ -61,6 +61,22 @@ def cmd_robot_export(args) -> int:
     return 0
 
 
+def cmd_twin(args) -> int:
+    from planner.objects import ObjectError
+    from sim_twin.demo import run_twin_demo  # sapien/open3d: imported only when used
+
+    if args.robot in ("none", ""):
+        print("deploy: error: the twin needs an arm (--robot xarm7)", file=sys.stderr)
+        return 2
+    try:
+        report = run_twin_demo(_assembly(args), args.object, args.out, realtime=args.realtime)
+    except ObjectError as exc:
+        print(f"deploy: error: {exc}", file=sys.stderr)
+        return 2
+    print(report.summary())
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="deploy", description="Dexterous grasping deployment stack (xArm7 + LEAP/Allegro).")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -75,6 +91,13 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("-o", "--output", type=Path, required=True)
     export.add_argument("--no-visuals", action="store_true", help="collision-only copy (SAPIEN without a renderer)")
     export.set_defaults(func=cmd_robot_export)
+
+    twin = sub.add_parser("twin", help="build the digital twin, move the arm home and back, write a depth frame")
+    _add_robot_args(twin)
+    twin.add_argument("--object", default="cylinder", help="cylinder, box, sphere, capsule, or an OBJ/STL/GLB path")
+    twin.add_argument("--out", type=Path, default=Path("runs/twin"), help="where the depth PNGs go")
+    twin.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock")
+    twin.set_defaults(func=cmd_twin)
     return parser
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
-from deploy.messages import JointState, JointTargets
+from deploy.messages import JointState, JointTargets, RGBDFrame
 
 
 class JointDriver(ABC):
@@ -40,3 +40,21 @@ class JointDriver(ABC):
     @abstractmethod
     def close(self) -> None:
         """Release the device; safe to call twice."""
+
+
+class CameraDriver(ABC):
+    """A depth camera (RealSense, the twin's, or a replay)."""
+
+    frame_id: str
+
+    @abstractmethod
+    def connect(self) -> None:
+        """Open the device and start streaming."""
+
+    @abstractmethod
+    def read_frame(self) -> RGBDFrame:
+        """The newest frame: depth in mm, intrinsics, capture timestamp."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Stop streaming and release the device; safe to call twice."""

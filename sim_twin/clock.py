@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Union
 
 
 @dataclass
@@ -46,3 +47,6 @@ class RealTimeClock:
     def now_ns(self) -> int:
         """Unix time of the current simulation instant (what messages are stamped with)."""
         return self._unix_start_ns + int(round(self.sim_time * 1e9))
+
+
+Clock = Union[LockstepClock, RealTimeClock]

@@ -22,45 +22,7 @@ import numpy as np
 import open3d as o3d
 import open3d.core as o3c
 
-
-@dataclass(frozen=True)
-class CameraIntrinsics:
-    width: int
-    height: int
-    fx: float  # pixels
-    fy: float
-    cx: float
-    cy: float
-
-    def __post_init__(self) -> None:
-        if self.width <= 0 or self.height <= 0:
-            raise ValueError(f"image size must be positive, got {self.width}x{self.height}")
-        if self.fx <= 0 or self.fy <= 0:
-            raise ValueError(f"focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
-
-    @classmethod
-    def from_fov(cls, width: int, height: int, hfov_deg: float, vfov_deg: float) -> CameraIntrinsics:
-        """Pinhole whose field of view spans the whole image, principal point at the image centre."""
-        for name, fov in (("hfov_deg", hfov_deg), ("vfov_deg", vfov_deg)):
-            if not 0.0 < fov < 180.0:
-                raise ValueError(f"{name} must be in (0, 180), got {fov}")
-        return cls(
-            width=width, height=height,
-            fx=0.5 * width / math.tan(math.radians(hfov_deg) / 2.0),
-            fy=0.5 * height / math.tan(math.radians(vfov_deg) / 2.0),
-            cx=(width - 1) / 2.0, cy=(height - 1) / 2.0,
-        )
-
-    def matrix(self) -> np.ndarray:
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
-
-    def scaled(self, width: int, height: int) -> CameraIntrinsics:
-        """The same field of view at another resolution (the image edges, at -0.5 and w - 0.5, stay put)."""
-        sx, sy = width / self.width, height / self.height
-        return CameraIntrinsics(
-            width=width, height=height, fx=self.fx * sx, fy=self.fy * sy,
-            cx=(self.cx + 0.5) * sx - 0.5, cy=(self.cy + 0.5) * sy - 0.5,
-        )
+from deploy.messages import CameraIntrinsics
 
 
 # D435 depth module at 640x480: about 87 x 58 degrees.

@@ -27,12 +27,9 @@ class SimJointDriver(JointDriver):
         self.hold()
         self._connected = True
 
-    def _stamp(self) -> int:
-        return int(round(self.scene.time * 1e9))
-
     def read_state(self) -> JointState:
         return JointState(
-            stamp_ns=self._stamp(), frame_id=self.config.root_link, names=self.joint_names,
+            stamp_ns=self.scene.clock.now_ns(), frame_id=self.config.root_link, names=self.joint_names,
             position=self.scene.qpos()[self._idx], velocity=self.scene.qvel()[self._idx],
             effort=self.scene.drive_effort()[self._idx],
         )

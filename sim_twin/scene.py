@@ -1,4 +1,4 @@
-"""The SAPIEN digital twin scene: table, arm + hand, PhysX on the CPU.
+"""The SAPIEN digital twin scene: table, arm + hand, objects, PhysX on the CPU.
 
 Joints are addressed by name (SAPIEN orders the LEAP joints breadth-first,
 unlike the config). Drives are PD with gains from `TwinConfig` and forces
@@ -16,7 +16,10 @@ from pathlib import Path
 import numpy as np
 import sapien
 
+from planner.objects import ObjectShape
 from planner.robots.description import Assembly
+from sim_twin.clock import Clock, LockstepClock
+from sim_twin.objects import ObjectPhysics, build_object
 
 
 ROBOT_IGNORE_BIT = 1
@@ -42,10 +45,12 @@ class TwinConfig:
 
 
 class TwinScene:
-    def __init__(self, assembly: Assembly, config: TwinConfig = TwinConfig()):
+    def __init__(self, assembly: Assembly, config: TwinConfig = TwinConfig(), clock: Clock | None = None):
         if assembly.arm is None:
             raise ValueError("the twin scene needs an arm + hand assembly")
         self.assembly, self.config = assembly, config
+        self.clock = clock if clock is not None else LockstepClock()
+        self.objects: dict[str, sapien.Entity] = {}
         self.scene = sapien.Scene([sapien.physx.PhysxCpuSystem()])
         self.scene.set_timestep(config.timestep)
         self._add_table()
@@ -95,14 +100,23 @@ class TwinScene:
 
     @property
     def time(self) -> float:
-        return self._steps * self.config.timestep
+        """Simulation time (s) since construction."""
+        return self.clock.sim_time
+
+    def add_object(self, shape: ObjectShape, xy: tuple[float, float], yaw: float = 0.0,
+                   physics: ObjectPhysics = ObjectPhysics()) -> sapien.Entity:
+        """An object resting on the table at (x, y) of the base frame."""
+        if shape.name in self.objects:
+            raise ValueError(f"an object named {shape.name!r} is already in the scene")
+        pose = sapien.Pose([xy[0], xy[1], shape.half_height()], [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+        self.objects[shape.name] = build_object(self.scene, shape, pose, physics)
+        return self.objects[shape.name]
 
     def reset(self, q: Sequence[float]) -> None:
         q = np.asarray(q, dtype=float)
         self.robot.set_qpos(q[self._to_sapien])
         self.robot.set_qvel(np.zeros(len(q)))
         self.set_targets(q)
-        self._steps = 0
 
     def set_targets(self, q: Sequence[float], joints: Sequence[str] | None = None) -> None:
         """Drive targets for `joints` (default: all, config order)."""
@@ -131,6 +145,7 @@ class TwinScene:
         return np.clip(raw, -self._effort, self._effort)
 
     def step(self, n: int = 1) -> None:
+        """n physics steps; a real-time clock sleeps so the twin never runs ahead of the wall clock."""
         for _ in range(n):
             self.scene.step()
-        self._steps += n
+        self.clock.advance(n * self.config.timestep)
