@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -77,6 +78,26 @@ def cmd_twin(args) -> int:
     return 0
 
 
+def cmd_eval_grasps(args) -> int:
+    from planner.config_loader import from_dict, load_yaml
+    from planner.objects import ObjectError
+    from sim_twin.evaluate import GraspFileError, evaluate_grasps, format_summary, load_grasps, summarize, write_results
+    from sim_twin.harness import HarnessConfig
+
+    try:
+        config = from_dict(HarnessConfig, load_yaml(args.config), args.config) if args.config else HarnessConfig()
+        grasps = load_grasps(args.file)
+        results = evaluate_grasps(args.hand, grasps, config, workers=args.workers, progress=not args.quiet)
+    except (GraspFileError, ObjectError, ValueError) as exc:
+        print(f"deploy: error: {exc}", file=sys.stderr)
+        return 2
+    out = args.out or args.file.with_name(args.file.stem + "_results.json")
+    write_results(out, grasps, results)
+    print(format_summary(summarize(grasps, results)))
+    print(f"wrote {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="deploy", description="Dexterous grasping deployment stack (xArm7 + LEAP/Allegro).")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -98,6 +119,17 @@ def build_parser() -> argparse.ArgumentParser:
     twin.add_argument("--out", type=Path, default=Path("runs/twin"), help="where the depth PNGs go")
     twin.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock")
     twin.set_defaults(func=cmd_twin)
+
+    evaluate = sub.add_parser("eval", help="evaluate grasps in simulation")
+    eval_sub = evaluate.add_subparsers(dest="eval_command", required=True)
+    grasps = eval_sub.add_parser("grasps", help="success harness (T(R,O)/D(R,O) protocol) over a grasp file")
+    grasps.add_argument("file", type=Path, help="JSON grasp file (see sim_twin/evaluate.py)")
+    grasps.add_argument("--hand", default="leap")
+    grasps.add_argument("--out", type=Path, help="results JSON (default: FILE_results.json)")
+    grasps.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)), help="processes (one per core)")
+    grasps.add_argument("--config", type=Path, help="YAML overriding HarnessConfig fields")
+    grasps.add_argument("--quiet", action="store_true", help="no progress bar")
+    grasps.set_defaults(func=cmd_eval_grasps)
     return parser
 
 

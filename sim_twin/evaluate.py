@@ -1,0 +1,129 @@
+"""Batch grasp evaluation: grasp files in, per-grasp results and a summary out,
+one harness process per core.
+
+Grasp file (JSON):
+
+    {"grasps": [{"object": "cylinder",             # named object or mesh path
+                 "wrist_pose": [[...4x4...]],       # hand root in the object frame (m)
+                 "joints": {"0": 0.1, ...}}, ...]}  # by joint name (rad)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections import defaultdict
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from planner.robots.description import load_assembly
+from sim_twin.harness import Grasp, GraspHarness, GraspResult, HarnessConfig
+
+
+class GraspFileError(ValueError):
+    """A grasp file is missing or malformed; the message says where."""
+
+
+def load_grasps(path: Path) -> list[Grasp]:
+    if not path.is_file():
+        raise GraspFileError(f"{path}: file not found")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise GraspFileError(f"{path}: invalid JSON: {exc}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("grasps"), list):
+        raise GraspFileError(f'{path}: expected {{"grasps": [...]}}')
+    grasps = []
+    for i, g in enumerate(data["grasps"]):
+        where = f"{path}: grasps[{i}]"
+        try:
+            pose = np.asarray(g["wrist_pose"], dtype=float)
+            joints = {str(k): float(v) for k, v in g["joints"].items()}
+            obj = str(g["object"])
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise GraspFileError(f"{where}: needs object, wrist_pose (4x4) and joints {{name: rad}} ({exc})") from None
+        if pose.shape != (4, 4) or not np.allclose(pose[3], [0, 0, 0, 1]):
+            raise GraspFileError(f"{where}.wrist_pose: expected a 4x4 homogeneous transform")
+        if not np.allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-5):
+            raise GraspFileError(f"{where}.wrist_pose: rotation part is not orthonormal")
+        grasps.append(Grasp(obj, pose, joints))
+    return grasps
+
+
+def save_grasps(path: Path, grasps: list[Grasp]) -> Path:
+    payload = {"grasps": [{"object": g.object, "wrist_pose": np.asarray(g.wrist_pose).tolist(), "joints": g.joints}
+                          for g in grasps]}
+    path.write_text(json.dumps(payload, indent=1))
+    return path
+
+
+# One harness per worker process, built once by the pool initializer.
+_worker: GraspHarness | None = None
+
+
+def _init_worker(hand: str, config: HarnessConfig) -> None:
+    global _worker  # per-process state of the pool worker, not shared
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import torch
+
+    torch.set_num_threads(1)
+    _worker = GraspHarness(load_assembly(hand), config)
+
+
+def _evaluate(grasp: Grasp) -> GraspResult:
+    return _worker.evaluate(grasp)
+
+
+def evaluate_grasps(
+    hand: str, grasps: list[Grasp], config: HarnessConfig = HarnessConfig(), workers: int = 1, progress: bool = True
+) -> list[GraspResult]:
+    """Results in the order of `grasps`; each verdict depends on its grasp alone."""
+    bar = tqdm(total=len(grasps), desc="grasps", unit="grasp", disable=not progress)
+    if workers <= 1:
+        harness = GraspHarness(load_assembly(hand), config)
+        results = []
+        for g in grasps:
+            results.append(harness.evaluate(g))
+            bar.update()
+    else:
+        with ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(hand, config)) as pool:
+            results = []
+            for result in pool.map(_evaluate, grasps, chunksize=max(1, len(grasps) // (8 * workers))):
+                results.append(result)
+                bar.update()
+    bar.close()
+    return results
+
+
+def write_results(path: Path, grasps: list[Grasp], results: list[GraspResult]) -> Path:
+    rows = [dict(index=i, object=g.object, **r.to_dict()) for i, (g, r) in enumerate(zip(grasps, results))]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"results": rows, "summary": summarize(grasps, results)}, indent=1))
+    return path
+
+
+def summarize(grasps: list[Grasp], results: list[GraspResult]) -> list[dict]:
+    by_object: dict[str, list[GraspResult]] = defaultdict(list)
+    for g, r in zip(grasps, results):
+        by_object[g.object].append(r)
+    by_object["all"] = list(results)
+    return [
+        dict(object=name, grasps=len(rs), success_rate=float(np.mean([r.success for r in rs])),
+             protocol_success_rate=float(np.mean([r.protocol_success for r in rs])),
+             mean_penetration=float(np.mean([r.penetration for r in rs])),
+             mean_squeeze_drift=float(np.mean([r.squeeze_drift for r in rs])))
+        for name, rs in by_object.items()
+    ]
+
+
+def format_summary(summary: list[dict]) -> str:
+    lines = [f"{'object':<20}{'grasps':>7}{'success':>9}{'protocol':>10}{'pen. mm':>9}{'drift mm':>10}"]
+    for row in summary:
+        lines.append(
+            f"{row['object']:<20}{row['grasps']:>7}{row['success_rate']:>9.1%}{row['protocol_success_rate']:>10.1%}"
+            f"{row['mean_penetration'] * 1e3:>9.2f}{row['mean_squeeze_drift'] * 1e3:>10.2f}"
+        )
+    return "\n".join(lines)

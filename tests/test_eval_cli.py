@@ -1,0 +1,51 @@
+import json
+
+import numpy as np
+import pytest
+
+from deploy.cli import main
+from planner.robots.description import load_assembly
+from sim_twin.evaluate import GraspFileError, evaluate_grasps, load_grasps, save_grasps
+from sim_twin.harness import Grasp, GraspHarness
+from tests.test_harness import FINGERS, _facing_cylinder
+
+
+@pytest.fixture(scope="module")
+def grasp_file(tmp_path_factory):
+    harness = GraspHarness(load_assembly("leap"))
+    open_hand = {n: 0.0 for n in harness.joint_names}
+    power = harness.close_on_object(Grasp("cylinder", _facing_cylinder(gap=0.002), open_hand), FINGERS)
+    far = Grasp("cylinder", _facing_cylinder(gap=0.10), open_hand)
+    path = tmp_path_factory.mktemp("grasps") / "grasps.json"
+    return save_grasps(path, [power, far, power])
+
+
+def test_cli_writes_per_grasp_results_and_summary(grasp_file, tmp_path, capsys):
+    out = tmp_path / "results.json"
+    assert main(["eval", "grasps", str(grasp_file), "--hand", "leap", "--out", str(out), "--workers", "1", "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert "cylinder" in printed and "66.7%" in printed
+    data = json.loads(out.read_text())
+    assert [r["success"] for r in data["results"]] == [True, False, True]
+    assert set(data["results"][0]["displacement"]) == {"+x", "-x", "+y", "-y", "+z", "-z"}
+    assert data["summary"][-1]["object"] == "all" and data["summary"][-1]["grasps"] == 3
+
+
+def test_parallel_workers_give_the_same_verdicts(grasp_file):
+    grasps = load_grasps(grasp_file)
+    serial = evaluate_grasps("leap", grasps, workers=1, progress=False)
+    parallel = evaluate_grasps("leap", grasps, workers=2, progress=False)
+    assert serial == parallel
+
+
+def test_malformed_grasp_files_are_clear_errors(tmp_path, capsys):
+    missing = tmp_path / "nope.json"
+    assert main(["eval", "grasps", str(missing), "--quiet"]) == 2
+    assert "file not found" in capsys.readouterr().err
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"grasps": [{"object": "cylinder", "wrist_pose": np.eye(3).tolist(), "joints": {}}]}))
+    with pytest.raises(GraspFileError, match=r"grasps\[0\].wrist_pose: expected a 4x4"):
+        load_grasps(bad)
+    bad.write_text("{not json")
+    with pytest.raises(GraspFileError, match="invalid JSON"):
+        load_grasps(bad)
