@@ -20,6 +20,7 @@ test: setup
 
 bench: setup
 	$(PY) bench/kinematics.py
+	$(PY) bench/twin.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
