@@ -104,13 +104,28 @@ class TwinScene:
         return self.clock.sim_time
 
     def add_object(self, shape: ObjectShape, xy: tuple[float, float], yaw: float = 0.0,
-                   physics: ObjectPhysics = ObjectPhysics()) -> sapien.Entity:
-        """An object resting on the table at (x, y) of the base frame."""
+                   physics: ObjectPhysics = ObjectPhysics(), scripted: bool = False) -> sapien.Entity:
+        """An object resting on the table at (x, y) of the base frame.
+
+        A scripted object is kinematic: it follows `move_object` (object motion
+        scripts) and pushes whatever it meets.
+        """
         if shape.name in self.objects:
             raise ValueError(f"an object named {shape.name!r} is already in the scene")
         pose = sapien.Pose([xy[0], xy[1], shape.half_height()], [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
-        self.objects[shape.name] = build_object(self.scene, shape, pose, physics)
+        self.objects[shape.name] = build_object(self.scene, shape, pose, physics, kinematic=scripted)
         return self.objects[shape.name]
+
+    def object_pose(self, name: str) -> np.ndarray:
+        """4x4 pose of an object in the base frame."""
+        return self.objects[name].pose.to_transformation_matrix()
+
+    def move_object(self, name: str, pose: np.ndarray) -> None:
+        """Teleport a scripted object to `pose` (base frame, 4x4)."""
+        body = self.objects[name].find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+        if not body.kinematic:
+            raise ValueError(f"object {name!r} is not scripted (add_object(..., scripted=True))")
+        body.kinematic_target = sapien.Pose(pose)
 
     def reset(self, q: Sequence[float]) -> None:
         q = np.asarray(q, dtype=float)

@@ -1,10 +1,14 @@
 import time
 
 import numpy as np
+import pytest
 from scipy.spatial.transform import Rotation
 
+from planner.objects import named_object
+from planner.robots.description import load_assembly
 from sim_twin.clock import LockstepClock, RealTimeClock
 from sim_twin.object_motion import ConstantVelocity, RandomPerturbation
+from sim_twin.scene import TwinScene
 
 
 def test_constant_velocity_moves_5cm_per_second():
@@ -40,3 +44,17 @@ def test_lockstep_never_waits_and_real_time_paces():
         rt.advance(0.02)
     elapsed = time.monotonic() - t0
     assert 0.19 < elapsed < 0.5
+
+
+def test_scripted_object_follows_the_motion_script():
+    twin = TwinScene(load_assembly("leap", "xarm7"))
+    twin.add_object(named_object("box"), (0.5, -0.2), scripted=True)
+    start = twin.object_pose("box")
+    script = ConstantVelocity(interval=0.25, steps=4)
+    for pose in script.poses(start)[1:]:
+        twin.move_object("box", pose)
+        twin.step(60)  # 0.25 s at 240 Hz
+    assert np.allclose(twin.object_pose("box")[:3, 3], start[:3, 3] + [0.05, 0, 0], atol=1e-4)
+    twin.add_object(named_object("sphere"), (0.5, 0.2))
+    with pytest.raises(ValueError, match="not scripted"):
+        twin.move_object("sphere", start)
