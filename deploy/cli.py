@@ -86,7 +86,7 @@ def cmd_eval_grasps(args) -> int:
 
     try:
         config = from_dict(HarnessConfig, load_yaml(args.config), args.config) if args.config else HarnessConfig()
-        grasps = load_grasps(args.file)
+        grasps = load_grasps(args.file, args.hand)
         results = evaluate_grasps(args.hand, grasps, config, workers=args.workers, progress=not args.quiet)
     except (GraspFileError, ObjectError, ValueError) as exc:
         print(f"deploy: error: {exc}", file=sys.stderr)

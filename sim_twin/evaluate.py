@@ -6,6 +6,9 @@ Grasp file (JSON):
     {"grasps": [{"object": "cylinder",             # named object or mesh path
                  "wrist_pose": [[...4x4...]],       # hand root in the object frame (m)
                  "joints": {"0": 0.1, ...}}, ...]}  # by joint name (rad)
+
+or, per grasp, "link_poses": {"palm_lower": [[...4x4...]], ...} for every link
+with geometry (what T(R,O) predicts), turned into wrist + joints by hand IK.
 """
 
 from __future__ import annotations
@@ -27,7 +30,10 @@ class GraspFileError(ValueError):
     """A grasp file is missing or malformed; the message says where."""
 
 
-def load_grasps(path: Path) -> list[Grasp]:
+MAX_IK_ERROR = 0.002  # m: link poses the hand cannot reach are refused, not silently approximated
+
+
+def load_grasps(path: Path, hand: str = "leap") -> list[Grasp]:
     if not path.is_file():
         raise GraspFileError(f"{path}: file not found")
     try:
@@ -36,9 +42,14 @@ def load_grasps(path: Path) -> list[Grasp]:
         raise GraspFileError(f"{path}: invalid JSON: {exc}") from None
     if not isinstance(data, dict) or not isinstance(data.get("grasps"), list):
         raise GraspFileError(f'{path}: expected {{"grasps": [...]}}')
-    grasps = []
+    grasps: list[Grasp | None] = []
+    by_links: list[tuple[int, dict]] = []
     for i, g in enumerate(data["grasps"]):
         where = f"{path}: grasps[{i}]"
+        if isinstance(g, dict) and "link_poses" in g:
+            by_links.append((i, g))
+            grasps.append(None)
+            continue
         try:
             pose = np.asarray(g["wrist_pose"], dtype=float)
             joints = {str(k): float(v) for k, v in g["joints"].items()}
@@ -50,7 +61,35 @@ def load_grasps(path: Path) -> list[Grasp]:
         if not np.allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-5):
             raise GraspFileError(f"{where}.wrist_pose: rotation part is not orthonormal")
         grasps.append(Grasp(obj, pose, joints))
+    if by_links:
+        _solve_link_pose_grasps(path, hand, by_links, grasps)
     return grasps
+
+
+def _solve_link_pose_grasps(path: Path, hand: str, entries: list[tuple[int, dict]], grasps: list) -> None:
+    import torch
+
+    from planner.robots.hand_ik import solve_hand_ik
+    from planner.robots.hand_model import HandModel
+
+    model = HandModel(load_assembly(hand), dtype=torch.float64)
+    targets = []
+    for i, g in entries:
+        links = g["link_poses"]
+        missing = [n for n in model.link_names if n not in links]
+        if missing or "object" not in g:
+            raise GraspFileError(f"{path}: grasps[{i}]: needs object and link_poses for {missing or model.link_names}")
+        targets.append([np.asarray(links[n], dtype=float) for n in model.link_names])
+    try:
+        result = solve_hand_ik(model, torch.as_tensor(np.asarray(targets)))
+    except ValueError as exc:
+        raise GraspFileError(f"{path}: link_poses: {exc}") from None
+    for k, (i, g) in enumerate(entries):
+        error = float(result.position_error[k])
+        if error > MAX_IK_ERROR:
+            raise GraspFileError(f"{path}: grasps[{i}]: link poses unreachable for {hand} (IK residual {error * 1e3:.1f} mm)")
+        joints = dict(zip(model.joint_names, result.joints[k].tolist()))
+        grasps[i] = Grasp(str(g["object"]), result.wrist[k].numpy(), joints)
 
 
 def save_grasps(path: Path, grasps: list[Grasp]) -> Path:

@@ -49,3 +49,26 @@ def test_malformed_grasp_files_are_clear_errors(tmp_path, capsys):
     bad.write_text("{not json")
     with pytest.raises(GraspFileError, match="invalid JSON"):
         load_grasps(bad)
+
+
+def test_link_pose_grasps_go_through_hand_ik(grasp_file, tmp_path):
+    import torch
+
+    from planner.robots.hand_model import HandModel
+
+    model = HandModel(load_assembly("leap"), dtype=torch.float64)
+    power = load_grasps(grasp_file)[0]
+    q = torch.tensor([[power.joints[n] for n in model.joint_names]], dtype=torch.float64)
+    poses = model.link_poses(q, torch.as_tensor(power.wrist_pose)[None])[0]
+    entry = {"object": "cylinder", "link_poses": {n: poses[i].tolist() for i, n in enumerate(model.link_names)}}
+    path = tmp_path / "links.json"
+    path.write_text(json.dumps({"grasps": [entry]}))
+    (solved,) = load_grasps(path, "leap")
+    assert np.allclose(solved.wrist_pose, power.wrist_pose, atol=1e-9)
+    assert max(abs(solved.joints[n] - power.joints[n]) for n in model.joint_names) < 0.02
+    assert evaluate_grasps("leap", [solved], progress=False)[0].success
+    # a fingertip moved 3 cm away from its finger is unreachable: refused with the residual
+    entry["link_poses"]["fingertip"][0][3] += 0.03
+    path.write_text(json.dumps({"grasps": [entry]}))
+    with pytest.raises(GraspFileError, match=r"grasps\[0\]: link poses unreachable for leap \(IK residual"):
+        load_grasps(path, "leap")
