@@ -54,12 +54,19 @@ NAMED_OBJECTS = {
 
 
 def named_object(name: str) -> ObjectShape:
-    """A named primitive, or a path to an OBJ/STL/GLB mesh file."""
+    """A named primitive, a path to an OBJ/STL/GLB mesh file, or an id of the object set."""
     if name in NAMED_OBJECTS:
         return NAMED_OBJECTS[name]
     if Path(name).suffix.lower() in (".obj", ".stl", ".glb", ".gltf", ".ply"):
         return load_mesh_object(name)
-    raise ObjectError(f"unknown object {name!r}; known: {', '.join(NAMED_OBJECTS)} or a mesh file path")
+    from planner.grasp_data.object_set import load_object_set  # the project's generated objects, by id
+
+    try:
+        return load_object_set().shape(name)
+    except KeyError:
+        raise ObjectError(
+            f"unknown object {name!r}; known: {', '.join(NAMED_OBJECTS)}, an object-set id, or a mesh file path"
+        ) from None
 
 
 def load_mesh_object(path: str | Path, name: str | None = None) -> ObjectShape:
@@ -91,10 +98,12 @@ def triangle_mesh(shape: ObjectShape, resolution: int = 48) -> tuple[np.ndarray,
             raise ObjectError(f"{shape.mesh_path}: empty or unreadable mesh")
         mesh.remove_duplicated_vertices()
         mesh.remove_unreferenced_vertices()
-        if not (mesh.is_edge_manifold() and mesh.is_vertex_manifold()):
-            raise ObjectError(f"{shape.mesh_path}: mesh is not manifold; repair it (e.g. fill holes, remove T-junctions)")
-        if not mesh.is_watertight():
-            raise ObjectError(f"{shape.mesh_path}: mesh is not watertight; volumes and SDFs need a closed surface")
+        if not (mesh.is_edge_manifold(allow_boundary_edges=True) and mesh.is_vertex_manifold()):
+            raise ObjectError(f"{shape.mesh_path}: mesh is not manifold; repair it (e.g. remove T-junctions)")
+        # Closed 2-manifold is what volumes, SDF signs and decomposition need; a
+        # stray self-intersecting sliver (marching cubes makes them) is harmless.
+        if not mesh.is_edge_manifold(allow_boundary_edges=False):
+            raise ObjectError(f"{shape.mesh_path}: mesh is not watertight (it has boundary edges); fill its holes")
         extent = np.ptp(np.asarray(mesh.vertices), axis=0).max()
         if extent > MAX_EXTENT or extent <= 0:
             raise ObjectError(f"{shape.mesh_path}: largest extent {extent:.3g} m; meshes must be in metres")

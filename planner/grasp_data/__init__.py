@@ -1,0 +1,1 @@
+"""Grasp data: procedural objects, grasp synthesis, the dataset and its loader."""
