@@ -19,6 +19,10 @@ def test_every_family_is_watertight_graspable_and_resting(family):
         vertices, _ = triangle_mesh(shape)  # validates closed manifold meshes
         extent = np.ptp(vertices, axis=0)
         assert 0.03 <= extent.max() <= 0.16 and extent.min() >= 0.02, extent
+        if shape.kind == "mesh":  # outward winding: positive signed volume
+            v, t = triangle_mesh(shape)
+            tri = v[t]
+            assert np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() > 0
         # object frame at the centroid: it rests with its lowest point on the table at -half_height
         assert vertices[:, 2].min() == pytest.approx(-shape.half_height(), abs=1e-9)
 

@@ -23,6 +23,7 @@ from scipy.spatial.transform import Rotation
 from planner.objects import ObjectShape
 
 FAMILIES = ("box", "cylinder", "sphere", "capsule", "ellipsoid", "superquadric", "bottle", "mug", "composite")
+BUILDER_VERSION = 3  # bump when a mesh builder changes: cached meshes are keyed by it
 UPRIGHT = {"bottle", "mug"}  # flat-bottomed: they stand on a table
 
 
@@ -78,7 +79,8 @@ def build_object(recipe: ObjectRecipe) -> ObjectShape:
         return ObjectShape(recipe.id, "sphere", (p["radius"],))
     if recipe.family == "capsule":
         return ObjectShape(recipe.id, "capsule", (p["radius"], p["height"]))
-    digest = hashlib.sha1(json.dumps(recipe.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
+    key = json.dumps({"builder": BUILDER_VERSION, **recipe.to_dict()}, sort_keys=True)
+    digest = hashlib.sha1(key.encode()).hexdigest()[:12]
     path = cache_dir() / f"{recipe.id}-{digest}.obj"
     if not path.is_file():
         vertices, triangles = resting_pose(*_mesh(recipe), upright=recipe.family in UPRIGHT)
@@ -134,7 +136,7 @@ def _mesh_sdf(sdf, lo: np.ndarray, hi: np.ndarray, voxel: float = 0.003) -> tupl
     axes = [np.arange(a, b + 3 * voxel, voxel) for a, b in zip(lo, hi)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
     vertices, faces, _, _ = marching_cubes(sdf(grid), level=0.0, spacing=(voxel,) * 3)
-    return vertices + lo, faces[:, ::-1].copy()  # outward winding
+    return vertices + lo, faces  # counter-clockwise seen from outside (tested: positive volume)
 
 
 def _mesh(recipe: ObjectRecipe) -> tuple[np.ndarray, np.ndarray]:
