@@ -145,9 +145,10 @@ def _contacts_batch(
     n_links, per_link = hand_model.link_points.shape[:2]
     hand = hand_model.surface_points(poses).cpu().numpy().reshape(-1, 3)  # (B * L * n, 3)
     dist, idx = tree.query(hand)
-    # Sign from the outward object normal: hand points behind the surface (inside
-    # the object) rank closer than any point outside, like DGTR's argmax of the
-    # signed mesh distance, so a penetrating link still counts as a contact.
+    # Sign from the outward normal of the nearest object point (right for a densely
+    # sampled closed surface): hand points inside the object rank closer than any
+    # point outside, like DGTR's argmax of the signed mesh distance, so a deeply
+    # penetrating link still counts as a contact.
     outside = np.einsum("ij,ij->i", hand - object_points[idx], object_normals[idx]) >= 0
     signed = np.where(outside, dist, -dist).reshape(len(q), n_links, per_link)
     idx = idx.reshape(len(q), n_links, per_link)
@@ -307,7 +308,9 @@ def joint_std(joints: ArrayLike) -> float:
     q = np.asarray(joints, dtype=float)
     if q.ndim != 2 or len(q) == 0:
         raise ValueError(f"joints must be (G, n) with G >= 1, got {q.shape}")
-    return float(q.std(axis=0).mean())
+    # Shifting by the first grasp leaves the std unchanged but makes identical grasps
+    # exactly 0 (no rounding in the mean) and avoids cancellation for large offsets.
+    return float((q - q[0]).std(axis=0).mean())
 
 
 def fibonacci_directions(count: int) -> np.ndarray:

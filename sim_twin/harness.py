@@ -24,6 +24,7 @@ import sapien
 import torch
 from scipy.spatial import cKDTree
 
+from planner.metrics import max_penetration
 from planner.objects import ObjectSDF, ObjectShape, named_object, surface_points
 from planner.robots.description import Assembly
 from planner.robots.hand_model import HandModel
@@ -123,13 +124,12 @@ class GraspHarness:
         return q
 
     def penetration(self, grasp: Grasp, shape: ObjectShape) -> float:
-        """Deepest interpenetration at the grasp pose (m): object surface points
-        inside the hand or hand surface points inside the object, whichever is
-        deeper (one direction alone saturates at half a thin part's thickness)."""
-        q = torch.as_tensor(self.joint_vector(grasp))[None]
-        poses = self.model.link_poses(q, torch.as_tensor(grasp.wrist_pose, dtype=torch.float64)[None])
-        obj_pts = torch.as_tensor(self._object_points(shape)[0])[None]
-        object_in_hand = float((-self.model.signed_distance(obj_pts, poses)).clamp(min=0).max())
+        """Deepest interpenetration at the grasp pose (m): DGTR's object-into-hand
+        depth or hand surface points inside the object, whichever is deeper (one
+        direction alone saturates at half a thin part's thickness)."""
+        q = self.joint_vector(grasp)
+        object_in_hand = max_penetration(self.model, q, grasp.wrist_pose, self._object_points(shape)[0])
+        poses = self.model.link_poses(torch.as_tensor(q)[None], torch.as_tensor(grasp.wrist_pose, dtype=torch.float64)[None])
         hand_pts = self.model.surface_points(poses)[0].numpy()
         hand_in_object = float(np.clip(-self._object_sdf(shape)(hand_pts), 0, None).max())
         return max(object_in_hand, hand_in_object)
