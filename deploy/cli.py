@@ -13,6 +13,9 @@ from planner.robots.config import UnknownRobotError
 from planner.robots.description import Assembly, DescriptionError, load_assembly
 
 
+DEFAULT_DATASET = Path(__file__).resolve().parents[1] / "data" / "grasps"
+
+
 def _add_robot_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", default="xarm7", help="arm name (configs/robots) or YAML path; 'none' for the hand alone")
     parser.add_argument("--hand", default="leap", help="hand name (configs/robots) or YAML path")
@@ -98,6 +101,60 @@ def cmd_eval_grasps(args) -> int:
     return 0
 
 
+def _shard(text: str) -> tuple[int, int]:
+    try:
+        index, count = (int(v) for v in text.split("/"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected i/n (e.g. 0/2), got {text!r}") from None
+    if not 0 <= index < count:
+        raise argparse.ArgumentTypeError(f"shard {text}: need 0 <= i < n")
+    return index, count
+
+
+def cmd_data_generate(args) -> int:
+    import torch
+
+    from planner.grasp_data.object_set import load_object_set
+    from planner.grasp_data.pipeline import generate
+    from planner.grasp_data.synthesis import SynthesisConfig
+    from planner.robots.hand_model import HandModel
+    from sim_twin.evaluate import RefiningValidator
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    objects = load_object_set()
+    try:
+        ids = ([r.id for r in objects.recipes(args.objects)] if "," not in args.objects and args.objects in
+               ("train", "val", "test", "all") else [objects.recipe(i).id for i in args.objects.split(",")])
+    except KeyError as exc:
+        print(f"deploy: error: {exc.args[0]}", file=sys.stderr)
+        return 2
+    config = SynthesisConfig(batch=args.batch, iterations=args.iterations, seed=args.seed)
+    hand = HandModel(load_assembly(args.hand))
+    reports = generate(hand, args.hand, objects, ids, RefiningValidator(args.hand), args.out, config,
+                       shard=args.shard, rounds=args.rounds)
+    done = [r for r in reports if not r.skipped]
+    grasps, candidates = sum(r.successes for r in done), sum(r.candidates for r in done)
+    seconds = sum(r.seconds for r in done)
+    print(f"{len(done)} objects generated, {len(reports) - len(done)} skipped (already done); "
+          f"{grasps} grasps from {candidates} candidates ({grasps / max(candidates, 1):.0%} pass), "
+          f"{grasps / max(seconds, 1e-9) * 3600:.0f} validated grasps/hour in this process")
+    return 0
+
+
+def cmd_data_info(args) -> int:
+    from planner.grasp_data.dataset import DatasetError
+    from planner.grasp_data.info import dataset_report
+
+    try:
+        text = dataset_report(args.path, args.hand, args.png)
+    except (DatasetError, FileNotFoundError) as exc:
+        print(f"deploy: error: {exc}", file=sys.stderr)
+        return 2
+    print(text)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="deploy", description="Dexterous grasping deployment stack (xArm7 + LEAP/Allegro).")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -130,6 +187,25 @@ def build_parser() -> argparse.ArgumentParser:
     grasps.add_argument("--config", type=Path, help="YAML overriding HarnessConfig fields")
     grasps.add_argument("--quiet", action="store_true", help="no progress bar")
     grasps.set_defaults(func=cmd_eval_grasps)
+
+    data = sub.add_parser("data", help="grasp dataset generation and inspection")
+    data_sub = data.add_subparsers(dest="data_command", required=True)
+    gen = data_sub.add_parser("generate", help="optimise, validate in the twin, write shards (resumable)")
+    gen.add_argument("--hand", default="leap")
+    gen.add_argument("--objects", default="train", help="train, val, test, all, or comma-separated object ids")
+    gen.add_argument("--out", type=Path, default=DEFAULT_DATASET)
+    gen.add_argument("--shard", type=_shard, default=(0, 1), help="i/n: this process takes objects i, i+n, ...")
+    gen.add_argument("--batch", type=int, default=64, help="optimiser candidates per object and round")
+    gen.add_argument("--iterations", type=int, default=300)
+    gen.add_argument("--rounds", type=int, default=1, help="batches per object")
+    gen.add_argument("--seed", type=int, default=0)
+    gen.add_argument("--threads", type=int, default=0, help="torch threads (1 when running one process per core)")
+    gen.set_defaults(func=cmd_data_generate)
+    info = data_sub.add_parser("info", help="grasps per hand, split and object, pass rates, metrics, histogram PNG")
+    info.add_argument("path", type=Path, nargs="?", default=DEFAULT_DATASET)
+    info.add_argument("--hand", default=None, help="one hand (default: every hand in the dataset)")
+    info.add_argument("--png", type=Path, default=None, help="histogram PNG (default: PATH/<hand>_metrics.png)")
+    info.set_defaults(func=cmd_data_info)
     return parser
 
 

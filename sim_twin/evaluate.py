@@ -166,3 +166,26 @@ def format_summary(summary: list[dict]) -> str:
             f"{row['mean_penetration'] * 1e3:>9.2f}{row['mean_squeeze_drift'] * 1e3:>10.2f}"
         )
     return "\n".join(lines)
+
+
+class RefiningValidator:
+    """The dataset generator's judge: close the flexing joints onto the object
+    (object held fixed, capped drives), then run the harness on the closed grasp.
+    Optimiser grasps rarely touch the surface exactly; closing makes the contacts
+    real, and the stored grasp is the closed one the harness passed."""
+
+    def __init__(self, hand: str, config: HarnessConfig = HarnessConfig(), close_seconds: float = 0.5):
+        self.harness = GraspHarness(load_assembly(hand), config)
+        self.close_seconds = close_seconds
+        self.flexing = self.harness.model.flexing_joint_names
+
+    def __call__(self, object_id: str, wrist_pose: np.ndarray, joints: np.ndarray):
+        from planner.grasp_data.pipeline import Verdict
+
+        names = self.harness.joint_names
+        grasp = Grasp(object_id, wrist_pose, dict(zip(names, map(float, joints))))
+        closed = self.harness.close_on_object(grasp, self.flexing, seconds=self.close_seconds)
+        result = self.harness.evaluate(closed)
+        return Verdict(success=result.success, wrist_pose=closed.wrist_pose,
+                       joints=np.array([closed.joints[n] for n in names]), penetration=result.penetration,
+                       squeeze_drift=result.squeeze_drift, displacement=result.displacement)

@@ -102,6 +102,17 @@ class HandModel:
     def dof(self) -> int:
         return self.kinematics.dof
 
+    @property
+    def flexing(self) -> torch.Tensor:
+        """(n,) bool: joints that open mostly one way from home (finger flexion);
+        the others (side-to-side) move symmetrically about it."""
+        home = torch.tensor(self.kinematics.assembly.home(), dtype=self.dtype, device=self.device)
+        return (self.kinematics.upper - home) > 1.5 * (home - self.kinematics.lower)
+
+    @property
+    def flexing_joint_names(self) -> list[str]:
+        return [n for n, f in zip(self.joint_names, self.flexing.tolist()) if f]
+
     def link_poses(self, q: torch.Tensor, wrist: torch.Tensor) -> torch.Tensor:
         """(B, L, 4, 4) poses of `link_names`, wrist (B, 4, 4) = pose of the hand root."""
         return self.kinematics.forward(q, wrist)[:, : len(self.link_names)]

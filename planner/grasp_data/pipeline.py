@@ -1,0 +1,126 @@
+"""Dataset generation: per object, optimise a batch of grasps, refine and
+judge each candidate with a validator (the twin's success harness, injected
+so that planner/ never imports the simulator), keep the successes with their
+metrics, and write the object's shard. Shardable (`shard=(i, n)`) and
+resumable (finished objects are skipped)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from planner.grasp_data.dataset import DIRECTIONS, ObjectGrasps, shard_path
+from planner.grasp_data.object_field import ObjectField
+from planner.grasp_data.object_set import ObjectSet
+from planner.grasp_data.synthesis import GraspSynthesizer, SynthesisConfig
+from planner.metrics import evaluate_quality
+from planner.objects import surface_points
+from planner.robots.hand_model import HandModel
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """What a validator returns for one candidate (after its own refinement)."""
+
+    success: bool
+    wrist_pose: np.ndarray
+    joints: np.ndarray  # config order
+    penetration: float
+    squeeze_drift: float
+    displacement: dict[str, float]
+
+
+Validator = Callable[[str, np.ndarray, np.ndarray], Verdict]
+"""(object_id, wrist_pose (4, 4), joints (n,)) -> Verdict."""
+
+
+@dataclass(frozen=True)
+class ObjectReport:
+    object_id: str
+    family: str
+    candidates: int
+    successes: int
+    seconds: float
+    skipped: bool = False
+
+
+def generate_object(hand: HandModel, hand_name: str, objects: ObjectSet, object_id: str, validate: Validator,
+                    config: SynthesisConfig, extra_config: dict | None = None) -> ObjectGrasps:
+    start = time.monotonic()
+    recipe = objects.recipe(object_id)
+    shape = objects.shape(object_id)
+    synthesizer = GraspSynthesizer(hand, config)
+    result = synthesizer.synthesize(shape, ObjectField(shape, dtype=hand.dtype))
+    verdicts = [validate(object_id, result.wrist[b].double().numpy(), result.joints[b].double().numpy())
+                for b in range(config.batch)]
+    good = [v for v in verdicts if v.success]
+    n, links = len(hand.joint_names), len(hand.link_names)
+    wrist = np.array([v.wrist_pose for v in good]).reshape(-1, 4, 4)
+    joints = np.array([v.joints for v in good]).reshape(-1, n)
+    if good:
+        poses = hand.link_poses(torch.as_tensor(joints, dtype=hand.dtype), torch.as_tensor(wrist, dtype=hand.dtype))
+        link_poses = poses.detach().cpu().numpy().astype(np.float64)
+        pts, nrm = surface_points(shape, 2048, seed=0)
+        q1 = evaluate_quality(hand, joints, wrist, pts, nrm).q1
+    else:
+        link_poses, q1 = np.zeros((0, links, 4, 4)), np.zeros(0)
+    return ObjectGrasps(
+        hand=hand_name, object_id=object_id, split=objects.split_of(object_id), family=recipe.family,
+        object_params=recipe.params, table_z=-shape.half_height(), joint_names=list(hand.joint_names),
+        link_names=list(hand.link_names), wrist_pose=wrist, joints=joints, link_poses=link_poses,
+        q1=np.asarray(q1, dtype=float), penetration=np.array([v.penetration for v in good]),
+        squeeze_drift=np.array([v.squeeze_drift for v in good]),
+        displacement=np.array([[v.displacement[d] for d in DIRECTIONS] for v in good]).reshape(-1, 6),
+        candidates=config.batch, seconds=time.monotonic() - start,
+        config={"synthesis": asdict(config), **(extra_config or {})},
+    )
+
+
+def generate(hand: HandModel, hand_name: str, objects: ObjectSet, object_ids: list[str], validate: Validator,
+             out: Path, config: SynthesisConfig = SynthesisConfig(), shard: tuple[int, int] = (0, 1),
+             extra_config: dict | None = None, rounds: int = 1) -> list[ObjectReport]:
+    """Generate shards for `object_ids[shard[0]::shard[1]]`; `rounds` batches per
+    object (seeds differ per round); finished shards are skipped."""
+    index, count = shard
+    if not 0 <= index < count:
+        raise ValueError(f"shard {index}/{count}: need 0 <= i < n")
+    mine = object_ids[index::count]
+    reports = []
+    bar = tqdm(mine, desc=f"objects {index}/{count}", unit="obj")
+    for object_id in bar:
+        path = shard_path(out, hand_name, objects.split_of(object_id), object_id)
+        if path.is_file():
+            reports.append(ObjectReport(object_id, objects.recipe(object_id).family, 0, 0, 0.0, skipped=True))
+            continue
+        parts = []
+        for r in range(rounds):
+            seed = config.seed + 1000 * r + sum(map(ord, object_id))
+            parts.append(generate_object(hand, hand_name, objects, object_id, validate,
+                                         _with_seed(config, seed), extra_config))
+        grasps = _concat(parts)
+        grasps.save(out)
+        reports.append(ObjectReport(object_id, grasps.family, grasps.candidates, len(grasps), grasps.seconds))
+        total = sum(r.successes for r in reports)
+        bar.set_postfix(grasps=total, last=f"{len(grasps)}/{grasps.candidates}")
+    return reports
+
+
+def _with_seed(config: SynthesisConfig, seed: int) -> SynthesisConfig:
+    from dataclasses import replace
+
+    return replace(config, seed=seed)
+
+
+def _concat(parts: list[ObjectGrasps]) -> ObjectGrasps:
+    first = parts[0]
+    cat = lambda k: np.concatenate([getattr(p, k) for p in parts])  # noqa: E731
+    return ObjectGrasps(
+        **{**first.__dict__, **{k: cat(k) for k in ("wrist_pose", "joints", "link_poses", "q1", "penetration",
+                                                      "squeeze_drift", "displacement")},
+           "candidates": sum(p.candidates for p in parts), "seconds": sum(p.seconds for p in parts)})
