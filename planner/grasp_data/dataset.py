@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 FORMAT_VERSION = 1
+SPLITS_ON_DISK = ("train", "val", "test")
 DIRECTIONS = ("+x", "-x", "+y", "-y", "+z", "-z")
 
 
@@ -109,7 +110,7 @@ def shard_path(root: Path, hand: str, split: str, object_id: str) -> Path:
 
 
 def list_shards(root: Path, hand: str, split: str = "all") -> list[Path]:
-    splits = ("train", "val", "test") if split == "all" else (split,)
+    splits = SPLITS_ON_DISK if split == "all" else (split,)
     return sorted(p for s in splits for p in (Path(root) / hand / s).glob("*.npz"))
 
 

@@ -1,0 +1,80 @@
+"""Training-time access to the grasp dataset: grasps with their object's point
+cloud, complete or as a single camera sees it (the T(R,O) partial setting)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from planner.grasp_data.dataset import ObjectGrasps, load_split
+from planner.grasp_data.object_set import ObjectSet, load_object_set
+from planner.objects import surface_points
+from planner.pointcloud import farthest_point_indices
+
+DENSE_POINTS = 4096
+
+
+@dataclass(frozen=True)
+class GraspSample:
+    object_id: str
+    object_points: np.ndarray  # (N, 3) object frame
+    wrist_pose: np.ndarray  # (4, 4)
+    joints: np.ndarray  # (n,)
+    link_poses: np.ndarray  # (L, 4, 4)
+
+
+def visible_points(points: np.ndarray, viewpoint: np.ndarray) -> np.ndarray:
+    """Indices of the points a camera at `viewpoint` sees (hidden point removal, Katz et al. 2007)."""
+    import open3d as o3d
+
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    radius = np.linalg.norm(viewpoint) * 100.0
+    _, indices = cloud.hidden_point_removal(viewpoint, radius)
+    return np.asarray(indices)
+
+
+def random_viewpoint(rng: np.random.Generator, distance: float = 0.5, min_elevation_deg: float = 10.0) -> np.ndarray:
+    """A camera position on the upper hemisphere around the object (a table hides the rest)."""
+    azimuth = rng.uniform(0, 2 * np.pi)
+    elevation = np.radians(rng.uniform(min_elevation_deg, 80.0))
+    return distance * np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
+
+
+class GraspDataset:
+    """Indexable over all grasps of a split; deterministic per (seed, index)."""
+
+    def __init__(self, root: Path, hand: str, split: str, points: int = 512, partial: bool = False,
+                 seed: int = 0, objects: ObjectSet | None = None):
+        self.shards: list[ObjectGrasps] = load_split(root, hand, split)
+        if not self.shards:
+            raise FileNotFoundError(f"no {hand} grasps for split {split!r} under {root}")
+        self.points, self.partial, self.seed = points, partial, seed
+        self.objects = objects or load_object_set()
+        self._index = [(s, g) for s, shard in enumerate(self.shards) for g in range(len(shard))]
+        self._dense: dict[str, np.ndarray] = {}
+
+    def __len__(self) -> int:
+        return len(self._index)
+
+    def dense_cloud(self, object_id: str) -> np.ndarray:
+        if object_id not in self._dense:
+            self._dense[object_id] = surface_points(self.objects.shape(object_id), DENSE_POINTS, seed=0)[0]
+        return self._dense[object_id]
+
+    def object_cloud(self, object_id: str, rng: np.random.Generator) -> np.ndarray:
+        dense = self.dense_cloud(object_id)
+        if self.partial:
+            dense = dense[visible_points(dense, random_viewpoint(rng))]
+        if len(dense) >= self.points:
+            start = int(rng.integers(len(dense)))
+            return dense[farthest_point_indices(dense, self.points, start=start)]
+        return dense[rng.choice(len(dense), self.points, replace=True)]
+
+    def __getitem__(self, i: int) -> GraspSample:
+        s, g = self._index[i]
+        shard = self.shards[s]
+        rng = np.random.default_rng((self.seed, i))
+        return GraspSample(shard.object_id, self.object_cloud(shard.object_id, rng), shard.wrist_pose[g],
+                           shard.joints[g], shard.link_poses[g])

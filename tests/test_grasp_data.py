@@ -1,0 +1,124 @@
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from deploy.cli import main
+from planner.grasp_data.dataset import DatasetError, ObjectGrasps, list_shards, load_split
+from planner.grasp_data.loader import GraspDataset, visible_points
+from planner.grasp_data.object_field import ObjectField
+from planner.grasp_data.object_set import load_object_set
+from planner.grasp_data.pipeline import generate
+from planner.grasp_data.synthesis import GraspSynthesizer, SynthesisConfig
+from planner.objects import named_object
+from planner.robots.description import load_assembly
+from planner.robots.hand_model import HandModel
+from sim_twin.evaluate import RefiningValidator
+
+SMALL = SynthesisConfig(batch=6, iterations=60)
+
+
+@pytest.fixture(scope="module")
+def hand():
+    return HandModel(load_assembly("leap"))
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory, hand):
+    """A real (tiny) run of the pipeline: two train objects, harness-validated."""
+    root = tmp_path_factory.mktemp("grasps")
+    objects = load_object_set()
+    ids = [r.id for r in objects.recipes("train") if r.family in ("sphere", "box")][:2]
+    reports = generate(hand, "leap", objects, ids, RefiningValidator("leap"), root, SMALL)
+    return root, ids, reports
+
+
+def test_energy_decreases_and_hands_start_facing_the_object(hand):
+    shape = named_object("sphere")
+    synth = GraspSynthesizer(hand, replace(SMALL, batch=8))
+    t, r6, q, contacts = synth.initial_state(shape, np.random.default_rng(0))
+    field = ObjectField(shape)
+    points = torch.zeros(1, 1, 3)
+    e0, terms0, wrist = synth.energy(t, r6, q, contacts, field, points, -shape.half_height())
+    palm = hand.link_poses(q, wrist)[:, synth.palm_index]
+    normal = (palm[:, :3, :3] @ synth.palm_normal[:, None]).squeeze(-1)
+    towards = -palm[:, :3, 3] / palm[:, :3, 3].norm(dim=-1, keepdim=True)
+    assert ((normal * towards).sum(-1) > np.cos(np.radians(50))).all()  # 30 deg jitter + offset of the palm face
+    assert (palm[:, 2, 3] > -shape.half_height()).all()  # approached from above the table
+    result = synth.synthesize(shape)
+    assert result.energy.median() < e0.median() / 2
+    assert result.terms["dis"].median() < terms0["dis"].median()
+
+
+def test_force_closure_energy_is_zero_for_a_balanced_grip(hand):
+    """Four contacts at tetrahedron vertices of a sphere, pushing to its centre: no net wrench."""
+    shape = named_object("sphere")
+    synth = GraspSynthesizer(hand, SMALL)
+    field = ObjectField(shape)
+    r = shape.size[0]
+    x = torch.tensor([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], dtype=torch.float32) / np.sqrt(3) * r
+    n = field.normals(x)
+    force = -n
+    wrench = torch.cat([force.sum(0), torch.cross(x, force, dim=-1).sum(0)])
+    assert wrench.norm() < 1e-5
+    one_sided = x.abs()  # all on one octant: a net push remains
+    force = -field.normals(one_sided)
+    assert force.sum(0).norm() > 1.0
+
+
+def test_pipeline_writes_resumable_consistent_shards(dataset, hand):
+    root, ids, reports = dataset
+    assert [r.object_id for r in reports] == ids and not any(r.skipped for r in reports)
+    shards = load_split(root, "leap", "train")
+    assert {s.object_id for s in shards} == set(ids)
+    total = sum(len(s) for s in shards)
+    assert total > 0, "no candidate passed the harness"
+    for s in shards:
+        assert s.candidates == SMALL.batch and len(s) <= s.candidates
+        if len(s):
+            poses = hand.link_poses(torch.as_tensor(s.joints), torch.as_tensor(s.wrist_pose)).numpy()
+            assert np.allclose(poses, s.link_poses, atol=1e-4)
+            assert (s.penetration < 0.005).all() and (np.abs(s.displacement) < 0.02).all()
+    again = generate(hand, "leap", load_object_set(), ids, RefiningValidator("leap"), root, SMALL)
+    assert all(r.skipped for r in again)
+
+
+def test_corrupt_or_foreign_shards_are_clear_errors(dataset, tmp_path):
+    root, _, _ = dataset
+    path = list_shards(root, "leap")[0]
+    broken = tmp_path / "broken.npz"
+    broken.write_bytes(path.read_bytes()[:100])
+    with pytest.raises(DatasetError, match="unreadable shard"):
+        ObjectGrasps.load(broken)
+    data = dict(np.load(path))
+    data["format_version"] = np.array(99)
+    other = tmp_path / "other.npz"
+    np.savez(other, **data)
+    with pytest.raises(DatasetError, match="format version 99"):
+        ObjectGrasps.load(other)
+
+
+def test_loader_gives_full_and_partial_clouds(dataset):
+    root, _, _ = dataset
+    full = GraspDataset(root, "leap", "train", points=256)
+    partial = GraspDataset(root, "leap", "train", points=256, partial=True)
+    a, b = full[0], partial[0]
+    assert a.object_points.shape == b.object_points.shape == (256, 3)
+    assert np.array_equal(partial[0].object_points, b.object_points)  # deterministic per index
+    dense = full.dense_cloud(a.object_id)
+    seen = visible_points(dense, np.array([0.0, 0.0, 0.5]))
+    assert 0.2 * len(dense) < len(seen) < 0.8 * len(dense)  # one side of the object
+    top = dense[seen]
+    assert top[:, 2].mean() > dense[:, 2].mean()  # seen from above: the upper part
+
+
+def test_data_info_prints_tables_and_writes_png(dataset, capsys, tmp_path):
+    root, _, _ = dataset
+    png = tmp_path / "hist.png"
+    assert main(["data", "info", str(root), "--hand", "leap", "--png", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert "hand leap" in out and "train" in out and "joint std" in out and "delta_q" in out
+    assert png.stat().st_size > 1000
+    assert main(["data", "info", str(tmp_path / "none")]) == 2
