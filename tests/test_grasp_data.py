@@ -44,9 +44,10 @@ def test_energy_decreases_and_hands_start_facing_the_object(hand):
     e0, terms0, wrist = synth.energy(t, r6, q, contacts, field, points, -shape.half_height())
     palm = hand.link_poses(q, wrist)[:, synth.palm_index]
     normal = (palm[:, :3, :3] @ synth.palm_normal[:, None]).squeeze(-1)
-    towards = -palm[:, :3, 3] / palm[:, :3, 3].norm(dim=-1, keepdim=True)
-    assert ((normal * towards).sum(-1) > np.cos(np.radians(50))).all()  # 30 deg jitter + offset of the palm face
-    assert (palm[:, 2, 3] > -shape.half_height()).all()  # approached from above the table
+    face = (palm[:, :3, :3] @ synth._palm_face_offset()[:, None]).squeeze(-1) + palm[:, :3, 3]
+    towards = -face / face.norm(dim=-1, keepdim=True)
+    assert ((normal * towards).sum(-1) > np.cos(np.radians(31))).all()  # palm towards the object, 30 deg jitter
+    assert (face[:, 2] >= -1e-6).all()  # upper hemisphere of the resting pose
     result = synth.synthesize(shape)
     assert result.energy.median() < e0.median() / 2
     assert result.terms["dis"].median() < terms0["dis"].median()
