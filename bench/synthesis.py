@@ -32,9 +32,11 @@ from sim_twin.evaluate import RefiningValidator
 
 def rows_from_shards(root: Path, hand: str, processes: int) -> list[dict]:
     by_family = defaultdict(lambda: dict(objects=0, candidates=0, grasps=0, seconds=0.0))
+    seen = set()
     for shard in load_split(root, hand):
         row = by_family[shard.family]
-        row["objects"] += 1
+        row["objects"] += shard.object_id not in seen  # rounds add shards, not objects
+        seen.add(shard.object_id)
         row["candidates"] += shard.candidates
         row["grasps"] += len(shard)
         row["seconds"] += shard.seconds

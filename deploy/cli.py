@@ -132,7 +132,7 @@ def cmd_data_generate(args) -> int:
     config = SynthesisConfig(batch=args.batch, iterations=args.iterations, seed=args.seed)
     hand = HandModel(load_assembly(args.hand))
     reports = generate(hand, args.hand, objects, ids, RefiningValidator(args.hand), args.out, config,
-                       shard=args.shard, rounds=args.rounds)
+                       shard=args.shard, round_index=args.round)
     done = [r for r in reports if not r.skipped]
     grasps, candidates = sum(r.successes for r in done), sum(r.candidates for r in done)
     seconds = sum(r.seconds for r in done)
@@ -197,7 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--shard", type=_shard, default=(0, 1), help="i/n: this process takes objects i, i+n, ...")
     gen.add_argument("--batch", type=int, default=64, help="optimiser candidates per object and round")
     gen.add_argument("--iterations", type=int, default=300)
-    gen.add_argument("--rounds", type=int, default=1, help="batches per object")
+    gen.add_argument("--round", type=int, default=0, help="generation round: more grasps per object, another seed")
     gen.add_argument("--seed", type=int, default=0)
     gen.add_argument("--threads", type=int, default=0, help="torch threads (1 when running one process per core)")
     gen.set_defaults(func=cmd_data_generate)

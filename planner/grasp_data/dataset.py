@@ -1,8 +1,9 @@
 """On-disk grasp dataset (format version 1) and its loader.
 
-Layout: `ROOT/<hand>/<split>/<object_id>.npz`, one shard per object, written
-atomically when the object is finished (so generation resumes by skipping
-existing shards). Each shard holds only grasps that passed the success
+Layout: `ROOT/<hand>/<split>/<object_id>.npz` (generation round 0) and
+`<object_id>.r<k>.npz` (round k: more grasps of the same object, another
+seed), one shard per object and round, written atomically when finished (so
+generation resumes by skipping existing shards). Each shard holds only grasps that passed the success
 harness, in the object frame (object at its centroid, resting on a table at
 z = table_z, z up; metres, radians):
 
@@ -63,8 +64,8 @@ class ObjectGrasps:
     def __len__(self) -> int:
         return len(self.joints)
 
-    def save(self, root: Path) -> Path:
-        path = shard_path(root, self.hand, self.split, self.object_id)
+    def save(self, root: Path, round_index: int = 0) -> Path:
+        path = shard_path(root, self.hand, self.split, self.object_id, round_index)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
         np.savez_compressed(
@@ -105,8 +106,9 @@ class DatasetError(ValueError):
     """A shard is missing, corrupt, or of another format version."""
 
 
-def shard_path(root: Path, hand: str, split: str, object_id: str) -> Path:
-    return Path(root) / hand / split / f"{object_id}.npz"
+def shard_path(root: Path, hand: str, split: str, object_id: str, round_index: int = 0) -> Path:
+    name = f"{object_id}.npz" if round_index == 0 else f"{object_id}.r{round_index}.npz"
+    return Path(root) / hand / split / name
 
 
 def list_shards(root: Path, hand: str, split: str = "all") -> list[Path]:

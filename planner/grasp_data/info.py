@@ -25,13 +25,13 @@ def dataset_report(root: Path, hand: str | None = None, png: Path | None = None)
     lines = [f"dataset {root}"]
     for h in hands:
         shards = [ObjectGrasps.load(p) for p in list_shards(root, h)]
-        lines += ["", f"hand {h}: {sum(len(s) for s in shards)} grasps over {len(shards)} objects"]
+        lines += ["", f"hand {h}: {sum(len(s) for s in shards)} grasps over {_objects(shards)} objects"]
         lines.append(f"  {'split':<7}{'objects':>8}{'grasps':>8}{'candidates':>11}{'pass':>7}")
         for split in SPLITS_ON_DISK:
             part = [s for s in shards if s.split == split]
             if part:
                 g, c = sum(len(s) for s in part), sum(s.candidates for s in part)
-                lines.append(f"  {split:<7}{len(part):>8}{g:>8}{c:>11}{g / max(c, 1):>7.0%}")
+                lines.append(f"  {split:<7}{_objects(part):>8}{g:>8}{c:>11}{g / max(c, 1):>7.0%}")
         by_family = defaultdict(list)
         for s in shards:
             by_family[s.family].append(s)
@@ -40,7 +40,7 @@ def dataset_report(root: Path, hand: str | None = None, png: Path | None = None)
             g, c = sum(len(s) for s in part), sum(s.candidates for s in part)
             q1 = np.concatenate([s.q1 for s in part]) if g else np.zeros(0)
             pen = np.concatenate([s.penetration for s in part]) if g else np.zeros(0)
-            lines.append(f"  {family:<14}{len(part):>8}{g / len(part):>11.1f}{g / max(c, 1):>7.0%}"
+            lines.append(f"  {family:<14}{_objects(part):>8}{g / _objects(part):>11.1f}{g / max(c, 1):>7.0%}"
                          f"{(q1.mean() if g else 0):>8.3f}{(pen.mean() * 1e3 if g else 0):>8.2f}")
         joints = np.concatenate([s.joints for s in shards])
         if len(joints):
@@ -55,6 +55,10 @@ def dataset_report(root: Path, hand: str | None = None, png: Path | None = None)
             _histograms(shards, joints, out, h)
             lines.append(f"  histograms: {out}")
     return "\n".join(lines)
+
+
+def _objects(shards: list[ObjectGrasps]) -> int:
+    return len({s.object_id for s in shards})  # generation rounds add shards, not objects
 
 
 def _joint_limits(hand: str) -> np.ndarray:
@@ -72,9 +76,11 @@ def _histograms(shards: list[ObjectGrasps], joints: np.ndarray, path: Path, hand
 
     q1 = np.concatenate([s.q1 for s in shards])
     pen = np.concatenate([s.penetration for s in shards]) * 1e3
-    per_object = [len(s) for s in shards]
+    per_object = defaultdict(int)
+    for s in shards:
+        per_object[s.object_id] += len(s)
     fig, axes = plt.subplots(1, 4, figsize=(16, 3.2))
-    axes[0].hist(per_object, bins=20, color="tab:blue")
+    axes[0].hist(list(per_object.values()), bins=20, color="tab:blue")
     axes[0].set(title="grasps per object", xlabel="grasps")
     axes[1].hist(q1, bins=30, color="tab:green")
     axes[1].set(title="Q1 (DGTR)", xlabel="Q1")
@@ -82,7 +88,7 @@ def _histograms(shards: list[ObjectGrasps], joints: np.ndarray, path: Path, hand
     axes[2].set(title="penetration at start", xlabel="mm")
     axes[3].boxplot(joints, showfliers=False)
     axes[3].set(title="joint values", xlabel="joint (config order)", ylabel="rad")
-    fig.suptitle(f"{hand}: {len(q1)} grasps over {len(shards)} objects")
+    fig.suptitle(f"{hand}: {len(q1)} grasps over {_objects(shards)} objects")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)

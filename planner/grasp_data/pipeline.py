@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -84,9 +84,9 @@ def generate_object(hand: HandModel, hand_name: str, objects: ObjectSet, object_
 
 def generate(hand: HandModel, hand_name: str, objects: ObjectSet, object_ids: list[str], validate: Validator,
              out: Path, config: SynthesisConfig = SynthesisConfig(), shard: tuple[int, int] = (0, 1),
-             extra_config: dict | None = None, rounds: int = 1) -> list[ObjectReport]:
-    """Generate shards for `object_ids[shard[0]::shard[1]]`; `rounds` batches per
-    object (seeds differ per round); finished shards are skipped."""
+             extra_config: dict | None = None, round_index: int = 0) -> list[ObjectReport]:
+    """Generate shards for `object_ids[shard[0]::shard[1]]` in generation round
+    `round_index` (each round another seed, its own shards); finished shards are skipped."""
     index, count = shard
     if not 0 <= index < count:
         raise ValueError(f"shard {index}/{count}: need 0 <= i < n")
@@ -94,33 +94,14 @@ def generate(hand: HandModel, hand_name: str, objects: ObjectSet, object_ids: li
     reports = []
     bar = tqdm(mine, desc=f"objects {index}/{count}", unit="obj")
     for object_id in bar:
-        path = shard_path(out, hand_name, objects.split_of(object_id), object_id)
+        path = shard_path(out, hand_name, objects.split_of(object_id), object_id, round_index)
         if path.is_file():
             reports.append(ObjectReport(object_id, objects.recipe(object_id).family, 0, 0, 0.0, skipped=True))
             continue
-        parts = []
-        for r in range(rounds):
-            seed = config.seed + 1000 * r + sum(map(ord, object_id))
-            parts.append(generate_object(hand, hand_name, objects, object_id, validate,
-                                         _with_seed(config, seed), extra_config))
-        grasps = _concat(parts)
-        grasps.save(out)
+        seed = config.seed + 1000 * round_index + sum(map(ord, object_id))
+        grasps = generate_object(hand, hand_name, objects, object_id, validate, replace(config, seed=seed), extra_config)
+        grasps.save(out, round_index)
         reports.append(ObjectReport(object_id, grasps.family, grasps.candidates, len(grasps), grasps.seconds))
         total = sum(r.successes for r in reports)
         bar.set_postfix(grasps=total, last=f"{len(grasps)}/{grasps.candidates}")
     return reports
-
-
-def _with_seed(config: SynthesisConfig, seed: int) -> SynthesisConfig:
-    from dataclasses import replace
-
-    return replace(config, seed=seed)
-
-
-def _concat(parts: list[ObjectGrasps]) -> ObjectGrasps:
-    first = parts[0]
-    cat = lambda k: np.concatenate([getattr(p, k) for p in parts])  # noqa: E731
-    return ObjectGrasps(
-        **{**first.__dict__, **{k: cat(k) for k in ("wrist_pose", "joints", "link_poses", "q1", "penetration",
-                                                      "squeeze_drift", "displacement")},
-           "candidates": sum(p.candidates for p in parts), "seconds": sum(p.seconds for p in parts)})
