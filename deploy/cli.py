@@ -124,8 +124,8 @@ def cmd_data_generate(args) -> int:
         torch.set_num_threads(args.threads)
     objects = load_object_set()
     try:
-        ids = ([r.id for r in objects.recipes(args.objects)] if "," not in args.objects and args.objects in
-               ("train", "val", "test", "all") else [objects.recipe(i).id for i in args.objects.split(",")])
+        ids = [r.id for token in args.objects.split(",")
+               for r in (objects.recipes(token) if token in ("train", "val", "test", "all") else [objects.recipe(token)])]
     except KeyError as exc:
         print(f"deploy: error: {exc.args[0]}", file=sys.stderr)
         return 2
@@ -192,7 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
     data_sub = data.add_subparsers(dest="data_command", required=True)
     gen = data_sub.add_parser("generate", help="optimise, validate in the twin, write shards (resumable)")
     gen.add_argument("--hand", default="leap")
-    gen.add_argument("--objects", default="train", help="train, val, test, all, or comma-separated object ids")
+    gen.add_argument("--objects", default="train", help="comma-separated splits (train, val, test, all) and/or object ids")
     gen.add_argument("--out", type=Path, default=DEFAULT_DATASET)
     gen.add_argument("--shard", type=_shard, default=(0, 1), help="i/n: this process takes objects i, i+n, ...")
     gen.add_argument("--batch", type=int, default=64, help="optimiser candidates per object and round")
