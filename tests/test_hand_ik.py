@@ -11,9 +11,9 @@ from planner.robots.kinematics import pose_matrix
 def test_recovers_wrist_and_joints_from_link_poses(hand):
     model = HandModel(load_assembly(hand), dtype=torch.float64)
     g = torch.Generator().manual_seed(5)
-    q = model.kinematics.random_joints(8, g)
-    wrist = pose_matrix(torch.randn(8, 3, generator=g, dtype=torch.float64) * 0.1,
-                        torch.randn(8, 3, generator=g, dtype=torch.float64))
+    q = model.kinematics.random_joints(32, g)  # anywhere in the joint ranges, not only grasp-like
+    wrist = pose_matrix(torch.randn(32, 3, generator=g, dtype=torch.float64) * 0.1,
+                        torch.randn(32, 3, generator=g, dtype=torch.float64))
     result = solve_hand_ik(model, model.link_poses(q, wrist))
     assert torch.allclose(result.wrist, wrist, atol=1e-9)
     assert result.position_error.max() < 1e-3
