@@ -133,7 +133,10 @@ def cmd_data_generate(args) -> int:
     hand = HandModel(load_assembly(args.hand))
     reports = generate(hand, args.hand, objects, ids, RefiningValidator(args.hand), args.out, config,
                        shard=args.shard, round_index=args.round)
-    done = [r for r in reports if not r.skipped]
+    done = [r for r in reports if not r.skipped and not r.error]
+    for r in reports:
+        if r.error:
+            print(f"{r.object_id}: failed: {r.error}", file=sys.stderr)
     grasps, candidates = sum(r.successes for r in done), sum(r.candidates for r in done)
     seconds = sum(r.seconds for r in done)
     print(f"{len(done)} objects generated, {len(reports) - len(done)} skipped (already done); "

@@ -23,7 +23,7 @@ from scipy.spatial.transform import Rotation
 from planner.objects import ObjectShape
 
 FAMILIES = ("box", "cylinder", "sphere", "capsule", "ellipsoid", "superquadric", "bottle", "mug", "composite")
-BUILDER_VERSION = 3  # bump when a mesh builder changes: cached meshes are keyed by it
+BUILDER_VERSION = 4  # bump when a mesh builder changes: cached meshes are keyed by it
 UPRIGHT = {"bottle", "mug"}  # flat-bottomed: they stand on a table
 
 
@@ -86,7 +86,8 @@ def build_object(recipe: ObjectRecipe) -> ObjectShape:
         vertices, triangles = resting_pose(*_mesh(recipe), upright=recipe.family in UPRIGHT)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        lines = [f"v {x:.7f} {y:.7f} {z:.7f}" for x, y, z in vertices] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in triangles]
+        # full precision: rounding merges marching-cubes vertices that nearly touch into non-manifold ones
+        lines = [f"v {x:.12g} {y:.12g} {z:.12g}" for x, y, z in vertices] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in triangles]
         tmp.write_text("\n".join(lines) + "\n")
         tmp.replace(path)  # atomic: parallel workers may build the same object
     return ObjectShape(recipe.id, "mesh", mesh_path=str(path))

@@ -48,6 +48,8 @@ class ObjectReport:
     successes: int
     seconds: float
     skipped: bool = False
+    error: str = ""
+    """Why the object failed (bad mesh, ...); the run goes on with the next one."""
 
 
 def generate_object(hand: HandModel, hand_name: str, objects: ObjectSet, object_id: str, validate: Validator,
@@ -99,7 +101,12 @@ def generate(hand: HandModel, hand_name: str, objects: ObjectSet, object_ids: li
             reports.append(ObjectReport(object_id, objects.recipe(object_id).family, 0, 0, 0.0, skipped=True))
             continue
         seed = config.seed + 1000 * round_index + sum(map(ord, object_id))
-        grasps = generate_object(hand, hand_name, objects, object_id, validate, replace(config, seed=seed), extra_config)
+        try:
+            grasps = generate_object(hand, hand_name, objects, object_id, validate, replace(config, seed=seed), extra_config)
+        except (ValueError, RuntimeError) as exc:  # ObjectError is a ValueError
+            tqdm.write(f"{object_id}: skipped: {exc}")
+            reports.append(ObjectReport(object_id, objects.recipe(object_id).family, 0, 0, 0.0, error=str(exc)))
+            continue
         grasps.save(out, round_index)
         reports.append(ObjectReport(object_id, grasps.family, grasps.candidates, len(grasps), grasps.seconds))
         total = sum(r.successes for r in reports)
