@@ -1,0 +1,145 @@
+"""The T(R,O) graph denoiser epsilon_theta(G_t, t) (paper Sec. III-B, Eq. 12).
+
+Tokens for object nodes, link nodes and both edge sets, plus a timestep
+embedding; a stack of layers, each with object->robot and robot<->robot
+attention that update link nodes and edges; an output head over all layers'
+link features predicting the noise on link pose vectors.
+
+Cost lives in the edge tensors (B x L x P x width). Eq. 12's value projection
+h_V(concat(x_tgt, x_src, E)) is one linear map, so it is computed as
+W_t x_tgt + W_s x_src + W_e E: the node terms once per node, broadcast-added to
+the (narrower) projected edges, instead of projecting every concatenated edge.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+
+@dataclass(frozen=True)
+class DenoiserConfig:
+    width: int = 128
+    edge_width: int = 32
+    layers: int = 4
+    heads: int = 4
+    link_feature_dim: int = 128  # 124 BPS + centroid (3) + scale (1)
+    patch_feature_dim: int = 64
+
+    @classmethod
+    def preset(cls, name: str) -> "DenoiserConfig":
+        presets = {
+            "cpu": cls(),  # sized for training on 2 CPU cores
+            "paper": cls(width=384, edge_width=96, layers=6, heads=12),  # the authors' width/depth/heads
+            "tiny": cls(width=32, edge_width=16, layers=2, heads=2),  # tests
+        }
+        if name not in presets:
+            raise ValueError(f"unknown denoiser preset {name!r}; known: {sorted(presets)}")
+        return presets[name]
+
+
+def timestep_embedding(t: torch.Tensor, dim: int) -> torch.Tensor:
+    half = dim // 2
+    freqs = torch.exp(-math.log(10000.0) * torch.arange(half, dtype=torch.float32, device=t.device) / half)
+    args = t.float()[:, None] * freqs[None]
+    return torch.cat([torch.sin(args), torch.cos(args)], dim=-1)
+
+
+def mlp(dims: list[int]) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for a, b in zip(dims[:-1], dims[1:]):
+        layers += [nn.Linear(a, b), nn.SiLU()]
+    return nn.Sequential(*layers[:-1])
+
+
+class PatchEncoder(nn.Module):
+    """End-to-end patch features: a shared point MLP and max-pool per patch
+    (the ablation of the paper's frozen, pretrained VQ-VAE encoder)."""
+
+    def __init__(self, out_dim: int):
+        super().__init__()
+        self.net = mlp([3, 64, 128, out_dim])
+
+    def forward(self, patches: torch.Tensor) -> torch.Tensor:  # (B, P, k, 3) -> (B, P, F)
+        return self.net(patches * 4.0).amax(-2)  # patches span ~1/4 of the unit ball: rescale
+
+
+class GraphAttention(nn.Module):
+    """Eq. 12 for one (target, source, edge) triple, with the factorised value projection."""
+
+    def __init__(self, width: int, edge_width: int, heads: int):
+        super().__init__()
+        self.heads, self.head_dim = heads, width // heads
+        self.q = nn.Linear(width, width)
+        self.k = nn.Linear(width, width)
+        self.v_tgt = nn.Linear(width, width)
+        self.v_src = nn.Linear(width, width, bias=False)
+        self.v_edge = nn.Linear(edge_width, width, bias=False)
+        self.node_norm = nn.LayerNorm(width)
+        self.node_mlp = mlp([width, 2 * width, width])
+        self.edge_norm = nn.LayerNorm(edge_width)
+        self.v_to_edge = nn.Linear(width, edge_width)  # edges stay narrow: project V before the edge MLP
+        self.edge_mlp = mlp([2 * edge_width, 2 * edge_width, edge_width])
+
+    def forward(self, x_tgt, x_src, edges, src_mask=None):
+        b, nt, ns = x_tgt.shape[0], x_tgt.shape[1], x_src.shape[1]
+        h, dh = self.heads, self.head_dim
+        q = self.q(x_tgt).view(b, nt, h, dh)
+        k = self.k(x_src).view(b, ns, h, dh)
+        v = self.v_tgt(x_tgt)[:, :, None] + self.v_src(x_src)[:, None] + self.v_edge(edges)  # (B, Nt, Ns, W)
+        logits = torch.einsum("bthd,bshd->bhts", q, k) / math.sqrt(dh)
+        if src_mask is not None:
+            logits = logits.masked_fill(~src_mask[:, None, None, :], float("-inf"))
+        weights = logits.softmax(-1)  # (B, H, Nt, Ns)
+        attended = torch.einsum("bhts,btshd->bthd", weights, v.view(b, nt, ns, h, dh)).reshape(b, nt, -1)
+        x_tgt = x_tgt + self.node_mlp(self.node_norm(x_tgt + attended))
+        edges = edges + self.edge_mlp(torch.cat([self.v_to_edge(v), self.edge_norm(edges)], dim=-1))
+        return x_tgt, edges
+
+
+class DenoiserLayer(nn.Module):
+    def __init__(self, cfg: DenoiserConfig):
+        super().__init__()
+        self.object_robot = GraphAttention(cfg.width, cfg.edge_width, cfg.heads)
+        self.robot_robot = GraphAttention(cfg.width, cfg.edge_width, cfg.heads)
+
+    def forward(self, links, patches, e_or, e_rr, link_mask):
+        links, e_or = self.object_robot(links, patches, e_or)
+        links, e_rr = self.robot_robot(links, links, e_rr, link_mask)
+        return links, e_or, e_rr
+
+
+class TRODenoiser(nn.Module):
+    """Predicts the noise on link pose vectors (B, L, 6) from the noisy graph."""
+
+    def __init__(self, cfg: DenoiserConfig = DenoiserConfig()):
+        super().__init__()
+        self.cfg = cfg
+        w = cfg.width
+        self.patch_encoder = PatchEncoder(cfg.patch_feature_dim)
+        self.object_token = mlp([3 + 1 + cfg.patch_feature_dim, w, w])
+        self.link_geometry = mlp([cfg.link_feature_dim, w, w])  # b_i, Eq. 3
+        self.link_token = mlp([6 + w, w, w])  # concat(psi_t, b_i), Eq. 10
+        self.time = mlp([w, w, w])
+        self.edge_or = mlp([6, cfg.edge_width, cfg.edge_width])
+        self.edge_rr = mlp([6, cfg.edge_width, cfg.edge_width])
+        self.layers = nn.ModuleList(DenoiserLayer(cfg) for _ in range(cfg.layers))
+        self.head = mlp([w * cfg.layers, w, 6])
+
+    def forward(self, psi_t, t, centres, patches, scale, link_features, link_mask, e_or, e_rr):
+        """psi_t (B, L, 6); t (B,); centres (B, P, 3); patches (B, P, k, 3); scale (B,);
+        link_features (B, L, F); link_mask (B, L); edges (B, L, P, 6), (B, L, L, 6)."""
+        feats = self.patch_encoder(patches)
+        obj = self.object_token(torch.cat([centres, scale[:, None, None].expand(-1, centres.shape[1], 1), feats], -1))
+        links = self.link_token(torch.cat([psi_t, self.link_geometry(link_features)], -1))
+        links = links + self.time(timestep_embedding(t, self.cfg.width))[:, None]
+        e_or, e_rr = self.edge_or(e_or), self.edge_rr(e_rr)
+        outputs = []
+        for layer in self.layers:
+            links, e_or, e_rr = layer(links, obj, e_or, e_rr, link_mask)
+            outputs.append(links)
+        eps = self.head(torch.cat(outputs, dim=-1))
+        return eps * link_mask[..., None]

@@ -1,0 +1,151 @@
+"""T(R,O) graph, schedulers and denoiser: invariants that could fail."""
+
+import numpy as np
+import pytest
+import torch
+
+from planner.grasp_models.schedulers import DDIMScheduler, DDPMScheduler
+from planner.grasp_models.se3 import pose_to_vector, relative_vector, so3_exp, so3_log, vector_to_pose
+from planner.grasp_models.tro_denoiser import DenoiserConfig
+from planner.grasp_models.tro_graph import (
+    HandGraphSpec, denormalise_poses, link_link_edges, normalise_poses, object_link_edges, object_nodes,
+)
+from planner.grasp_models.tro_model import TROConfig, TROGraspModel
+from planner.robots.description import load_assembly
+from planner.robots.hand_model import HandModel
+from planner.robots.kinematics import pose_matrix
+
+
+def _poses(n, seed, scale=0.1):
+    g = torch.Generator().manual_seed(seed)
+    return pose_matrix(torch.randn(n, 3, generator=g, dtype=torch.float64) * scale,
+                       torch.randn(n, 3, generator=g, dtype=torch.float64))
+
+
+def test_se3_vectors_round_trip():
+    poses = _poses(100, 0)
+    assert torch.allclose(vector_to_pose(pose_to_vector(poses)), poses, atol=1e-9)
+    small = torch.randn(50, 3, dtype=torch.float64) * 1e-5
+    assert torch.allclose(so3_log(so3_exp(small)), small, atol=1e-12)
+
+
+def test_edges_are_the_relative_transforms_of_their_nodes():
+    link = pose_to_vector(_poses(6, 1)).reshape(2, 3, 6)
+    centres = torch.randn(2, 4, 3, dtype=torch.float64)
+    e_rr, e_or = link_link_edges(link), object_link_edges(link, centres)
+    T = vector_to_pose(link)
+    for b in range(2):
+        for j in range(3):
+            for k in range(3):
+                assert torch.allclose(vector_to_pose(e_rr[b, j, k]), torch.linalg.inv(T[b, j]) @ T[b, k], atol=1e-9)
+            for i in range(4):
+                patch = torch.eye(4, dtype=torch.float64)
+                patch[:3, 3] = centres[b, i]  # patch rotation = identity
+                assert torch.allclose(vector_to_pose(e_or[b, j, i]), torch.linalg.inv(patch) @ T[b, j], atol=1e-9)
+    assert torch.allclose(relative_vector(link, link), torch.zeros_like(link), atol=1e-6)
+
+
+def test_normalisation_round_trips_and_is_scale_free():
+    cloud = torch.randn(2, 256, 3, dtype=torch.float64) * 0.05 + 0.01
+    nodes = object_nodes(cloud, patches=8, neighbours=16)
+    poses = _poses(10, 2).reshape(2, 5, 4, 4)
+    assert torch.allclose(denormalise_poses(normalise_poses(poses, nodes), nodes), poses, atol=1e-9)
+    big = object_nodes(cloud * 3, patches=8, neighbours=16)
+    scaled = poses.clone()
+    scaled[..., :3, 3] *= 3
+    assert torch.allclose(normalise_poses(scaled, big), normalise_poses(poses, nodes), atol=1e-9)
+    assert nodes.centres.norm(dim=-1).max() <= 1 + 1e-9 and nodes.patches.shape == (2, 8, 16, 3)
+
+
+def test_noising_then_denoising_with_the_true_noise_recovers_x0():
+    ddpm, ddim = DDPMScheduler(), DDIMScheduler(noise_scale=0.0)
+    x0 = torch.randn(8, 25, 6, dtype=torch.float64)
+    noise = torch.randn_like(x0)
+    for t in (0, 300, 999):
+        xt = ddpm.add_noise(x0, noise, torch.full((8,), t))
+        assert torch.allclose(ddim.predict_x0(xt, noise, t), x0, atol=1e-8)
+    # a full DDIM chain driven by the oracle noise of x0 lands on x0
+    x = torch.randn_like(x0)
+    for i, t in enumerate(ddim.timesteps.tolist()):
+        x = ddim.step(x, ddim.eps_from_x0(x, x0, t), i)
+    assert torch.allclose(x, x0, atol=1e-6)
+
+
+def test_ddim_is_deterministic_without_noise_and_stochastic_with():
+    x0 = torch.randn(4, 25, 6, dtype=torch.float64)
+    run = lambda sched, seed: sched.step(x0 + 1, x0, 3, torch.Generator().manual_seed(seed))  # noqa: E731
+    det = DDIMScheduler(noise_scale=0.0)
+    assert torch.equal(run(det, 0), run(det, 1))
+    sto = DDIMScheduler(noise_scale=0.2)
+    assert not torch.equal(run(sto, 0), run(sto, 1))
+    assert DDIMScheduler(steps=20).start_index(583) == 8  # conditioned sampling runs the last 12 of 20 steps
+
+
+@pytest.fixture(scope="module")
+def leap_model():
+    hand = HandModel(load_assembly("leap"))
+    spec = HandGraphSpec.from_hand_model("leap", hand, 25)
+    cfg = TROConfig(denoiser=DenoiserConfig.preset("tiny"), patches=8, neighbours=16, sampling_steps=10)
+    torch.manual_seed(0)
+    model = TROGraspModel(cfg, {"leap": spec}, {"leap": hand.link_names.index("palm_lower")})
+    return hand, model
+
+
+def _grasps(hand, n, seed):
+    g = torch.Generator().manual_seed(seed)
+    q = hand.kinematics.random_joints(n, g)
+    wrist = pose_matrix(torch.randn(n, 3, generator=g) * 0.02 + torch.tensor([0.0, 0.0, 0.1]), torch.randn(n, 3, generator=g))
+    cloud = torch.randn(n, 256, 3, generator=g) * 0.03
+    return cloud, hand.link_poses(q, wrist)
+
+
+def test_padding_is_masked(leap_model):
+    hand, model = leap_model
+    cloud, poses = _grasps(hand, 2, 3)
+    spec = model.hands["leap"]
+    nodes = model.object_nodes(cloud)
+    psi = spec.pad(normalise_poses(poses, nodes))
+    t = torch.tensor([10, 500])
+    with torch.no_grad():
+        eps = model._predict(psi, t, nodes, spec)
+        junk = psi.clone()
+        junk[:, len(spec.link_names):] = torch.randn_like(junk[:, len(spec.link_names):]) * 5
+        eps_junk = model._predict(junk, t, nodes, spec)
+    assert torch.allclose(eps, eps_junk, atol=1e-5)  # padded slots change nothing
+    assert (eps[:, len(spec.link_names):] == 0).all()
+
+
+def test_a_tiny_model_overfits_a_handful_of_grasps(leap_model):
+    hand, model = leap_model
+    cloud, poses = _grasps(hand, 4, 4)
+    nodes = model.object_nodes(cloud)
+    optimiser = torch.optim.Adam(model.parameters(), lr=3e-3)
+    g = torch.Generator().manual_seed(0)
+    fixed = lambda: model.loss(nodes, poses, "leap", torch.Generator().manual_seed(123))  # noqa: E731
+    with torch.no_grad():
+        before = fixed().item()
+    for _ in range(150):
+        loss = model.loss(nodes, poses, "leap", g)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+    with torch.no_grad():
+        after = fixed().item()
+    assert after < before / 4
+
+
+def test_sampling_shapes_and_palm_guidance(leap_model):
+    hand, model = leap_model
+    cloud, poses = _grasps(hand, 3, 5)
+    palm = model.palm_links["leap"]
+    nodes = model.object_nodes(cloud)
+    free = model.sample(nodes, "leap", torch.Generator().manual_seed(0))
+    guided = model.sample(nodes, "leap", torch.Generator().manual_seed(0), condition=poses)
+    assert free.shape == guided.shape == (3, len(hand.link_names), 4, 4)
+    assert torch.isfinite(guided).all()
+
+    def palm_error(x):
+        r = poses[:, palm, :3, :3] @ x[:, palm, :3, :3].transpose(-1, -2)
+        return torch.acos(((r.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1, 1))
+
+    assert palm_error(guided).mean() < palm_error(free).mean()
