@@ -158,6 +158,21 @@ def cmd_data_info(args) -> int:
     return 0
 
 
+def cmd_train_grasp(args) -> int:
+    from planner.config_loader import from_dict, load_yaml
+    from planner.grasp_models.train import TrainConfig, Trainer
+
+    try:
+        config = from_dict(TrainConfig, load_yaml(args.config), args.config)
+        trainer = Trainer(config)
+    except (ConfigError, FileNotFoundError, ValueError) as exc:
+        print(f"deploy: error: {exc}", file=sys.stderr)
+        return 2
+    path = trainer.run()
+    print(f"trained {trainer.epoch} epochs ({trainer.step} steps); checkpoint {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="deploy", description="Dexterous grasping deployment stack (xArm7 + LEAP/Allegro).")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -209,6 +224,12 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("--hand", default=None, help="one hand (default: every hand in the dataset)")
     info.add_argument("--png", type=Path, default=None, help="histogram PNG (default: PATH/<hand>_metrics.png)")
     info.set_defaults(func=cmd_data_info)
+
+    train = sub.add_parser("train", help="train models")
+    train_sub = train.add_subparsers(dest="train_command", required=True)
+    tro = train_sub.add_parser("grasp", help="train the T(R,O) grasp model (resumes from OUT if present)")
+    tro.add_argument("--config", type=Path, required=True, help="YAML of TrainConfig fields (configs/models/*.yaml)")
+    tro.set_defaults(func=cmd_train_grasp)
     return parser
 
 

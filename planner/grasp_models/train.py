@@ -1,0 +1,167 @@
+"""Training T(R,O) on the project's grasp dataset (`deploy train grasp`).
+
+Single process on the CPU by default. Checkpoints are safetensors (weights,
+with the model config, hands and dataset version as metadata) plus a trainer
+state file (optimiser, epoch, RNG) so that an interrupted run resumes.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+from tqdm import tqdm
+
+from planner.grasp_data.dataset import FORMAT_VERSION as DATASET_VERSION
+from planner.grasp_data.loader import GraspDataset
+from planner.grasp_models.tro_denoiser import DenoiserConfig
+from planner.grasp_models.tro_graph import HandGraphSpec
+from planner.grasp_models.tro_model import TROConfig, TROGraspModel
+from planner.robots.description import load_assembly
+from planner.robots.hand_model import HandModel
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    dataset: str = "data/grasps"
+    hands: list[str] = field(default_factory=lambda: ["leap"])
+    preset: str = "cpu"
+    epochs: int = 100
+    batch_size: int = 32
+    learning_rate: float = 1e-3
+    lr_decay: float = 0.5
+    lr_decay_every: int = 30  # epochs
+    points: int = 512
+    partial_fraction: float = 0.5  # share of samples seen as one camera sees them
+    point_jitter: float = 0.002  # m
+    seed: int = 0
+    out: str = "runs/tro"
+
+
+def build_model(preset: str, hands: list[str]) -> tuple[TROGraspModel, dict[str, HandModel]]:
+    config = TROConfig(denoiser=DenoiserConfig.preset(preset))
+    models = {h: HandModel(load_assembly(h)) for h in hands}
+    specs = {h: HandGraphSpec.from_hand_model(h, m, config.max_links) for h, m in models.items()}
+    palms = {h: m.link_names.index(m.kinematics.assembly.palm_link) for h, m in models.items()}
+    return TROGraspModel(config, specs, palms), models
+
+
+def save_checkpoint(model: TROGraspModel, path: Path, metadata: dict) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    meta = {k: json.dumps(v) for k, v in metadata.items()}
+    tmp = path.with_suffix(".tmp")
+    save_file({k: v.contiguous() for k, v in model.denoiser.state_dict().items()}, str(tmp), metadata=meta)
+    tmp.replace(path)
+    return path
+
+
+def load_checkpoint(path: Path) -> tuple[TROGraspModel, dict[str, HandModel], dict]:
+    from safetensors import safe_open
+
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    with safe_open(str(path), framework="pt") as f:
+        meta = {k: json.loads(v) for k, v in (f.metadata() or {}).items()}
+    if "preset" not in meta or "hands" not in meta:
+        raise ValueError(f"{path}: not a T(R,O) checkpoint (metadata lacks preset/hands)")
+    model, hands = build_model(meta["preset"], meta["hands"])
+    model.denoiser.load_state_dict(load_file(str(path)))
+    model.eval()
+    return model, hands, meta
+
+
+class Trainer:
+    def __init__(self, config: TrainConfig):
+        self.config = config
+        self.out = Path(config.out)
+        torch.manual_seed(config.seed)
+        self.model, self.hand_models = build_model(config.preset, config.hands)
+        self.data = {
+            h: (GraspDataset(Path(config.dataset), h, "train", config.points, partial=False, seed=config.seed),
+                GraspDataset(Path(config.dataset), h, "train", config.points, partial=True, seed=config.seed))
+            for h in config.hands
+        }
+        self.optimiser = torch.optim.Adam(self.model.parameters(), lr=config.learning_rate)
+        self.scheduler = torch.optim.lr_scheduler.StepLR(self.optimiser, config.lr_decay_every, config.lr_decay)
+        self.epoch, self.step = 0, 0
+        self.rng = np.random.default_rng(config.seed)
+        self._resume()
+
+    @property
+    def state_path(self) -> Path:
+        return self.out / "trainer_state.pt"
+
+    def _resume(self) -> None:
+        if not self.state_path.is_file():
+            return
+        state = torch.load(self.state_path, weights_only=False)
+        self.model.denoiser.load_state_dict(load_file(str(self.out / "last.safetensors")))
+        self.optimiser.load_state_dict(state["optimiser"])
+        self.scheduler.load_state_dict(state["scheduler"])
+        self.epoch, self.step = state["epoch"], state["step"]
+        self.rng.bit_generator.state = state["rng"]
+
+    def _batch(self, hand: str, indices: np.ndarray):
+        full, partial = self.data[hand]
+        clouds, poses = [], []
+        for i in indices:
+            source = partial if self.rng.uniform() < self.config.partial_fraction else full
+            sample = source[int(i)]
+            clouds.append(sample.object_points + self.rng.normal(0, self.config.point_jitter, sample.object_points.shape))
+            poses.append(sample.link_poses)
+        return torch.as_tensor(np.stack(clouds), dtype=torch.float32), torch.as_tensor(np.stack(poses), dtype=torch.float32)
+
+    def train_epoch(self) -> float:
+        self.model.train()
+        losses = []
+        hands = self.config.hands
+        sizes = {h: len(self.data[h][0]) for h in hands}
+        order = [(h, i) for h in hands for i in self.rng.permutation(sizes[h])]
+        self.rng.shuffle(order)
+        batches = [order[k:k + self.config.batch_size] for k in range(0, len(order), self.config.batch_size)]
+        for batch in tqdm(batches, desc=f"epoch {self.epoch}", unit="batch", leave=False):
+            loss = 0.0
+            for hand in {h for h, _ in batch}:  # one graph per hand in a mixed batch
+                idx = np.array([i for h, i in batch if h == hand])
+                clouds, poses = self._batch(hand, idx)
+                loss = loss + self.model.loss(self.model.object_nodes(clouds), poses, hand) * len(idx) / len(batch)
+            self.optimiser.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(self.model.parameters(), 1.0)
+            self.optimiser.step()
+            self.step += 1
+            losses.append(float(loss))
+        self.scheduler.step()
+        self.epoch += 1
+        return float(np.mean(losses))
+
+    def checkpoint(self) -> Path:
+        meta = dict(preset=self.config.preset, hands=self.config.hands, dataset=self.config.dataset,
+                    dataset_version=DATASET_VERSION, epoch=self.epoch, step=self.step, train=asdict(self.config))
+        path = save_checkpoint(self.model, self.out / "last.safetensors", meta)
+        torch.save(dict(optimiser=self.optimiser.state_dict(), scheduler=self.scheduler.state_dict(),
+                        epoch=self.epoch, step=self.step, rng=self.rng.bit_generator.state), self.state_path)
+        return path
+
+    def run(self) -> Path:
+        self.out.mkdir(parents=True, exist_ok=True)
+        log = self.out / "log.csv"
+        new = not log.is_file()
+        with log.open("a", newline="") as f:
+            writer = csv.writer(f)
+            if new:
+                writer.writerow(["epoch", "step", "loss", "lr", "seconds"])
+            while self.epoch < self.config.epochs:
+                start = time.monotonic()
+                loss = self.train_epoch()
+                writer.writerow([self.epoch, self.step, f"{loss:.6f}", self.scheduler.get_last_lr()[0],
+                                 f"{time.monotonic() - start:.1f}"])
+                f.flush()
+                self.checkpoint()
+        return self.out / "last.safetensors"

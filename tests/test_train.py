@@ -1,0 +1,61 @@
+"""T(R,O) training loop on a small synthetic dataset (real object set, FK-made link poses)."""
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from deploy.cli import main
+from planner.grasp_data.dataset import ObjectGrasps
+from planner.grasp_data.object_set import load_object_set
+from planner.grasp_models.train import TrainConfig, Trainer, load_checkpoint
+from planner.robots.description import load_assembly
+from planner.robots.hand_model import HandModel
+from planner.robots.kinematics import pose_matrix
+
+
+@pytest.fixture(scope="module")
+def synthetic_dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("synthetic")
+    hand = HandModel(load_assembly("leap"))
+    objects = load_object_set()
+    for k, recipe in enumerate([r for r in objects.recipes("train") if r.family in ("box", "sphere")][:2]):
+        g = torch.Generator().manual_seed(k)
+        q = hand.kinematics.random_joints(6, g)
+        wrist = pose_matrix(torch.randn(6, 3, generator=g) * 0.02 + torch.tensor([0.1, 0, 0]), torch.randn(6, 3, generator=g))
+        poses = hand.link_poses(q, wrist).numpy()
+        ObjectGrasps(hand="leap", object_id=recipe.id, split="train", family=recipe.family, object_params=recipe.params,
+                     table_z=-0.05, joint_names=hand.joint_names, link_names=hand.link_names,
+                     wrist_pose=wrist.numpy(), joints=q.numpy(), link_poses=poses, q1=np.zeros(6), penetration=np.zeros(6),
+                     squeeze_drift=np.zeros(6), displacement=np.zeros((6, 6)), candidates=6, seconds=1.0,
+                     config={}).save(root)
+    return root
+
+
+def test_trains_checkpoints_resumes_and_samples(synthetic_dataset, tmp_path):
+    config = TrainConfig(dataset=str(synthetic_dataset), preset="tiny", epochs=2, batch_size=4, points=128,
+                         out=str(tmp_path / "run"))
+    trainer = Trainer(config)
+    path = trainer.run()
+    assert trainer.epoch == 2 and trainer.step == 6  # 12 grasps / batch 4, two epochs
+    log = (tmp_path / "run" / "log.csv").read_text().splitlines()
+    assert len(log) == 3 and all(np.isfinite(float(row.split(",")[2])) for row in log[1:])
+    # resume: a longer run continues from epoch 2 instead of starting over
+    resumed = Trainer(TrainConfig(**{**config.__dict__, "epochs": 3}))
+    assert resumed.epoch == 2
+    resumed.run()
+    assert resumed.epoch == 3 and resumed.step == 9
+    model, hands, meta = load_checkpoint(path)
+    assert meta["hands"] == ["leap"] and meta["epoch"] == 3 and meta["dataset_version"] == 1
+    cloud = torch.randn(2, 128, 3) * 0.03
+    poses = model.sample(model.object_nodes(cloud), "leap", torch.Generator().manual_seed(0))
+    assert poses.shape == (2, 17, 4, 4) and torch.isfinite(poses).all()
+
+
+def test_cli_reports_bad_configs(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump({"preset": "cpu", "epochs": "many"}))
+    assert main(["train", "grasp", "--config", str(bad)]) == 2
+    assert "epochs: expected an integer" in capsys.readouterr().err
+    with pytest.raises(FileNotFoundError, match="checkpoint not found"):
+        load_checkpoint(tmp_path / "none.safetensors")
