@@ -136,7 +136,7 @@ class Trainer:
             torch.nn.utils.clip_grad_norm_(self.model.parameters(), 1.0)
             self.optimiser.step()
             self.step += 1
-            losses.append(float(loss))
+            losses.append(float(loss.detach()))
         self.scheduler.step()
         self.epoch += 1
         return float(np.mean(losses))
