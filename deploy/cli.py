@@ -10,6 +10,7 @@ from pathlib import Path
 
 from planner.config_loader import ConfigError
 from planner.robots.config import UnknownRobotError
+from planner.grasp_models import DEFAULT_CHECKPOINT
 from planner.robots.description import Assembly, DescriptionError, load_assembly
 
 
@@ -173,6 +174,41 @@ def cmd_train_grasp(args) -> int:
     return 0
 
 
+def cmd_grasp(args) -> int:
+    import json
+
+    import numpy as np
+
+    from planner.grasp_data.loader import random_viewpoint, visible_points
+    from planner.grasp_models.inference import GraspGenerator, plot_grasps
+    from planner.objects import ObjectError, named_object, surface_points
+
+    try:
+        generator = GraspGenerator(args.checkpoint)
+        shape = named_object(args.object)
+        cloud = surface_points(shape, 4096, seed=args.seed)[0]
+        if args.partial:
+            cloud = cloud[visible_points(cloud, random_viewpoint(np.random.default_rng(args.seed)))]
+        cloud = cloud[np.random.default_rng(args.seed).choice(len(cloud), generator.model.config.points)]
+        condition = None
+        if args.condition:
+            data = json.loads(args.condition.read_text())
+            condition = np.asarray([data["link_poses"][n] for n in generator.hands[args.hand].link_names], dtype=float)
+        grasps = generator.generate(cloud, args.hand, args.n, seed=args.seed, condition=condition)
+    except (FileNotFoundError, ObjectError, ValueError, KeyError, RuntimeError) as exc:
+        print(f"deploy: error: {exc}", file=sys.stderr)
+        return 2
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "grasps.json").write_text(json.dumps(grasps.to_grasp_file(args.object), indent=1))
+    np.savez_compressed(args.out / "grasps.npz", wrist_pose=grasps.wrist_pose, joints=grasps.joints,
+                        link_poses=grasps.link_poses, ik_error=grasps.ik_error, object_points=cloud)
+    png = plot_grasps(args.out / "grasps.png", cloud, grasps, generator.hands[args.hand])
+    print(f"{args.n} {args.hand} grasps for {args.object} in {grasps.seconds:.2f} s (including IK); "
+          f"IK residual median {np.median(grasps.ik_error) * 1e3:.2f} mm, max {grasps.ik_error.max() * 1e3:.2f} mm")
+    print(f"wrote {args.out / 'grasps.json'} (deploy eval grasps reads it), grasps.npz, {png}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="deploy", description="Dexterous grasping deployment stack (xArm7 + LEAP/Allegro).")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -230,6 +266,17 @@ def build_parser() -> argparse.ArgumentParser:
     tro = train_sub.add_parser("grasp", help="train the T(R,O) grasp model (resumes from OUT if present)")
     tro.add_argument("--config", type=Path, required=True, help="YAML of TrainConfig fields (configs/models/*.yaml)")
     tro.set_defaults(func=cmd_train_grasp)
+
+    grasp = sub.add_parser("grasp", help="generate grasps for an object with the T(R,O) model")
+    grasp.add_argument("--hand", default="leap")
+    grasp.add_argument("--object", required=True, help="a named or procedural object id, or a mesh file")
+    grasp.add_argument("--partial", action="store_true", help="condition on one camera's view of the object")
+    grasp.add_argument("--condition", type=Path, help='JSON {"link_poses": {link: 4x4}}: initial hand status')
+    grasp.add_argument("-n", type=int, default=16, help="grasps to generate")
+    grasp.add_argument("--seed", type=int, default=0)
+    grasp.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
+    grasp.add_argument("--out", type=Path, default=Path("runs/grasp"))
+    grasp.set_defaults(func=cmd_grasp)
     return parser
 
 

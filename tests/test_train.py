@@ -59,3 +59,20 @@ def test_cli_reports_bad_configs(tmp_path, capsys):
     assert "epochs: expected an integer" in capsys.readouterr().err
     with pytest.raises(FileNotFoundError, match="checkpoint not found"):
         load_checkpoint(tmp_path / "none.safetensors")
+
+
+def test_deploy_grasp_writes_grasps_and_a_picture(synthetic_dataset, tmp_path, capsys):
+    import json
+
+    config = TrainConfig(dataset=str(synthetic_dataset), preset="tiny", epochs=1, batch_size=6, points=128,
+                         out=str(tmp_path / "run"))
+    checkpoint = Trainer(config).run()
+    out = tmp_path / "grasps"
+    assert main(["grasp", "--hand", "leap", "--object", "cylinder", "-n", "4", "--checkpoint", str(checkpoint),
+                 "--out", str(out)]) == 0
+    assert "4 leap grasps for cylinder" in capsys.readouterr().out
+    grasps = json.loads((out / "grasps.json").read_text())["grasps"]
+    assert len(grasps) == 4 and set(grasps[0]["joints"]) == {str(i) for i in range(16)}
+    assert (out / "grasps.png").stat().st_size > 1000
+    assert main(["grasp", "--object", "cylinder", "--checkpoint", str(tmp_path / "missing.safetensors")]) == 2
+    assert "train one with" in capsys.readouterr().err

@@ -1,0 +1,94 @@
+"""Grasp generation from a trained T(R,O) checkpoint: object cloud in, grasps
+(wrist pose, joints, link poses, IK residual) out, plus a picture of them."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from planner.grasp_models import DEFAULT_CHECKPOINT
+from planner.grasp_models.train import load_checkpoint
+from planner.robots.hand_ik import HandIK
+
+
+@dataclass(frozen=True)
+class GeneratedGrasps:
+    hand: str
+    joint_names: list[str]
+    link_names: list[str]
+    wrist_pose: np.ndarray  # (K, 4, 4) object frame
+    joints: np.ndarray  # (K, n)
+    link_poses: np.ndarray  # (K, L, 4, 4) as the model predicted them
+    ik_error: np.ndarray  # (K,) worst link-origin residual, m
+    seconds: float
+
+    def to_grasp_file(self, object_name: str) -> dict:
+        """The grasp-file format `deploy eval grasps` reads."""
+        return {"grasps": [{"object": object_name, "wrist_pose": w.tolist(),
+                            "joints": dict(zip(self.joint_names, map(float, q)))}
+                           for w, q in zip(self.wrist_pose, self.joints)]}
+
+
+class GraspGenerator:
+    def __init__(self, checkpoint: Path = DEFAULT_CHECKPOINT):
+        if not Path(checkpoint).is_file():
+            raise FileNotFoundError(
+                f"no grasp model at {checkpoint}; train one with `deploy train grasp --config "
+                "configs/models/tro_leap_cpu.yaml` and pass --checkpoint runs/.../last.safetensors")
+        self.model, self.hands, self.meta = load_checkpoint(Path(checkpoint))
+        self.ik = {h: HandIK(m) for h, m in self.hands.items()}
+
+    def generate(self, cloud: np.ndarray, hand: str, count: int, seed: int = 0,
+                 condition: np.ndarray | None = None) -> GeneratedGrasps:
+        """cloud (N, 3) object frame (m); condition (L, 4, 4) link poses of an initial hand status."""
+        if hand not in self.hands:
+            raise ValueError(f"this checkpoint knows hands {sorted(self.hands)}, not {hand!r}")
+        if not np.isfinite(cloud).all() or len(cloud) < self.model.config.patches:
+            raise ValueError(f"object cloud needs >= {self.model.config.patches} finite points, got {len(cloud)}")
+        start = time.perf_counter()
+        clouds = torch.as_tensor(cloud, dtype=torch.float32)[None].expand(count, -1, -1)
+        cond = None if condition is None else torch.as_tensor(condition, dtype=torch.float32)[None].expand(count, -1, -1, -1)
+        generator = torch.Generator().manual_seed(seed)
+        poses = self.model.sample(self.model.object_nodes(clouds), hand, generator, cond)
+        if not torch.isfinite(poses).all():
+            raise RuntimeError("the grasp model produced NaN or inf link poses")
+        solved = self.ik[hand].solve(poses)
+        model = self.hands[hand]
+        return GeneratedGrasps(
+            hand=hand, joint_names=list(model.joint_names), link_names=list(model.link_names),
+            wrist_pose=solved.wrist.numpy(), joints=solved.joints.numpy(), link_poses=poses.numpy(),
+            ik_error=solved.position_error.numpy(), seconds=time.perf_counter() - start,
+        )
+
+
+def plot_grasps(path: Path, cloud: np.ndarray, grasps: GeneratedGrasps, hand_model, columns: int = 4) -> Path:
+    """A grid of 3D views, one per grasp: object points and the hand's surface."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    k = len(grasps.joints)
+    rows = int(np.ceil(k / columns))
+    fig = plt.figure(figsize=(3 * columns, 3 * rows))
+    q = torch.as_tensor(grasps.joints, dtype=hand_model.dtype)
+    wrist = torch.as_tensor(grasps.wrist_pose, dtype=hand_model.dtype)
+    hand_points = hand_model.surface_points(hand_model.link_poses(q, wrist)).numpy()
+    for i in range(k):
+        ax = fig.add_subplot(rows, columns, i + 1, projection="3d")
+        ax.scatter(*cloud[::2].T, s=1, c="tab:gray")
+        ax.scatter(*hand_points[i, ::3].T, s=1, c="tab:orange")
+        ax.set_title(f"#{i} IK {grasps.ik_error[i] * 1e3:.1f} mm", fontsize=8)
+        ax.set_axis_off()
+        centre = cloud.mean(0)
+        for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
+            setter(c - 0.15, c + 0.15)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path
