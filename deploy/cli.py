@@ -163,9 +163,12 @@ def cmd_train_grasp(args) -> int:
     from planner.config_loader import from_dict, load_yaml
     from planner.grasp_models.train import TrainConfig, Trainer
 
+    from sim_twin.evaluate import HarnessValidation
+
     try:
         config = from_dict(TrainConfig, load_yaml(args.config), args.config)
-        trainer = Trainer(config)
+        validation = HarnessValidation(config.hands, config.validation_objects, config.validation_grasps)
+        trainer = Trainer(config, validation if config.validate_every else None)
     except (ConfigError, FileNotFoundError, ValueError) as exc:
         print(f"deploy: error: {exc}", file=sys.stderr)
         return 2
@@ -184,7 +187,7 @@ def cmd_grasp(args) -> int:
     from planner.objects import ObjectError, named_object, surface_points
 
     try:
-        generator = GraspGenerator(args.checkpoint)
+        generator = GraspGenerator.from_checkpoint(args.checkpoint)
         shape = named_object(args.object)
         cloud = surface_points(shape, 4096, seed=args.seed)[0]
         if args.partial:

@@ -189,3 +189,29 @@ class RefiningValidator:
         return Verdict(success=result.success, wrist_pose=closed.wrist_pose,
                        joints=np.array([closed.joints[n] for n in names]), penetration=result.penetration,
                        squeeze_drift=result.squeeze_drift, displacement=result.displacement)
+
+
+class HarnessValidation:
+    """Training-time validation: grasps generated for val objects, judged by the harness."""
+
+    def __init__(self, hands: list[str], objects: int = 10, grasps_per_object: int = 8, seed: int = 0):
+        from planner.grasp_data.object_set import load_object_set
+
+        self.hands, self.grasps_per_object, self.seed = hands, grasps_per_object, seed
+        self.object_ids = [r.id for r in load_object_set().recipes("val")][:objects]
+
+    def __call__(self, generator) -> dict[str, float]:
+        from planner.objects import named_object, surface_points
+
+        metrics = {}
+        for hand in self.hands:
+            grasps: list[Grasp] = []
+            for object_id in self.object_ids:
+                cloud = surface_points(named_object(object_id), generator.model.config.points, seed=self.seed)[0]
+                generated = generator.generate(cloud, hand, self.grasps_per_object, seed=self.seed)
+                grasps += [Grasp(object_id, w, dict(zip(generated.joint_names, map(float, q))))
+                           for w, q in zip(generated.wrist_pose, generated.joints)]
+            results = evaluate_grasps(hand, grasps, progress=False)
+            metrics[f"{hand}_success"] = float(np.mean([r.success for r in results]))
+            metrics[f"{hand}_penetration_mm"] = float(np.mean([r.penetration for r in results]) * 1e3)
+        return metrics

@@ -34,14 +34,22 @@ def synthetic_dataset(tmp_path_factory):
 
 def test_trains_checkpoints_resumes_and_samples(synthetic_dataset, tmp_path):
     config = TrainConfig(dataset=str(synthetic_dataset), preset="tiny", epochs=2, batch_size=4, points=128,
-                         out=str(tmp_path / "run"))
-    trainer = Trainer(config)
+                         out=str(tmp_path / "run"), validate_every=2)
+    calls = []
+
+    def validation(generator):  # a real generator over the model being trained
+        grasps = generator.generate(np.random.default_rng(0).normal(0, 0.03, (128, 3)), "leap", 2)
+        calls.append(generator.model is trainer.model)
+        return {"leap_ik_error_mm": float(grasps.ik_error.mean() * 1e3)}
+
+    trainer = Trainer(config, validation)
     path = trainer.run()
     assert trainer.epoch == 2 and trainer.step == 6  # 12 grasps / batch 4, two epochs
     log = (tmp_path / "run" / "log.csv").read_text().splitlines()
     assert len(log) == 3 and all(np.isfinite(float(row.split(",")[2])) for row in log[1:])
+    assert calls == [True] and "leap_ik_error_mm" in log[2]  # validated once, at epoch 2
     # resume: a longer run continues from epoch 2 instead of starting over
-    resumed = Trainer(TrainConfig(**{**config.__dict__, "epochs": 3}))
+    resumed = Trainer(TrainConfig(**{**config.__dict__, "epochs": 3, "validate_every": 0}))
     assert resumed.epoch == 2
     resumed.run()
     assert resumed.epoch == 3 and resumed.step == 9
@@ -76,3 +84,15 @@ def test_deploy_grasp_writes_grasps_and_a_picture(synthetic_dataset, tmp_path, c
     assert (out / "grasps.png").stat().st_size > 1000
     assert main(["grasp", "--object", "cylinder", "--checkpoint", str(tmp_path / "missing.safetensors")]) == 2
     assert "train one with" in capsys.readouterr().err
+
+
+def test_harness_validation_judges_generated_grasps(synthetic_dataset, tmp_path):
+    from planner.grasp_models.inference import GraspGenerator
+    from sim_twin.evaluate import HarnessValidation
+
+    config = TrainConfig(dataset=str(synthetic_dataset), preset="tiny", epochs=1, batch_size=6, points=128,
+                         out=str(tmp_path / "run"), validate_every=0)
+    trainer = Trainer(config)
+    metrics = HarnessValidation(["leap"], objects=1, grasps_per_object=2)(GraspGenerator(trainer.model, trainer.hand_models))
+    assert set(metrics) == {"leap_success", "leap_penetration_mm"}
+    assert 0.0 <= metrics["leap_success"] <= 1.0 and metrics["leap_penetration_mm"] >= 0.0

@@ -34,13 +34,18 @@ class GeneratedGrasps:
 
 
 class GraspGenerator:
-    def __init__(self, checkpoint: Path = DEFAULT_CHECKPOINT):
+    def __init__(self, model, hands: dict):
+        self.model, self.hands = model, hands
+        self.ik = {h: HandIK(m) for h, m in hands.items()}
+
+    @classmethod
+    def from_checkpoint(cls, checkpoint: Path = DEFAULT_CHECKPOINT) -> "GraspGenerator":
         if not Path(checkpoint).is_file():
             raise FileNotFoundError(
                 f"no grasp model at {checkpoint}; train one with `deploy train grasp --config "
                 "configs/models/tro_leap_cpu.yaml` and pass --checkpoint runs/.../last.safetensors")
-        self.model, self.hands, self.meta = load_checkpoint(Path(checkpoint))
-        self.ik = {h: HandIK(m) for h, m in self.hands.items()}
+        model, hands, _ = load_checkpoint(Path(checkpoint))
+        return cls(model, hands)
 
     def generate(self, cloud: np.ndarray, hand: str, count: int, seed: int = 0,
                  condition: np.ndarray | None = None) -> GeneratedGrasps:

@@ -11,6 +11,7 @@ import csv
 import json
 import time
 from dataclasses import asdict, dataclass, field
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +43,9 @@ class TrainConfig:
     point_jitter: float = 0.002  # m
     seed: int = 0
     out: str = "runs/tro"
+    validate_every: int = 10  # epochs; 0 = never
+    validation_objects: int = 10  # of the val split
+    validation_grasps: int = 8  # per object, judged by the twin's harness
 
 
 def build_model(preset: str, hands: list[str]) -> tuple[TROGraspModel, dict[str, HandModel]]:
@@ -76,9 +80,15 @@ def load_checkpoint(path: Path) -> tuple[TROGraspModel, dict[str, HandModel], di
     return model, hands, meta
 
 
+Validation = Callable[[object], dict[str, float]]
+"""(GraspGenerator over the current model) -> metrics, e.g. {"leap_success": 0.8}; injected
+by the caller (the twin's harness), so planner/ never imports the simulator."""
+
+
 class Trainer:
-    def __init__(self, config: TrainConfig):
+    def __init__(self, config: TrainConfig, validation: Validation | None = None):
         self.config = config
+        self.validation = validation
         self.out = Path(config.out)
         torch.manual_seed(config.seed)
         self.model, self.hand_models = build_model(config.preset, config.hands)
@@ -141,6 +151,19 @@ class Trainer:
         self.epoch += 1
         return float(np.mean(losses))
 
+    def _validation_due(self) -> bool:
+        every = self.config.validate_every
+        return self.validation is not None and every > 0 and (self.epoch % every == 0 or self.epoch == self.config.epochs)
+
+    def validate(self) -> dict[str, float]:
+        from planner.grasp_models.inference import GraspGenerator
+
+        self.model.eval()
+        try:
+            return self.validation(GraspGenerator(self.model, self.hand_models))
+        finally:
+            self.model.train()
+
     def checkpoint(self) -> Path:
         meta = dict(preset=self.config.preset, hands=self.config.hands, dataset=self.config.dataset,
                     dataset_version=DATASET_VERSION, epoch=self.epoch, step=self.step, train=asdict(self.config))
@@ -156,12 +179,13 @@ class Trainer:
         with log.open("a", newline="") as f:
             writer = csv.writer(f)
             if new:
-                writer.writerow(["epoch", "step", "loss", "lr", "seconds"])
+                writer.writerow(["epoch", "step", "loss", "lr", "seconds", "validation"])
             while self.epoch < self.config.epochs:
                 start = time.monotonic()
                 loss = self.train_epoch()
+                metrics = self.validate() if self._validation_due() else {}
                 writer.writerow([self.epoch, self.step, f"{loss:.6f}", self.scheduler.get_last_lr()[0],
-                                 f"{time.monotonic() - start:.1f}"])
+                                 f"{time.monotonic() - start:.1f}", json.dumps(metrics) if metrics else ""])
                 f.flush()
                 self.checkpoint()
         return self.out / "last.safetensors"
