@@ -11,9 +11,9 @@ import numpy as np
 from planner.grasp_data.dataset import ObjectGrasps, load_split
 from planner.grasp_data.object_set import ObjectSet, load_object_set
 from planner.objects import surface_points
-from planner.pointcloud import farthest_point_indices
 
 DENSE_POINTS = 4096
+VIEWS_PER_OBJECT = 32  # partial views are cached per object: hidden-point removal is the costly part
 
 
 @dataclass(frozen=True)
@@ -54,6 +54,7 @@ class GraspDataset:
         self.objects = objects or load_object_set()
         self._index = [(s, g) for s, shard in enumerate(self.shards) for g in range(len(shard))]
         self._dense: dict[str, np.ndarray] = {}
+        self._views: dict[str, list[np.ndarray]] = {}
 
     def __len__(self) -> int:
         return len(self._index)
@@ -63,14 +64,22 @@ class GraspDataset:
             self._dense[object_id] = surface_points(self.objects.shape(object_id), DENSE_POINTS, seed=0)[0]
         return self._dense[object_id]
 
+    def partial_views(self, object_id: str) -> list[np.ndarray]:
+        """Visible-point index sets from fixed random viewpoints (seeded per object)."""
+        if object_id not in self._views:
+            dense = self.dense_cloud(object_id)
+            view_rng = np.random.default_rng([self.seed, *map(ord, object_id)])
+            self._views[object_id] = [visible_points(dense, random_viewpoint(view_rng)) for _ in range(VIEWS_PER_OBJECT)]
+        return self._views[object_id]
+
     def object_cloud(self, object_id: str, rng: np.random.Generator) -> np.ndarray:
+        """A random subset of `points` surface points (T(R,O): 512 random points per
+        iteration), of the whole object or of one cached camera view of it."""
         dense = self.dense_cloud(object_id)
         if self.partial:
-            dense = dense[visible_points(dense, random_viewpoint(rng))]
-        if len(dense) >= self.points:
-            start = int(rng.integers(len(dense)))
-            return dense[farthest_point_indices(dense, self.points, start=start)]
-        return dense[rng.choice(len(dense), self.points, replace=True)]
+            views = self.partial_views(object_id)
+            dense = dense[views[int(rng.integers(len(views)))]]
+        return dense[rng.choice(len(dense), self.points, replace=len(dense) < self.points)]
 
     def __getitem__(self, i: int) -> GraspSample:
         s, g = self._index[i]

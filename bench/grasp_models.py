@@ -1,0 +1,127 @@
+"""Grasp model benchmark on the object set's test objects (never trained on),
+judged by the twin's harness: success rate, Q1, penetration, diversity, time
+per grasp and throughput, for unconditioned and conditioned sampling, beside
+the grasp-synthesis optimiser's cost per validated grasp.
+
+    python bench/grasp_models.py --checkpoint planner/grasp_models/checkpoints/tro_leap.safetensors
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from planner.grasp_data.object_set import load_object_set
+from planner.grasp_models import DEFAULT_CHECKPOINT
+from planner.grasp_models.inference import GraspGenerator
+from planner.metrics import evaluate_quality, joint_std, occupancy_deltas
+from planner.objects import named_object, surface_points
+from sim_twin.evaluate import evaluate_grasps
+from sim_twin.harness import Grasp
+
+
+def _rotate_palm(poses: np.ndarray, degrees: float, rng: np.random.Generator) -> np.ndarray:
+    """The whole hand turned about its palm by `degrees` around a random axis: a perturbed previous grasp."""
+    from scipy.spatial.transform import Rotation
+
+    axis = rng.normal(size=3)
+    turn = np.eye(4)
+    turn[:3, :3] = Rotation.from_rotvec(axis / np.linalg.norm(axis) * np.radians(degrees)).as_matrix()
+    centre = np.eye(4)
+    centre[:3, 3] = poses[0, :3, 3]
+    return centre @ turn @ np.linalg.inv(centre) @ poses
+
+
+def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, big_batch: int) -> dict:
+    generator = GraspGenerator.from_checkpoint(checkpoint)
+    model = generator.hands[hand]
+    ids = [r.id for r in load_object_set().recipes("test")][:objects]
+    rng = np.random.default_rng(0)
+    rows, timing = {"unconditioned": [], "conditioned": []}, {"unconditioned": [], "conditioned": []}
+    for object_id in ids:
+        shape = named_object(object_id)
+        cloud = surface_points(shape, generator.model.config.points, seed=0)[0]
+        free = generator.generate(cloud, hand, grasps, seed=1)
+        timing["unconditioned"].append(free.seconds)
+        cond = [generator.generate(cloud, hand, 1, seed=2 + k, condition=_rotate_palm(free.link_poses[k], 30.0, rng))
+                for k in range(min(grasps, 4))]
+        timing["conditioned"] += [c.seconds for c in cond]
+        rows["unconditioned"].append((object_id, shape, free))
+        rows["conditioned"].append((object_id, shape, cond))
+    report = dict(hand=hand, objects=len(ids), grasps_per_object=grasps)
+    for mode, entries in rows.items():
+        grasp_list, quality, successes = [], [], []
+        for object_id, shape, gen in entries:
+            gens = gen if isinstance(gen, list) else [gen]
+            wrist = np.concatenate([g.wrist_pose for g in gens])
+            joints = np.concatenate([g.joints for g in gens])
+            grasp_list += [Grasp(object_id, w, dict(zip(model.joint_names, map(float, q)))) for w, q in zip(wrist, joints)]
+            pts, nrm = surface_points(shape, 2048, seed=0)
+            quality.append(evaluate_quality(model, joints, wrist, pts, nrm))
+        results = evaluate_grasps(hand, grasp_list, workers=workers, progress=False)
+        success = np.array([r.success for r in results])
+        joints_all = np.array([[g.joints[n] for n in model.joint_names] for g in grasp_list])
+        wrist_all = np.array([g.wrist_pose for g in grasp_list])
+        limits = np.stack([model.kinematics.lower.numpy(), model.kinematics.upper.numpy()], 1)
+        ok = success.astype(bool)
+        deltas = occupancy_deltas(wrist_all[ok, :3, 3], wrist_all[ok, :3, :3], joints_all[ok], joint_limits=limits) if ok.any() else {}
+        report[mode] = dict(
+            grasps=len(grasp_list), success_rate=float(success.mean()),
+            q1=float(np.mean(np.concatenate([q.q1 for q in quality]))),
+            penetration_mm=float(np.mean(np.concatenate([q.penetration for q in quality])) * 1e3),
+            joint_std=joint_std(joints_all[ok]) if ok.sum() > 1 else 0.0, **deltas,
+            seconds_per_call=float(np.median(timing[mode])),
+        )
+    # throughput at batch 16 and a large batch
+    cloud = surface_points(named_object(ids[0]), generator.model.config.points, seed=0)[0]
+    for batch in (16, big_batch):
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        t0 = time.perf_counter()
+        generator.generate(cloud, hand, batch, seed=3)
+        dt = time.perf_counter() - t0
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before  # KiB, growth only
+        report[f"batch_{batch}"] = dict(seconds=dt, grasps_per_second=batch / dt, peak_rss_growth_kib_per_sample=peak / batch)
+    synthesis = Path(__file__).parent / "results" / "synthesis.json"
+    if synthesis.is_file():
+        rows_ = json.loads(synthesis.read_text())["rows"]
+        per_hour = next(r["grasps_per_hour"] for r in rows_ if r["family"] == "all")
+        report["optimiser_seconds_per_validated_grasp"] = 3600.0 / max(per_hour, 1e-9)
+    return report
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
+    parser.add_argument("--hand", default="leap")
+    parser.add_argument("--objects", type=int, default=30)
+    parser.add_argument("--grasps", type=int, default=16)
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--big-batch", type=int, default=128)
+    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "grasp_models.json")
+    args = parser.parse_args()
+    report = run(args.checkpoint, args.hand, args.objects, args.grasps, args.workers, args.big_batch)
+    for mode in ("unconditioned", "conditioned"):
+        r = report[mode]
+        print(f"{mode:<14} success {r['success_rate']:.1%}  Q1 {r['q1']:.3f}  pen {r['penetration_mm']:.2f} mm  "
+              f"joint std {r['joint_std']:.3f}  {r['seconds_per_call']:.3f} s/call")
+    for key in (k for k in report if k.startswith("batch_")):
+        print(f"{key:<14} {report[key]['grasps_per_second']:.1f} grasps/s")
+    if "optimiser_seconds_per_validated_grasp" in report:
+        print(f"optimiser: {report['optimiser_seconds_per_validated_grasp']:.2f} s per validated grasp")
+    report["machine"] = dict(platform=platform.platform(), cpus=os.cpu_count(), torch=torch.__version__,
+                             checkpoint=str(args.checkpoint))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=2))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
