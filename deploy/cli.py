@@ -173,7 +173,8 @@ def cmd_train_grasp(args) -> int:
         print(f"deploy: error: {exc}", file=sys.stderr)
         return 2
     path = trainer.run()
-    print(f"trained {trainer.epoch} epochs ({trainer.step} steps); checkpoint {path}")
+    if trainer.rank == 0:
+        print(f"trained {trainer.epoch} epochs ({trainer.step} steps); checkpoint {path}")
     return 0
 
 

@@ -96,3 +96,20 @@ def test_harness_validation_judges_generated_grasps(synthetic_dataset, tmp_path)
     metrics = HarnessValidation(["leap"], objects=1, grasps_per_object=2)(GraspGenerator(trainer.model, trainer.hand_models))
     assert set(metrics) == {"leap_success", "leap_penetration_mm"}
     assert 0.0 <= metrics["leap_success"] <= 1.0 and metrics["leap_penetration_mm"] >= 0.0
+
+
+@pytest.mark.slow
+def test_torchrun_two_ranks_train_in_step(synthetic_dataset, tmp_path):
+    """DistributedDataParallel on CPU (gloo): two ranks, one checkpoint, same as one step per batch."""
+    import subprocess
+    import sys
+
+    config = tmp_path / "ddp.yaml"
+    config.write_text(yaml.safe_dump(dict(dataset=str(synthetic_dataset), preset="tiny", epochs=1, batch_size=4,
+                                          points=64, validate_every=0, out=str(tmp_path / "ddp"))))
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--master-port", "29517",
+           "-m", "deploy.cli", "train", "grasp", "--config", str(config)]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    _, _, meta = load_checkpoint(tmp_path / "ddp" / "last.safetensors")
+    assert meta["epoch"] == 1 and meta["step"] == 3  # 12 grasps / batch 4, each batch split over 2 ranks

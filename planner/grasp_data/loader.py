@@ -82,8 +82,12 @@ class GraspDataset:
         return dense[rng.choice(len(dense), self.points, replace=len(dense) < self.points)]
 
     def __getitem__(self, i: int) -> GraspSample:
+        """Deterministic per (seed, index): evaluation."""
+        return self.sample(i, np.random.default_rng((self.seed, i)))
+
+    def sample(self, i: int, rng: np.random.Generator) -> GraspSample:
+        """Grasp i with a fresh random cloud from `rng`: training draws new points every time."""
         s, g = self._index[i]
         shard = self.shards[s]
-        rng = np.random.default_rng((self.seed, i))
         return GraspSample(shard.object_id, self.object_cloud(shard.object_id, rng), shard.wrist_pose[g],
                            shard.joints[g], shard.link_poses[g])

@@ -1,14 +1,19 @@
 """Training T(R,O) on the project's grasp dataset (`deploy train grasp`).
 
-Single process on the CPU by default. Checkpoints are safetensors (weights,
-with the model config, hands and dataset version as metadata) plus a trainer
-state file (optimiser, epoch, RNG) so that an interrupted run resumes.
+Single process on the CPU by default; under torchrun (WORLD_SIZE > 1) it runs
+DistributedDataParallel, each rank taking its share of every batch (gloo on
+CPU, nccl on CUDA) and rank 0 writing logs and checkpoints. Checkpoints are
+safetensors (weights, with the model config, hands and dataset version as
+metadata) plus a trainer state file (optimiser, epoch, RNG) so that an
+interrupted run resumes.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
+import os
 import time
 from dataclasses import asdict, dataclass, field
 from collections.abc import Callable
@@ -43,6 +48,7 @@ class TrainConfig:
     point_jitter: float = 0.002  # m
     seed: int = 0
     out: str = "runs/tro"
+    device: str = "cpu"
     validate_every: int = 10  # epochs; 0 = never
     validation_objects: int = 10  # of the val split
     validation_grasps: int = 8  # per object, judged by the twin's harness
@@ -56,11 +62,11 @@ def build_model(preset: str, hands: list[str]) -> tuple[TROGraspModel, dict[str,
     return TROGraspModel(config, specs, palms), models
 
 
-def save_checkpoint(model: TROGraspModel, path: Path, metadata: dict) -> Path:
+def save_checkpoint(denoiser: torch.nn.Module, path: Path, metadata: dict) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     meta = {k: json.dumps(v) for k, v in metadata.items()}
     tmp = path.with_suffix(".tmp")
-    save_file({k: v.contiguous() for k, v in model.denoiser.state_dict().items()}, str(tmp), metadata=meta)
+    save_file({k: v.detach().cpu().contiguous() for k, v in denoiser.state_dict().items()}, str(tmp), metadata=meta)
     tmp.replace(path)
     return path
 
@@ -90,8 +96,19 @@ class Trainer:
         self.config = config
         self.validation = validation
         self.out = Path(config.out)
-        torch.manual_seed(config.seed)
+        self.world = int(os.environ.get("WORLD_SIZE", "1"))
+        self.rank = int(os.environ.get("RANK", "0"))
+        if self.world > 1 and not torch.distributed.is_initialized():
+            torch.distributed.init_process_group("nccl" if config.device.startswith("cuda") else "gloo")
+        torch.manual_seed(config.seed)  # identical initial weights on every rank
         self.model, self.hand_models = build_model(config.preset, config.hands)
+        self.model.to(config.device)
+        self.denoiser = self.model.denoiser
+        if self.world > 1:
+            from torch.nn.parallel import DistributedDataParallel
+
+            # the model calls its denoiser; the wrapper synchronises gradients
+            self.model.denoiser = DistributedDataParallel(self.denoiser)
         self.data = {
             h: (GraspDataset(Path(config.dataset), h, "train", config.points, partial=False, seed=config.seed),
                 GraspDataset(Path(config.dataset), h, "train", config.points, partial=True, seed=config.seed))
@@ -100,7 +117,8 @@ class Trainer:
         self.optimiser = torch.optim.Adam(self.model.parameters(), lr=config.learning_rate)
         self.scheduler = torch.optim.lr_scheduler.StepLR(self.optimiser, config.lr_decay_every, config.lr_decay)
         self.epoch, self.step = 0, 0
-        self.rng = np.random.default_rng(config.seed)
+        self.rng = np.random.default_rng(config.seed)  # batch order: the same on every rank
+        self.sample_rng = np.random.default_rng((config.seed, self.rank))  # clouds, jitter: per rank
         self._resume()
 
     @property
@@ -111,21 +129,25 @@ class Trainer:
         if not self.state_path.is_file():
             return
         state = torch.load(self.state_path, weights_only=False)
-        self.model.denoiser.load_state_dict(load_file(str(self.out / "last.safetensors")))
+        self.denoiser.load_state_dict(load_file(str(self.out / "last.safetensors"), device=self.config.device))
         self.optimiser.load_state_dict(state["optimiser"])
         self.scheduler.load_state_dict(state["scheduler"])
         self.epoch, self.step = state["epoch"], state["step"]
         self.rng.bit_generator.state = state["rng"]
+        self.sample_rng = np.random.default_rng((self.config.seed, self.rank, self.epoch))
 
     def _batch(self, hand: str, indices: np.ndarray):
         full, partial = self.data[hand]
         clouds, poses = [], []
+        rng = self.sample_rng
         for i in indices:
-            source = partial if self.rng.uniform() < self.config.partial_fraction else full
-            sample = source[int(i)]
-            clouds.append(sample.object_points + self.rng.normal(0, self.config.point_jitter, sample.object_points.shape))
+            source = partial if rng.uniform() < self.config.partial_fraction else full
+            sample = source.sample(int(i), rng)
+            clouds.append(sample.object_points + rng.normal(0, self.config.point_jitter, sample.object_points.shape))
             poses.append(sample.link_poses)
-        return torch.as_tensor(np.stack(clouds), dtype=torch.float32), torch.as_tensor(np.stack(poses), dtype=torch.float32)
+        device = self.config.device
+        return (torch.as_tensor(np.stack(clouds), dtype=torch.float32, device=device),
+                torch.as_tensor(np.stack(poses), dtype=torch.float32, device=device))
 
     def train_epoch(self) -> float:
         self.model.train()
@@ -134,8 +156,14 @@ class Trainer:
         sizes = {h: len(self.data[h][0]) for h in hands}
         order = [(h, i) for h in hands for i in self.rng.permutation(sizes[h])]
         self.rng.shuffle(order)
-        batches = [order[k:k + self.config.batch_size] for k in range(0, len(order), self.config.batch_size)]
-        for batch in tqdm(batches, desc=f"epoch {self.epoch}", unit="batch", leave=False):
+        size = self.config.batch_size
+        if self.world == 1:
+            batches = [order[k:k + size] for k in range(0, len(order), size)]
+        else:  # full batches only: every rank must take part in every gradient all-reduce
+            if len(order) < size or size < self.world:
+                raise ValueError(f"{len(order)} grasps, batch {size}, {self.world} ranks: need a full batch per step")
+            batches = [order[k:k + size][self.rank::self.world] for k in range(0, len(order) - size + 1, size)]
+        for batch in tqdm(batches, desc=f"epoch {self.epoch}", unit="batch", leave=False, disable=self.rank > 0):
             loss = 0.0
             for hand in {h for h, _ in batch}:  # one graph per hand in a mixed batch
                 idx = np.array([i for h, i in batch if h == hand])
@@ -158,34 +186,40 @@ class Trainer:
     def validate(self) -> dict[str, float]:
         from planner.grasp_models.inference import GraspGenerator
 
+        wrapped, self.model.denoiser = self.model.denoiser, self.denoiser  # sample without DDP hooks
         self.model.eval()
         try:
             return self.validation(GraspGenerator(self.model, self.hand_models))
         finally:
             self.model.train()
+            self.model.denoiser = wrapped
 
     def checkpoint(self) -> Path:
         meta = dict(preset=self.config.preset, hands=self.config.hands, dataset=self.config.dataset,
                     dataset_version=DATASET_VERSION, epoch=self.epoch, step=self.step, train=asdict(self.config))
-        path = save_checkpoint(self.model, self.out / "last.safetensors", meta)
+        path = save_checkpoint(self.denoiser, self.out / "last.safetensors", meta)
         torch.save(dict(optimiser=self.optimiser.state_dict(), scheduler=self.scheduler.state_dict(),
                         epoch=self.epoch, step=self.step, rng=self.rng.bit_generator.state), self.state_path)
         return path
 
     def run(self) -> Path:
-        self.out.mkdir(parents=True, exist_ok=True)
         log = self.out / "log.csv"
+        if self.rank == 0:
+            self.out.mkdir(parents=True, exist_ok=True)
         new = not log.is_file()
-        with log.open("a", newline="") as f:
-            writer = csv.writer(f)
-            if new:
+        with log.open("a", newline="") if self.rank == 0 else contextlib.nullcontext() as f:
+            writer = csv.writer(f) if f is not None else None
+            if writer is not None and new:
                 writer.writerow(["epoch", "step", "loss", "lr", "seconds", "validation"])
             while self.epoch < self.config.epochs:
                 start = time.monotonic()
                 loss = self.train_epoch()
-                metrics = self.validate() if self._validation_due() else {}
-                writer.writerow([self.epoch, self.step, f"{loss:.6f}", self.scheduler.get_last_lr()[0],
-                                 f"{time.monotonic() - start:.1f}", json.dumps(metrics) if metrics else ""])
-                f.flush()
-                self.checkpoint()
+                if self.rank == 0:
+                    metrics = self.validate() if self._validation_due() else {}
+                    writer.writerow([self.epoch, self.step, f"{loss:.6f}", self.scheduler.get_last_lr()[0],
+                                     f"{time.monotonic() - start:.1f}", json.dumps(metrics) if metrics else ""])
+                    f.flush()
+                    self.checkpoint()
+                if self.world > 1:
+                    torch.distributed.barrier()  # ranks wait for rank 0's validation and checkpoint
         return self.out / "last.safetensors"

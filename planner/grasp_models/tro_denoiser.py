@@ -70,9 +70,10 @@ class PatchEncoder(nn.Module):
 class GraphAttention(nn.Module):
     """Eq. 12 for one (target, source, edge) triple, with the factorised value projection."""
 
-    def __init__(self, width: int, edge_width: int, heads: int):
+    def __init__(self, width: int, edge_width: int, heads: int, update_edges: bool = True):
         super().__init__()
         self.heads, self.head_dim = heads, width // heads
+        self.update_edges = update_edges
         self.q = nn.Linear(width, width)
         self.k = nn.Linear(width, width)
         self.v_tgt = nn.Linear(width, width)
@@ -80,9 +81,10 @@ class GraphAttention(nn.Module):
         self.v_edge = nn.Linear(edge_width, width, bias=False)
         self.node_norm = nn.LayerNorm(width)
         self.node_mlp = mlp([width, 2 * width, width])
-        self.edge_norm = nn.LayerNorm(edge_width)
-        self.v_to_edge = nn.Linear(width, edge_width)  # edges stay narrow: project V before the edge MLP
-        self.edge_mlp = mlp([2 * edge_width, 2 * edge_width, edge_width])
+        if update_edges:  # the last layer's edges feed nothing: no parameters, no compute
+            self.edge_norm = nn.LayerNorm(edge_width)
+            self.v_to_edge = nn.Linear(width, edge_width)  # edges stay narrow: project V before the edge MLP
+            self.edge_mlp = mlp([2 * edge_width, 2 * edge_width, edge_width])
 
     def forward(self, x_tgt, x_src, edges, src_mask=None):
         b, nt, ns = x_tgt.shape[0], x_tgt.shape[1], x_src.shape[1]
@@ -96,15 +98,16 @@ class GraphAttention(nn.Module):
         weights = logits.softmax(-1)  # (B, H, Nt, Ns)
         attended = torch.einsum("bhts,btshd->bthd", weights, v.view(b, nt, ns, h, dh)).reshape(b, nt, -1)
         x_tgt = x_tgt + self.node_mlp(self.node_norm(x_tgt + attended))
-        edges = edges + self.edge_mlp(torch.cat([self.v_to_edge(v), self.edge_norm(edges)], dim=-1))
+        if self.update_edges:
+            edges = edges + self.edge_mlp(torch.cat([self.v_to_edge(v), self.edge_norm(edges)], dim=-1))
         return x_tgt, edges
 
 
 class DenoiserLayer(nn.Module):
-    def __init__(self, cfg: DenoiserConfig):
+    def __init__(self, cfg: DenoiserConfig, last: bool = False):
         super().__init__()
-        self.object_robot = GraphAttention(cfg.width, cfg.edge_width, cfg.heads)
-        self.robot_robot = GraphAttention(cfg.width, cfg.edge_width, cfg.heads)
+        self.object_robot = GraphAttention(cfg.width, cfg.edge_width, cfg.heads, update_edges=not last)
+        self.robot_robot = GraphAttention(cfg.width, cfg.edge_width, cfg.heads, update_edges=not last)
 
     def forward(self, links, patches, e_or, e_rr, link_mask):
         links, e_or = self.object_robot(links, patches, e_or)
@@ -126,7 +129,7 @@ class TRODenoiser(nn.Module):
         self.time = mlp([w, w, w])
         self.edge_or = mlp([6, cfg.edge_width, cfg.edge_width])
         self.edge_rr = mlp([6, cfg.edge_width, cfg.edge_width])
-        self.layers = nn.ModuleList(DenoiserLayer(cfg) for _ in range(cfg.layers))
+        self.layers = nn.ModuleList(DenoiserLayer(cfg, last=i == cfg.layers - 1) for i in range(cfg.layers))
         self.head = mlp([w * cfg.layers, w, 6])
 
     def forward(self, psi_t, t, centres, patches, scale, link_features, link_mask, e_or, e_rr):
