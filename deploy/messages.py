@@ -84,3 +84,110 @@ class RGBDFrame:
     intrinsics: CameraIntrinsics
     color: np.ndarray | None = None
     """(H, W, 3) uint8 RGB, where the source has colour."""
+
+
+@dataclass(frozen=True)
+class DepthImage:
+    """A depth image in the camera's optical frame."""
+
+    stamp_ns: int
+    frame_id: str
+    depth_mm: np.ndarray
+    """(H, W) uint16 millimetres, 0 = no reading."""
+
+
+@dataclass(frozen=True)
+class ColorImage:
+    stamp_ns: int
+    frame_id: str
+    rgb: np.ndarray
+    """(H, W, 3) uint8."""
+
+
+@dataclass(frozen=True)
+class CameraInfo:
+    """Intrinsics of the camera that took the image of the same stamp (an undistorted pinhole)."""
+
+    stamp_ns: int
+    frame_id: str
+    intrinsics: CameraIntrinsics
+
+
+@dataclass(frozen=True)
+class PointCloud:
+    stamp_ns: int
+    frame_id: str
+    points: np.ndarray
+    """(N, 3) float32 metres."""
+
+
+@dataclass(frozen=True)
+class Transform:
+    """Pose of `child` in `parent` (a 4x4 homogeneous matrix, metres)."""
+
+    parent: str
+    child: str
+    matrix: np.ndarray
+
+
+@dataclass(frozen=True)
+class Transforms:
+    stamp_ns: int
+    transforms: tuple[Transform, ...]
+
+
+@dataclass(frozen=True)
+class GraspCandidates:
+    """K grasps for one hand, ranked best first, in the object frame `frame_id`."""
+
+    stamp_ns: int
+    frame_id: str
+    hand: str
+    joint_names: tuple[str, ...]
+    link_names: tuple[str, ...]
+    joints: np.ndarray
+    """(K, n) radians."""
+    wrist_poses: np.ndarray
+    """(K, 4, 4) hand root in the object frame."""
+    link_poses: np.ndarray
+    """(K, L, 4, 4) every hand link in the object frame."""
+    scores: np.ndarray
+    """(K,) larger is better (e.g. minus the IK residual)."""
+
+
+class Level:
+    """Severity of a status event (values of foxglove.Log.Level)."""
+
+    DEBUG, INFO, WARNING, ERROR, FATAL = 1, 2, 3, 4, 5
+
+
+@dataclass(frozen=True)
+class Status:
+    """An event worth a human's attention: a node lost, a fault, a safe stop."""
+
+    stamp_ns: int
+    node: str
+    level: int
+    event: str
+    """Machine-readable kind, e.g. "node_died", "heartbeat_lost", "safe_stop", "fault"."""
+    message: str
+
+
+@dataclass(frozen=True)
+class Heartbeat:
+    """A node's sign of life, with its subscription drop counters."""
+
+    stamp_ns: int
+    node: str
+    pid: int
+    sequence: int
+    drops: dict[str, int] = field(default_factory=dict)
+    """Messages dropped per input port since start (latest-only overwrites, full FIFOs)."""
+
+
+@dataclass(frozen=True)
+class SafeStop:
+    """Every driver holds, then disables."""
+
+    stamp_ns: int
+    reason: str

@@ -1,0 +1,197 @@
+"""Graph declaration: nodes, their ports wired to topics, rates, and where
+each node runs (process group, host). Loaded from YAML (configs/graphs/) into
+typed dataclasses and checked before anything starts: unknown classes or
+ports, a topic with two publishers or with mismatched message types, and
+subscriptions nobody feeds all fail with the file and field named.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import importlib
+import json
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Literal
+
+from planner.config_loader import ConfigError, from_dict, load_yaml
+
+SYSTEM_PREFIX = "/_graph/"
+HEARTBEAT_TOPIC = SYSTEM_PREFIX + "heartbeat"
+STATUS_TOPIC = "/status"
+SAFE_STOP_TOPIC = "/safety/stop"
+END_OF_INPUT = "end_of_input"
+"""Status event of a finite source (a replay) that is done: the supervisor stops the graph."""
+
+
+@dataclass(frozen=True)
+class Subscription:
+    topic: str
+    queue: Literal["latest", "fifo"] = "latest"
+    """latest: a slow consumer skips stale messages (sensors, targets); fifo: every message matters."""
+    depth: int = 100
+    """FIFO capacity; when full the oldest message is dropped and counted."""
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    cls: str
+    """Python class path, e.g. sim_twin.nodes.TwinNode."""
+    params: dict[str, Any] = field(default_factory=dict)
+    publishes: dict[str, str] = field(default_factory=dict)
+    """output port -> topic"""
+    subscribes: dict[str, Subscription] = field(default_factory=dict)
+    """input port -> subscription"""
+    rate_hz: float = 0.0
+    """tick() rate; 0 = the node only reacts to messages."""
+    process: str = ""
+    """OS process group; nodes naming the same group share a process (default: one per node)."""
+    host: str = "local"
+
+
+@dataclass(frozen=True)
+class HostSpec:
+    listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:0"])
+    """Zenoh endpoints this host's supervisor listens on; loopback only by default."""
+    connect: list[str] = field(default_factory=list)
+    """Endpoints of other hosts' supervisors to join."""
+
+
+@dataclass(frozen=True)
+class GraphConfig:
+    name: str
+    nodes: dict[str, NodeSpec]
+    hosts: dict[str, HostSpec] = field(default_factory=lambda: {"local": HostSpec()})
+    heartbeat_period_s: float = 0.1
+    heartbeat_timeout_s: float = 2.0
+    """A node silent this long is lost (longer than its slowest callback)."""
+    startup_timeout_s: float = 30.0
+    shutdown_timeout_s: float = 3.0
+    """SIGTERM -> SIGKILL grace per process."""
+    safe_stop_grace_s: float = 0.5
+    """After a safe stop, time for drivers to hold and disable before the graph is taken down."""
+    external_topics: dict[str, str] = field(default_factory=dict)
+    """topic -> message type for topics fed from outside the graph (e.g. a replay)."""
+
+    def process_of(self, node: str) -> str:
+        return self.nodes[node].process or node
+
+    def processes(self, host: str | None = None) -> dict[str, list[str]]:
+        """process group -> its nodes, in declaration order."""
+        groups: dict[str, list[str]] = {}
+        for name, spec in self.nodes.items():
+            if host is None or spec.host == host:
+                groups.setdefault(self.process_of(name), []).append(name)
+        return groups
+
+    def topic_types(self) -> dict[str, str]:
+        """topic -> message type name, for every topic in the graph (system topics included)."""
+        types = {HEARTBEAT_TOPIC: "Heartbeat", STATUS_TOPIC: "Status", SAFE_STOP_TOPIC: "SafeStop",
+                 **self.external_topics}
+        for name, spec in self.nodes.items():
+            outputs = node_class(spec.cls).outputs
+            for port, topic in spec.publishes.items():
+                types[topic] = outputs[port].__name__
+        return types
+
+    def publishers(self) -> dict[str, str]:
+        """topic -> publishing node."""
+        return {topic: name for name, spec in self.nodes.items() for topic in spec.publishes.values()}
+
+    def subscribers(self, topic: str) -> list[str]:
+        return [n for n, s in self.nodes.items() if any(sub.topic == topic for sub in s.subscribes.values())]
+
+    def without(self, nodes: set[str]) -> GraphConfig:
+        return replace(self, nodes={n: s for n, s in self.nodes.items() if n not in nodes})
+
+
+def graph_to_json(graph: GraphConfig) -> str:
+    return json.dumps(dataclasses.asdict(graph), indent=1)
+
+
+def node_class(path: str) -> type:
+    from deploy.node import Node
+
+    module, _, name = path.rpartition(".")
+    try:
+        cls = getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError, ValueError) as exc:
+        raise ImportError(f"node class {path!r} not found: {exc}") from None
+    if not (isinstance(cls, type) and issubclass(cls, Node)):
+        raise TypeError(f"{path} is not a deploy.node.Node")
+    return cls
+
+
+def _normalise(data: Any, source: str | Path) -> Any:
+    """Accept `port: /topic` as shorthand for `port: {topic: /topic}`."""
+    data = copy.deepcopy(data)
+    if isinstance(data, dict) and isinstance(data.get("nodes"), dict):
+        for name, spec in data["nodes"].items():
+            if isinstance(spec, dict) and isinstance(spec.get("subscribes"), dict):
+                spec["subscribes"] = {p: {"topic": s} if isinstance(s, str) else s for p, s in spec["subscribes"].items()}
+            if isinstance(spec, dict) and "class" in spec:
+                spec["cls"] = spec.pop("class")
+    return data
+
+
+def graph_from_dict(data: Any, source: str | Path = "<graph>") -> GraphConfig:
+    graph = from_dict(GraphConfig, _normalise(data, source), source)
+    validate(graph, source)
+    return graph
+
+
+def load_graph(path: Path) -> GraphConfig:
+    return graph_from_dict(load_yaml(Path(path)), path)
+
+
+def validate(graph: GraphConfig, source: str | Path) -> None:
+    from deploy.codec import MESSAGE_TYPES
+
+    if not graph.nodes:
+        raise ConfigError(source, "nodes", "a graph needs at least one node")
+    for topic, type_name in graph.external_topics.items():
+        if type_name not in MESSAGE_TYPES:
+            raise ConfigError(source, f"external_topics.{topic}", f"unknown message type {type_name!r}")
+    published: dict[str, tuple[str, type]] = {}
+    for name, spec in graph.nodes.items():
+        where = f"nodes.{name}"
+        try:
+            cls = node_class(spec.cls)
+        except (ImportError, TypeError) as exc:
+            raise ConfigError(source, f"{where}.class", str(exc)) from None
+        if spec.host not in graph.hosts:
+            raise ConfigError(source, f"{where}.host", f"unknown host {spec.host!r} (hosts: {sorted(graph.hosts)})")
+        if spec.rate_hz < 0:
+            raise ConfigError(source, f"{where}.rate_hz", "must be >= 0")
+        for port, topic in spec.publishes.items():
+            if port not in cls.outputs:
+                raise ConfigError(source, f"{where}.publishes.{port}", f"{spec.cls} has no output {port!r} (outputs: {sorted(cls.outputs)})")
+            if not topic.startswith("/") or topic.startswith(SYSTEM_PREFIX):
+                raise ConfigError(source, f"{where}.publishes.{port}", f"topics start with '/' and not {SYSTEM_PREFIX}, got {topic!r}")
+            if topic in published or topic in graph.external_topics:
+                other = published[topic][0] if topic in published else "external_topics"
+                raise ConfigError(source, f"{where}.publishes.{port}", f"topic {topic} already published by {other}")
+            published[topic] = (name, cls.outputs[port])
+        for port, sub in spec.subscribes.items():
+            if port not in cls.inputs:
+                raise ConfigError(source, f"{where}.subscribes.{port}", f"{spec.cls} has no input {port!r} (inputs: {sorted(cls.inputs)})")
+            if sub.depth < 1:
+                raise ConfigError(source, f"{where}.subscribes.{port}.depth", "must be >= 1")
+        cls.make_params(spec.params, source, f"{where}.params")
+    system = {HEARTBEAT_TOPIC: "Heartbeat", STATUS_TOPIC: "Status", SAFE_STOP_TOPIC: "SafeStop"}
+    for name, spec in graph.nodes.items():
+        cls = node_class(spec.cls)
+        for port, sub in spec.subscribes.items():
+            where = f"nodes.{name}.subscribes.{port}"
+            if sub.topic in published:
+                have = published[sub.topic][1].__name__
+            elif sub.topic in graph.external_topics:
+                have = graph.external_topics[sub.topic]
+            elif sub.topic in system:
+                have = system[sub.topic]
+            else:
+                raise ConfigError(source, where, f"no node publishes {sub.topic} (published: {sorted(published)})")
+            want = cls.inputs[port].__name__
+            if have != want:
+                raise ConfigError(source, where, f"{sub.topic} carries {have}, port {port!r} takes {want}")

@@ -1,0 +1,303 @@
+"""Launching and supervising a graph.
+
+`ProcessLauncher` runs each process group of this host as its own OS process
+(python -m deploy.node_process), its supervisor being this host's Zenoh router;
+`ThreadLauncher` runs every node as a thread on an in-process bus (unit tests).
+Both use the same `Supervisor`: it releases the nodes once all have beaten,
+watches heartbeats, exits and node failures, and on any of them publishes a
+status event and a safe stop (drivers hold, then disable) before taking the
+graph down. Shutdown is bounded: SIGTERM, then SIGKILL after the grace time,
+in reverse start order, and every process is reaped.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+from deploy.codec import codec_for
+from deploy.graph import END_OF_INPUT, HEARTBEAT_TOPIC, SAFE_STOP_TOPIC, STATUS_TOPIC, GraphConfig, graph_to_json
+from deploy.messages import Heartbeat, Level, SafeStop, Status
+from deploy.runner import SUPERVISOR_PREFIX, NodeRunner
+from deploy.transport import Bus, LocalBus, ZenohBus, free_loopback_endpoint
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class GraphResult:
+    reason: str
+    """"requested" (signal, duration, stop()), or what failed: node_died, heartbeat_lost, node_failed, startup_timeout."""
+    events: list[Status] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.reason == "requested"
+
+
+class Worker(Protocol):
+    name: str
+    nodes: list[str]
+
+    def alive(self) -> bool: ...
+
+    def terminate(self) -> None: ...
+
+    def kill(self) -> None: ...
+
+    def wait(self, timeout: float) -> bool:
+        """True once it has ended."""
+        ...
+
+
+def start_order(graph: GraphConfig, groups: dict[str, list[str]]) -> list[str]:
+    """Process groups with publishers before their subscribers (declaration order breaks ties and cycles)."""
+    publishers = graph.publishers()
+    needs = {g: set() for g in groups}
+    for group, nodes in groups.items():
+        for node in nodes:
+            for sub in graph.nodes[node].subscribes.values():
+                source = publishers.get(sub.topic)
+                if source is not None and graph.process_of(source) in groups and graph.process_of(source) != group:
+                    needs[group].add(graph.process_of(source))
+    order: list[str] = []
+    while len(order) < len(groups):
+        ready = [g for g in groups if g not in order and needs[g] <= set(order)]
+        order.append(ready[0] if ready else next(g for g in groups if g not in order))
+    return order
+
+
+class Supervisor:
+    def __init__(self, graph: GraphConfig, bus: Bus, host: str = "local"):
+        self.graph, self.bus, self.host = graph, bus, host
+        self.nodes = [n for n, s in graph.nodes.items() if s.host == host]
+        self.last_beat: dict[str, float] = {}
+        self.failures: list[Status] = []
+        self.events: list[Status] = []
+        self._lock = threading.Lock()
+        self._stop_requested = threading.Event()
+        self._beat = bus.publisher(HEARTBEAT_TOPIC)
+        self._status = bus.publisher(STATUS_TOPIC)
+        self._safe_stop = bus.publisher(SAFE_STOP_TOPIC)
+        self._sequence = 0
+        beat, status = codec_for(Heartbeat), codec_for(Status)
+        bus.subscribe(HEARTBEAT_TOPIC, lambda env: self._on_beat(beat.decode(env.payload)))
+        bus.subscribe(STATUS_TOPIC, lambda env: self._on_status(status.decode(env.payload)))
+
+    def _on_beat(self, beat: Heartbeat) -> None:
+        if beat.node in self.graph.nodes:
+            with self._lock:
+                self.last_beat[beat.node] = time.monotonic()
+
+    def _on_status(self, status: Status) -> None:
+        with self._lock:
+            self.events.append(status)
+            if status.event == "node_failed" and status.node in self.nodes:
+                self.failures.append(status)
+            if status.event == END_OF_INPUT:  # a finite source (a replay) is done
+                self._stop_requested.set()
+
+    def request_stop(self) -> None:
+        self._stop_requested.set()
+
+    def _publish_status(self, level: int, event: str, node: str, message: str) -> Status:
+        status = Status(time.time_ns(), node, level, event, message)
+        self._status.put(codec_for(Status).encode(status))
+        log.log(logging.ERROR if level >= Level.ERROR else logging.INFO, "%s %s: %s", event, node, message)
+        return status
+
+    def _heartbeat(self) -> None:
+        self._sequence += 1
+        self._beat.put(codec_for(Heartbeat).encode(
+            Heartbeat(time.time_ns(), f"{SUPERVISOR_PREFIX}:{self.host}", os.getpid(), self._sequence)))
+
+    def _failure(self, workers: list[Worker]) -> tuple[str, str, str] | None:
+        """(event, node, message) for the first failure seen, else None."""
+        with self._lock:
+            if self.failures:
+                f = self.failures[0]
+                return "node_failed", f.node, f.message
+            beats = dict(self.last_beat)
+        for w in workers:
+            if not w.alive():
+                return "node_died", ",".join(w.nodes), f"process {w.name} exited"
+        now = time.monotonic()
+        for node in self.nodes:
+            if now - beats.get(node, now) > self.graph.heartbeat_timeout_s:
+                return "heartbeat_lost", node, f"no heartbeat for {now - beats[node]:.1f} s"
+        return None
+
+    def supervise(self, workers: list[Worker], duration_s: float | None = None) -> GraphResult:
+        period = self.graph.heartbeat_period_s
+        deadline = time.monotonic() + self.graph.startup_timeout_s
+        failure = None
+        while failure is None and not self._stop_requested.is_set():  # start-up: wait for every node's first beat
+            with self._lock:
+                missing = [n for n in self.nodes if n not in self.last_beat]
+            if not missing:
+                break
+            failure = self._failure(workers)
+            if failure is None and time.monotonic() > deadline:
+                failure = ("startup_timeout", ",".join(missing), f"not up after {self.graph.startup_timeout_s} s")
+            time.sleep(period / 2)
+        end = None if duration_s is None else time.monotonic() + duration_s
+        while failure is None and not self._stop_requested.is_set():
+            self._heartbeat()
+            failure = self._failure(workers)
+            if end is not None and time.monotonic() >= end:
+                break
+            self._stop_requested.wait(period)
+        if failure is None:
+            self.stop(workers)
+            return GraphResult("requested", self.events)
+        event, node, message = failure
+        self._publish_status(Level.ERROR, event, node, message)
+        self._publish_status(Level.ERROR, "safe_stop", f"{SUPERVISOR_PREFIX}:{self.host}", f"{event}: {node}")
+        self._safe_stop.put(codec_for(SafeStop).encode(SafeStop(time.time_ns(), f"{event}: {node}: {message}")))
+        # keep beating through the grace period: nodes holding and disabling must not think us lost
+        grace_end = time.monotonic() + self.graph.safe_stop_grace_s
+        while time.monotonic() < grace_end:
+            self._heartbeat()
+            time.sleep(min(period, max(0.0, grace_end - time.monotonic())))
+        self.stop(workers)
+        return GraphResult(event, self.events)
+
+    def stop(self, workers: list[Worker]) -> None:
+        for w in reversed(workers):
+            w.terminate()
+            if not w.wait(self.graph.shutdown_timeout_s):
+                log.warning("%s did not stop within %.1f s; killing it", w.name, self.graph.shutdown_timeout_s)
+                w.kill()
+                w.wait(self.graph.shutdown_timeout_s)
+
+
+class ProcessWorker:
+    def __init__(self, name: str, nodes: list[str], graph_file: Path, host: str, endpoint: str):
+        self.name, self.nodes = name, nodes
+        cmd = [sys.executable, "-m", "deploy.node_process", "--graph", str(graph_file), "--process", name,
+               "--host", host, "--connect", endpoint, "--parent", str(os.getpid())]
+        # own session: a terminal's Ctrl-C reaches the supervisor only, which stops nodes in order
+        self.popen = subprocess.Popen(cmd, start_new_session=True)
+
+    def alive(self) -> bool:
+        return self.popen.poll() is None
+
+    def terminate(self) -> None:
+        if self.alive():
+            self.popen.send_signal(signal.SIGTERM)
+
+    def kill(self) -> None:
+        if self.alive():
+            self.popen.kill()
+
+    def wait(self, timeout: float) -> bool:
+        try:
+            self.popen.wait(timeout)
+            return True
+        except subprocess.TimeoutExpired:
+            return False
+
+
+class ThreadWorker:
+    def __init__(self, name: str, runners: list[NodeRunner]):
+        self.name, self.runners = name, runners
+        self.nodes = [r.name for r in runners]
+        for r in runners:
+            r.start()
+
+    def alive(self) -> bool:
+        return all(r.thread.is_alive() for r in self.runners)
+
+    def terminate(self) -> None:
+        for r in self.runners:
+            r.stop()
+
+    def kill(self) -> None:
+        """Threads cannot be killed; they are daemons and die with the process."""
+
+    def wait(self, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        for r in self.runners:
+            r.join(max(0.0, end - time.monotonic()))
+        return not any(r.thread.is_alive() for r in self.runners)
+
+
+class _SignalStop:
+    """SIGINT/SIGTERM request a clean stop (main thread only)."""
+
+    def __init__(self, supervisor: Supervisor):
+        self.supervisor = supervisor
+        self.previous = {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.previous[sig] = signal.signal(sig, lambda *_: self.supervisor.request_stop())
+        return self
+
+    def __exit__(self, *exc):
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+
+
+class ProcessLauncher:
+    """One OS process per process group of `host`; this process is the host's Zenoh router."""
+
+    def __init__(self, graph: GraphConfig, host: str = "local"):
+        if host not in graph.hosts:
+            raise ValueError(f"host {host!r} not in the graph's hosts {sorted(graph.hosts)}")
+        self.graph, self.host = graph, host
+        spec = graph.hosts[host]
+        listen = [free_loopback_endpoint() if e == "tcp/127.0.0.1:0" else e for e in spec.listen]
+        self.endpoint = listen[0]
+        self.bus = ZenohBus(graph.name, "router", listen, spec.connect)
+        self.supervisor = Supervisor(graph, self.bus, host)
+
+    def run(self, duration_s: float | None = None) -> GraphResult:
+        groups = self.graph.processes(self.host)
+        with tempfile.TemporaryDirectory(prefix="tro-graph-") as tmp, _SignalStop(self.supervisor):
+            graph_file = Path(tmp) / "graph.json"
+            graph_file.write_text(graph_to_json(self.graph))
+            workers: list[Worker] = []
+            try:
+                for name in start_order(self.graph, groups):
+                    workers.append(ProcessWorker(name, groups[name], graph_file, self.host, self.endpoint))
+                return self.supervisor.supervise(workers, duration_s)
+            finally:
+                self.supervisor.stop(workers)  # also on an exception here: never leave children behind
+                self.bus.close()
+
+    def request_stop(self) -> None:
+        self.supervisor.request_stop()
+
+
+class ThreadLauncher:
+    """Every node a thread on one in-process bus: the same runners and supervisor, for tests."""
+
+    def __init__(self, graph: GraphConfig):
+        self.graph = graph
+        self.bus = LocalBus()
+        self.supervisor = Supervisor(graph, self.bus)
+
+    def run(self, duration_s: float | None = None) -> GraphResult:
+        groups = self.graph.processes("local")
+        workers: list[Worker] = []
+        try:
+            for name in start_order(self.graph, groups):
+                workers.append(ThreadWorker(name, [NodeRunner(n, self.graph, self.bus) for n in groups[name]]))
+            return self.supervisor.supervise(workers, duration_s)
+        finally:
+            self.supervisor.stop(workers)
+            self.bus.close()
+
+    def request_stop(self) -> None:
+        self.supervisor.request_stop()

@@ -1,0 +1,136 @@
+"""Replay: run chosen nodes again on recorded inputs.
+
+`deploy replay run.mcap --rerun perception,grasp` rebuilds the recorded graph
+from the log's metadata, keeps only the re-run nodes, feeds them every other
+recorded topic at the recorded pace (`--speed`, `--start/--end` in seconds
+from the start of the log), records everything to a new MCAP and compares the
+re-run nodes' outputs with the recorded ones, topic by topic. A deterministic
+node (stamps taken from its inputs) reproduces its outputs byte for byte.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from deploy.graph import END_OF_INPUT, SYSTEM_PREFIX, GraphConfig, NodeSpec, graph_from_dict
+from deploy.mcap_log import RunLog, read_log
+from deploy.messages import Level
+from deploy.node import Node
+
+@dataclass(frozen=True)
+class ReplaySourceParams:
+    path: str
+    topics: list[str]
+    speed: float = 1.0
+    start_s: float = 0.0
+    end_s: float = 0.0
+    """0 = to the end."""
+    drain_s: float = 1.0
+    """After the last message, time for re-run nodes to finish before the graph stops."""
+
+
+class ReplaySource(Node):
+    """Publishes recorded payloads unchanged, paced by their log times."""
+
+    Params = ReplaySourceParams
+
+    def start(self) -> None:
+        if self.params.speed <= 0:
+            raise ValueError(f"replay speed must be > 0, got {self.params.speed}")
+        log = read_log(Path(self.params.path))
+        chosen = set(self.params.topics)
+        msgs = [m for m in log.messages if m.topic in chosen]
+        t0 = log.messages[0].log_ns if log.messages else 0
+        lo, hi = t0 + int(self.params.start_s * 1e9), t0 + int(self.params.end_s * 1e9)
+        self.queue = [m for m in msgs if m.log_ns >= lo and (self.params.end_s <= 0 or m.log_ns <= hi)]
+        self.index = 0
+        self.started = None
+        self.finished_at = None
+
+    def raw_outputs(self) -> list[str]:
+        return list(self.params.topics)
+
+    def tick(self, now_ns: int) -> None:
+        if not self.queue:
+            self._finish(now_ns)
+            return
+        if self.started is None:
+            self.started = time.monotonic()
+        elapsed = (time.monotonic() - self.started) * self.params.speed
+        first = self.queue[0].log_ns
+        while self.index < len(self.queue) and (self.queue[self.index].log_ns - first) / 1e9 <= elapsed:
+            m = self.queue[self.index]
+            self.io.publish_raw(m.topic, m.payload)
+            self.index += 1
+        if self.index == len(self.queue):
+            self._finish(now_ns)
+
+    def _finish(self, now_ns: int) -> None:
+        if self.finished_at is None:
+            self.finished_at = time.monotonic()
+        elif time.monotonic() - self.finished_at >= self.params.drain_s:
+            self.io.report(Level.INFO, END_OF_INPUT, f"replayed {self.index} messages")
+            self.finished_at = float("inf")  # report once
+
+
+def recorded_graph(log: RunLog) -> GraphConfig:
+    if "graph" not in log.metadata:
+        raise ValueError(f"{log.path}: no graph metadata (not recorded by deploy run?)")
+    return graph_from_dict(json.loads(log.metadata["graph"]["json"]), f"{log.path}:metadata/graph")
+
+
+def replay_graph(log: RunLog, rerun: list[str], out: Path, speed: float = 1.0, start_s: float = 0.0,
+                 end_s: float = 0.0) -> tuple[GraphConfig, list[str]]:
+    """The graph that re-runs `rerun` on the log's other topics, and the topics whose outputs are compared."""
+    from deploy.recorder import recorder_spec
+
+    graph = recorded_graph(log)
+    unknown = [n for n in rerun if n not in graph.nodes]
+    if unknown:
+        raise ValueError(f"no nodes {unknown} in the recorded graph (nodes: {sorted(graph.nodes)})")
+    types = graph.topic_types()
+    produced = [t for n in rerun for t in graph.nodes[n].publishes.values()]
+    recorded_topics = {m.topic for m in log.messages}
+    feed = sorted(t for t in recorded_topics if t not in produced and not t.startswith(SYSTEM_PREFIX)
+                  and t in types and t != "/status" and t != "/safety/stop")
+    nodes: dict[str, NodeSpec] = {n: replace(graph.nodes[n], host="local") for n in rerun}
+    nodes["replay"] = NodeSpec(cls="deploy.replay.ReplaySource", rate_hz=200.0, params=dict(
+        path=str(log.path), topics=feed, speed=speed, start_s=start_s, end_s=end_s))
+    replayed = replace(graph, name=f"{graph.name}_replay", nodes=nodes, hosts={"local": graph.hosts.get("local") or next(iter(graph.hosts.values()))},
+                       external_topics={t: types[t] for t in feed})
+    replayed = replace(replayed, nodes={"recorder": recorder_spec(replayed, out), **replayed.nodes})
+    return replayed, produced
+
+
+@dataclass(frozen=True)
+class TopicDiff:
+    topic: str
+    recorded: int
+    replayed: int
+    identical: int
+    first_difference: int | None
+    """Index of the first message that differs (or is missing), None if all match."""
+
+
+def compare(recorded: RunLog, replayed: RunLog, topics: list[str]) -> list[TopicDiff]:
+    out = []
+    for topic in topics:
+        a = [m.payload for m in recorded.topic(topic)]
+        b = [m.payload for m in replayed.topic(topic)]
+        same = [x == y for x, y in zip(a, b)]
+        first = next((i for i, s in enumerate(same) if not s), None)
+        if first is None and len(a) != len(b):
+            first = min(len(a), len(b))
+        out.append(TopicDiff(topic, len(a), len(b), sum(same), first))
+    return out
+
+
+def format_diff(diffs: list[TopicDiff]) -> str:
+    lines = [f"{'topic':<28} {'recorded':>9} {'replayed':>9} {'identical':>9}  first difference"]
+    for d in diffs:
+        lines.append(f"{d.topic:<28} {d.recorded:>9} {d.replayed:>9} {d.identical:>9}  "
+                     f"{'-' if d.first_difference is None else d.first_difference}")
+    return "\n".join(lines)

@@ -1,0 +1,155 @@
+"""Runs one node on a bus: its thread, input queues, tick timer, heartbeats.
+
+Start-up barrier: a node starts (opens devices, loads models), declares its
+subscriptions and beats; it delivers messages and ticks only once its
+supervisor beats back, i.e. once every node of the graph is up - so no early
+message is lost to a subscriber that is not there yet. If the supervisor goes
+silent, the node stops itself (safe stop first): no orphans drive a robot.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+import traceback
+from typing import Any
+
+from deploy.codec import codec_for
+from deploy.graph import HEARTBEAT_TOPIC, SAFE_STOP_TOPIC, STATUS_TOPIC, GraphConfig, node_class
+from deploy.inbox import Inbox
+from deploy.messages import Heartbeat, Level, SafeStop, Status
+from deploy.node import Node, RawMessage
+from deploy.transport import Bus, Envelope
+
+log = logging.getLogger(__name__)
+
+SUPERVISOR_PREFIX = "_supervisor"
+_SAFE_STOP_PORT, _RAW_PORT = "__safe_stop", "__raw"
+
+
+class NodeRunner:
+    def __init__(self, name: str, graph: GraphConfig, bus: Bus, host: str = "local"):
+        self.name, self.graph, self.bus, self.host = name, graph, bus, host
+        self.spec = graph.nodes[name]
+        self.cls: type[Node] = node_class(self.spec.cls)
+        self.node: Node = self.cls(self.cls.make_params(self.spec.params, f"node {name}"), self)
+        self._publishers = {port: (bus.publisher(topic), codec_for(self.cls.outputs[port]))
+                            for port, topic in self.spec.publishes.items()}
+        self._raw_publishers = {topic: bus.publisher(topic) for topic in self.node.raw_outputs()}
+        self._beat = bus.publisher(HEARTBEAT_TOPIC)
+        self._status = bus.publisher(STATUS_TOPIC)
+        policies = {port: (sub.queue, sub.depth) for port, sub in self.spec.subscribes.items()}
+        policies.update({_SAFE_STOP_PORT: ("fifo", 10), _RAW_PORT: ("fifo", 100_000)})
+        self.inbox = Inbox(policies)
+        self._stop = threading.Event()
+        self._released = threading.Event()  # the supervisor is beating
+        self._last_supervisor_beat = 0.0
+        self._sequence = 0
+        self.failed: str | None = None
+        self.thread = threading.Thread(target=self._run, name=f"node:{name}", daemon=True)
+
+    # --- NodeIO ---
+    def publish(self, port: str, message: Any) -> None:
+        if port not in self.cls.outputs:
+            raise KeyError(f"{self.name}: no output port {port!r}")
+        if port in self._publishers:  # an output nobody wired is not an error
+            publisher, codec = self._publishers[port]
+            publisher.put(codec.encode(message))
+
+    def publish_raw(self, topic: str, payload: bytes) -> None:
+        if topic not in self._raw_publishers:
+            raise KeyError(f"{self.name}: {topic} is not among its raw outputs")
+        self._raw_publishers[topic].put(payload)
+
+    def now_ns(self) -> int:
+        return time.time_ns()
+
+    def report(self, level: int, event: str, message: str) -> None:
+        self._status.put(codec_for(Status).encode(Status(time.time_ns(), self.name, level, event, message)))
+
+    # --- lifecycle ---
+    def start(self) -> None:
+        self.thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self.inbox.wake()
+
+    def join(self, timeout: float | None = None) -> None:
+        self.thread.join(timeout)
+
+    def _subscribe(self) -> None:
+        for port, sub in self.spec.subscribes.items():
+            self.bus.subscribe(sub.topic, lambda env, port=port: self.inbox.put(port, env))
+        self.bus.subscribe(SAFE_STOP_TOPIC, lambda env: self.inbox.put(_SAFE_STOP_PORT, env))
+        beat = codec_for(Heartbeat)
+
+        def on_beat(env: Envelope) -> None:
+            if beat.decode(env.payload).node == f"{SUPERVISOR_PREFIX}:{self.host}":
+                self._last_supervisor_beat = time.monotonic()
+                self._released.set()
+
+        self.bus.subscribe(HEARTBEAT_TOPIC, on_beat)
+        for pattern in self.node.raw_topics():
+            self.bus.subscribe(pattern, lambda env: self.inbox.put(
+                _RAW_PORT, RawMessage(env.topic, env.payload, env.publish_ns, env.sequence, time.time_ns())))
+
+    def _heartbeat(self) -> None:
+        self._sequence += 1
+        drops = {p: n for p, n in self.inbox.drops.items() if not p.startswith("__")}
+        self._beat.put(codec_for(Heartbeat).encode(Heartbeat(time.time_ns(), self.name, os.getpid(), self._sequence, drops)))
+
+    def _dispatch(self, port: str, item: Any) -> None:
+        if port == _RAW_PORT:
+            self.node.on_raw(item)
+        elif port == _SAFE_STOP_PORT:
+            self.node.on_safe_stop(codec_for(SafeStop).decode(item.payload).reason)
+        else:
+            self.node.on_message(port, codec_for(self.cls.inputs[port]).decode(item.payload))
+
+    def _run(self) -> None:
+        try:
+            self.node.start()
+            self._subscribe()
+            self._loop()
+        except Exception as exc:  # reported, then the supervisor takes the graph to a safe stop
+            self.failed = f"{type(exc).__name__}: {exc}"
+            log.error("node %s failed:\n%s", self.name, traceback.format_exc())
+            try:
+                self.report(Level.ERROR, "node_failed", self.failed)
+            except Exception:
+                log.exception("node %s: could not report its failure", self.name)
+        finally:
+            try:
+                self.node.close()
+            except Exception:
+                log.exception("node %s: close() failed", self.name)
+
+    def _loop(self) -> None:
+        beat_period = self.graph.heartbeat_period_s
+        while not self._released.is_set():  # start-up barrier: beat until the supervisor answers
+            if self._stop.is_set():
+                return
+            self._heartbeat()
+            self._released.wait(beat_period)
+        tick_period = 1.0 / self.spec.rate_hz if self.spec.rate_hz > 0 else None
+        next_beat = next_tick = time.monotonic()
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= next_beat:
+                self._heartbeat()
+                next_beat = now + beat_period
+                if now - self._last_supervisor_beat > self.graph.heartbeat_timeout_s:
+                    self.node.on_safe_stop("supervisor lost")
+                    raise RuntimeError("supervisor heartbeat lost; stopped")
+            if tick_period is not None and now >= next_tick:
+                self.node.tick(time.time_ns())
+                # a tick that overran skips the missed ticks instead of bursting to catch up
+                next_tick = max(next_tick + tick_period, time.monotonic())
+            deadline = min(next_beat, next_tick) if tick_period is not None else next_beat
+            while (item := self.inbox.get(max(0.0, deadline - time.monotonic()))) is not None:
+                self._dispatch(*item)
+                if self._stop.is_set() or time.monotonic() >= deadline:
+                    break

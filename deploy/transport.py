@@ -1,0 +1,170 @@
+"""Transport between nodes: Eclipse Zenoh across processes and hosts, and an
+in-process bus for the thread launcher used by unit tests. Both move bytes;
+every payload carries an attachment with the publish time and a per-publisher
+sequence number (gaps in a log show up as skipped sequence numbers).
+
+Zenoh defaults are closed: loopback endpoints only and multicast scouting off,
+so nothing is reachable from the network unless a graph's hosts section names
+endpoints (see docs/graph.md for TLS and access control on a lab network).
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import json
+import socket
+import struct
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+_ATTACHMENT = struct.Struct("<qQ")  # publish time (Unix ns), sequence
+
+
+@dataclass(frozen=True)
+class Envelope:
+    topic: str
+    payload: bytes
+    publish_ns: int
+    sequence: int
+
+
+Callback = Callable[[Envelope], None]
+
+
+class Publisher(Protocol):
+    def put(self, payload: bytes) -> None: ...
+
+    def matched(self) -> bool:
+        """Whether at least one subscriber is connected."""
+        ...
+
+
+class Bus(Protocol):
+    def publisher(self, topic: str, reliable: bool) -> Publisher: ...
+
+    def subscribe(self, pattern: str, callback: Callback) -> None:
+        """`pattern` is a topic or `prefix/**`."""
+        ...
+
+    def close(self) -> None: ...
+
+
+class LocalBus:
+    """Synchronous in-process delivery; thread-safe."""
+
+    def __init__(self):
+        self._subscribers: list[tuple[str, Callback]] = []
+        self._lock = threading.Lock()
+
+    def publisher(self, topic: str, reliable: bool = True) -> _LocalPublisher:
+        return _LocalPublisher(self, topic)
+
+    def subscribe(self, pattern: str, callback: Callback) -> None:
+        with self._lock:
+            self._subscribers.append((pattern, callback))
+
+    def _targets(self, topic: str) -> list[Callback]:
+        with self._lock:
+            return [cb for p, cb in self._subscribers if _matches(p, topic)]
+
+    def close(self) -> None:
+        with self._lock:
+            self._subscribers.clear()
+
+
+class _LocalPublisher:
+    def __init__(self, bus: LocalBus, topic: str):
+        self.bus, self.topic, self.sequence = bus, topic, 0
+        self._lock = threading.Lock()
+
+    def put(self, payload: bytes) -> None:
+        with self._lock:
+            self.sequence += 1
+            envelope = Envelope(self.topic, payload, time.time_ns(), self.sequence)
+            for callback in self.bus._targets(self.topic):
+                callback(envelope)
+
+    def matched(self) -> bool:
+        return bool(self.bus._targets(self.topic))
+
+
+def _matches(pattern: str, topic: str) -> bool:
+    if pattern.endswith("/**"):
+        return topic.startswith(pattern[:-2])
+    return fnmatch.fnmatchcase(topic, pattern) if "*" in pattern else pattern == topic
+
+
+def free_loopback_endpoint() -> str:
+    """A TCP endpoint on 127.0.0.1 with a port the OS just reported free (Zenoh cannot report
+    the port it picked for `:0`, and node processes must know where to connect)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def zenoh_config(mode: str, listen: list[str], connect: list[str]):
+    import zenoh
+
+    config = zenoh.Config()
+    config.insert_json5("mode", json.dumps(mode))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("listen/endpoints", json.dumps(listen))
+    config.insert_json5("connect/endpoints", json.dumps(connect))
+    return config
+
+
+class ZenohBus:
+    """One Zenoh session per process. Each host's supervisor is a router (the only
+    listener); node processes are clients of their host's router, and routers of
+    different hosts connect by the endpoints in the graph's hosts section.
+    Key expressions are `tro/<graph>/<topic>`."""
+
+    def __init__(self, graph: str, mode: str, listen: list[str], connect: list[str]):
+        import zenoh
+
+        self._zenoh = zenoh
+        self.prefix = f"tro/{graph}"
+        self.session = zenoh.open(zenoh_config(mode, listen, connect))
+        self._keep: list = []  # declared subscribers live as long as the bus
+
+    def key(self, topic: str) -> str:
+        return f"{self.prefix}/{topic.lstrip('/')}"
+
+    def topic(self, key: str) -> str:
+        return "/" + key[len(self.prefix) + 1:]
+
+    def publisher(self, topic: str, reliable: bool = True) -> _ZenohPublisher:
+        z = self._zenoh
+        # reliable topics block the publisher when a consumer's link is congested rather than dropping
+        congestion = z.CongestionControl.BLOCK if reliable else z.CongestionControl.DROP
+        return _ZenohPublisher(self.session.declare_publisher(self.key(topic), congestion_control=congestion), topic)
+
+    def subscribe(self, pattern: str, callback: Callback) -> None:
+        def on_sample(sample) -> None:
+            publish_ns, sequence = _ATTACHMENT.unpack(sample.attachment.to_bytes()) if sample.attachment else (0, 0)
+            callback(Envelope(self.topic(str(sample.key_expr)), sample.payload.to_bytes(), publish_ns, sequence))
+
+        self._keep.append(self.session.declare_subscriber(self.key(pattern), on_sample))
+
+    def close(self) -> None:
+        for sub in self._keep:
+            sub.undeclare()
+        self._keep.clear()
+        self.session.close()
+
+
+class _ZenohPublisher:
+    def __init__(self, publisher, topic: str):
+        self._publisher, self.topic, self.sequence = publisher, topic, 0
+        self._lock = threading.Lock()
+
+    def put(self, payload: bytes) -> None:
+        with self._lock:
+            self.sequence += 1
+            self._publisher.put(payload, attachment=_ATTACHMENT.pack(time.time_ns(), self.sequence))
+
+    def matched(self) -> bool:
+        return self._publisher.matching_status.matching

@@ -1,0 +1,69 @@
+"""Small nodes for the graph runtime tests (imported by node processes by class path)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from deploy.messages import JointTargets
+from deploy.node import Node
+
+
+@dataclass(frozen=True)
+class SourceParams:
+    count: int = 50
+    crash_after: int = 0
+    """Raise in tick() after this many messages (0 = never)."""
+
+
+class CountingSource(Node):
+    """Publishes 1, 2, ..., count as one-joint targets, one per tick."""
+
+    Params = SourceParams
+    outputs = {"out": JointTargets}
+
+    def start(self) -> None:
+        self.sent = 0
+
+    def tick(self, now_ns: int) -> None:
+        if self.params.crash_after and self.sent >= self.params.crash_after:
+            raise RuntimeError("source crashed on purpose")
+        if self.sent < self.params.count:
+            self.sent += 1
+            self.io.publish("out", JointTargets(self.sent, "base", ("j",), np.array([float(self.sent)])))
+
+
+class Doubler(Node):
+    """Deterministic transform: doubles the value, keeps the input's stamp."""
+
+    inputs = {"in": JointTargets}
+    outputs = {"out": JointTargets}
+
+    def on_message(self, port: str, message: JointTargets) -> None:
+        self.io.publish("out", JointTargets(message.stamp_ns, message.frame_id, message.names, 2.0 * message.position))
+
+
+@dataclass(frozen=True)
+class SinkParams:
+    path: str
+    delay_s: float = 0.0
+
+
+class FileSink(Node):
+    """Appends each received value to a text file; on safe stop, writes a marker line."""
+
+    Params = SinkParams
+    inputs = {"in": JointTargets}
+
+    def on_message(self, port: str, message: JointTargets) -> None:
+        import time
+
+        time.sleep(self.params.delay_s)
+        with Path(self.params.path).open("a") as f:
+            f.write(f"{message.position[0]:g}\n")
+
+    def on_safe_stop(self, reason: str) -> None:
+        with Path(self.params.path).open("a") as f:
+            f.write(f"safe_stop {reason}\n")
