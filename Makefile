@@ -21,6 +21,7 @@ test: setup
 bench: setup
 	$(PY) bench/kinematics.py
 	$(PY) bench/twin.py
+	$(PY) bench/bus.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

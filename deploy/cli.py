@@ -213,6 +213,90 @@ def cmd_grasp(args) -> int:
     return 0
 
 
+def _default_log_path() -> Path:
+    import time
+
+    return Path("runs/logs") / time.strftime("run_%Y%m%d_%H%M%S.mcap")
+
+
+def cmd_run(args) -> int:
+    import logging
+    from dataclasses import replace
+
+    from deploy.graph import load_graph
+    from deploy.launcher import ProcessLauncher
+    from deploy.recorder import recorder_spec
+
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        graph = load_graph(args.graph)
+        if not args.no_log:
+            path = args.log or _default_log_path()
+            graph = replace(graph, nodes={"recorder": recorder_spec(graph, path), **graph.nodes})
+            print(f"recording to {path}")
+        launcher = ProcessLauncher(graph, args.host)
+    except (ConfigError, ValueError, ImportError) as exc:
+        print(f"deploy: error: {exc}", file=sys.stderr)
+        return 2
+    result = launcher.run(args.duration)
+    print(f"graph {graph.name} stopped: {result.reason}")
+    return 0 if result.ok else 1
+
+
+def cmd_log_info(args) -> int:
+    from deploy.mcap_log import LogError, format_info, read_log
+
+    try:
+        print(format_info(read_log(args.file)))
+    except (FileNotFoundError, LogError) as exc:
+        print(f"deploy: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def cmd_log_export(args) -> int:
+    from deploy.mcap_log import LogError, export_topic, read_log
+
+    try:
+        log = read_log(args.file)
+        out = export_topic(log, args.topic, args.output)
+    except (FileNotFoundError, LogError, KeyError, ValueError) as exc:
+        print(f"deploy: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {len(log.topic(args.topic))} messages of {args.topic} to {out}")
+    for e in log.errors:
+        print(f"warning: {e}", file=sys.stderr)
+    return 0
+
+
+def cmd_replay(args) -> int:
+    import logging
+
+    from deploy.launcher import ProcessLauncher
+    from deploy.mcap_log import LogError, read_log
+    from deploy.replay import compare, format_diff, replay_graph
+
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        recorded = read_log(args.file)
+        for e in recorded.errors:
+            print(f"warning: {e}", file=sys.stderr)
+        out = args.out or args.file.with_name(args.file.stem + "_replay.mcap")
+        graph, produced = replay_graph(recorded, [n for n in args.rerun.split(",") if n], out,
+                                       args.speed, args.start, args.end)
+        launcher = ProcessLauncher(graph)
+    except (FileNotFoundError, LogError, ConfigError, ValueError) as exc:
+        print(f"deploy: error: {exc}", file=sys.stderr)
+        return 2
+    result = launcher.run()
+    if not result.ok:
+        print(f"deploy: replay stopped: {result.reason}", file=sys.stderr)
+        return 1
+    print(f"replayed into {out}")
+    print(format_diff(compare(recorded, read_log(out), produced)))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="deploy", description="Dexterous grasping deployment stack (xArm7 + LEAP/Allegro).")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -281,6 +365,34 @@ def build_parser() -> argparse.ArgumentParser:
     grasp.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
     grasp.add_argument("--out", type=Path, default=Path("runs/grasp"))
     grasp.set_defaults(func=cmd_grasp)
+
+    run = sub.add_parser("run", help="launch a node graph (one OS process per node group), recorded to MCAP")
+    run.add_argument("--graph", type=Path, required=True, help="graph YAML (configs/graphs/)")
+    run.add_argument("--log", type=Path, help="MCAP path (default: runs/logs/run_<time>.mcap)")
+    run.add_argument("--no-log", action="store_true", help="do not record")
+    run.add_argument("--host", default="local", help="run this host's nodes of a multi-host graph")
+    run.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
+    run.set_defaults(func=cmd_run)
+
+    logs = sub.add_parser("log", help="inspect and export run logs (MCAP)")
+    log_sub = logs.add_subparsers(dest="log_command", required=True)
+    log_info = log_sub.add_parser("info", help="topics, counts, rates, gaps, drops, status events, errors")
+    log_info.add_argument("file", type=Path)
+    log_info.set_defaults(func=cmd_log_info)
+    log_export = log_sub.add_parser("export", help="one topic to CSV (joint messages) or NPZ")
+    log_export.add_argument("file", type=Path)
+    log_export.add_argument("--topic", required=True)
+    log_export.add_argument("-o", "--output", type=Path, required=True, help="*.csv or *.npz")
+    log_export.set_defaults(func=cmd_log_export)
+
+    replay = sub.add_parser("replay", help="re-run chosen nodes on a log's recorded inputs and diff their outputs")
+    replay.add_argument("file", type=Path)
+    replay.add_argument("--rerun", required=True, help="comma-separated node names")
+    replay.add_argument("--speed", type=float, default=1.0)
+    replay.add_argument("--start", type=float, default=0.0, help="seconds from the start of the log")
+    replay.add_argument("--end", type=float, default=0.0, help="seconds from the start of the log (0 = end)")
+    replay.add_argument("--out", type=Path, help="new MCAP (default: FILE_replay.mcap)")
+    replay.set_defaults(func=cmd_replay)
     return parser
 
 

@@ -261,13 +261,14 @@ class ProcessLauncher:
         self.endpoint = listen[0]
         self.bus = ZenohBus(graph.name, "router", listen, spec.connect)
         self.supervisor = Supervisor(graph, self.bus, host)
+        self.workers: list[ProcessWorker] = []
 
     def run(self, duration_s: float | None = None) -> GraphResult:
         groups = self.graph.processes(self.host)
         with tempfile.TemporaryDirectory(prefix="tro-graph-") as tmp, _SignalStop(self.supervisor):
             graph_file = Path(tmp) / "graph.json"
             graph_file.write_text(graph_to_json(self.graph))
-            workers: list[Worker] = []
+            workers = self.workers
             try:
                 for name in start_order(self.graph, groups):
                     workers.append(ProcessWorker(name, groups[name], graph_file, self.host, self.endpoint))

@@ -1,0 +1,218 @@
+"""Graph runtime: config validation, queues, supervision, Zenoh across processes
+and hosts, safe stop, clean shutdown."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import yaml
+
+from deploy.graph import graph_from_dict
+from deploy.inbox import Inbox
+from deploy.launcher import ProcessLauncher, ThreadLauncher, start_order
+from planner.config_loader import ConfigError
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def chain(sink: Path, count: int = 50, rate: float = 100.0, **source) -> dict:
+    return {"name": f"t{os.getpid()}", "nodes": {
+        "src": {"class": "tests.graph_nodes.CountingSource", "params": {"count": count, **source},
+                "rate_hz": rate, "publishes": {"out": "/a"}},
+        "dbl": {"class": "tests.graph_nodes.Doubler", "publishes": {"out": "/b"},
+                "subscribes": {"in": {"topic": "/a", "queue": "fifo"}}},
+        "sink": {"class": "tests.graph_nodes.FileSink", "params": {"path": str(sink)},
+                 "subscribes": {"in": {"topic": "/b", "queue": "fifo"}}}}}
+
+
+def values(path: Path) -> list[str]:
+    return path.read_text().split("\n")[:-1] if path.exists() else []
+
+
+def wait_for(predicate, timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return predicate()
+
+
+def test_config_errors_name_the_field(tmp_path):
+    good = chain(tmp_path / "s.txt")
+    cases = [
+        (lambda g: g["nodes"]["src"].update({"class": "tests.graph_nodes.Nope"}), "nodes.src.class"),
+        (lambda g: g["nodes"]["src"]["publishes"].update({"bogus": "/x"}), "nodes.src.publishes.bogus"),
+        (lambda g: g["nodes"]["dbl"]["publishes"].update({"out": "/a"}), "topic /a already published by"),
+        (lambda g: g["nodes"]["sink"]["subscribes"]["in"].update({"topic": "/nowhere"}), "no node publishes /nowhere"),
+        (lambda g: g["nodes"]["src"]["params"].update({"count": "many"}), "nodes.src.params.count"),
+        (lambda g: g["nodes"]["sink"]["subscribes"]["in"].update({"queue": "lifo"}), "nodes.sink.subscribes.in.queue"),
+        (lambda g: g["nodes"]["src"].update({"host": "elsewhere"}), "unknown host"),
+        (lambda g: g["nodes"]["sink"]["subscribes"].update({"in": "/_graph/heartbeat"}), "carries Heartbeat"),
+    ]
+    for mutate, expected in cases:
+        data = yaml.safe_load(yaml.safe_dump(good))
+        mutate(data)
+        with pytest.raises(ConfigError, match=expected.replace(".", r"\.")):
+            graph_from_dict(data, "g.yaml")
+
+
+def test_start_order_puts_publishers_first(tmp_path):
+    data = chain(tmp_path / "s.txt")
+    data["nodes"] = dict(reversed(list(data["nodes"].items())))  # declared sink first
+    graph = graph_from_dict(data)
+    assert start_order(graph, graph.processes()) == ["src", "dbl", "sink"]
+
+
+def test_inbox_policies_and_drop_counts():
+    inbox = Inbox({"cam": ("latest", 1), "cmd": ("fifo", 3)})
+    for i in range(5):
+        inbox.put("cam", i)
+    for i in range(5):
+        inbox.put("cmd", i)
+    got = []
+    while (item := inbox.get(0.0)) is not None:
+        got.append(item)
+    # latest-only keeps the newest frame; the FIFO keeps the 3 newest commands, in order
+    assert got == [("cam", 4), ("cmd", 2), ("cmd", 3), ("cmd", 4)]
+    assert inbox.drops == {"cam": 4, "cmd": 2}
+    assert inbox.get(0.01) is None
+
+
+def test_thread_launcher_delivers_in_order(tmp_path):
+    sink = tmp_path / "sink.txt"
+    launcher = ThreadLauncher(graph_from_dict(chain(sink)))
+    threading.Timer(5.0, launcher.request_stop).start()
+    stopper = threading.Thread(target=lambda: wait_for(lambda: len(values(sink)) == 50, 5.0) and launcher.request_stop())
+    stopper.start()
+    result = launcher.run()
+    stopper.join()
+    assert result.ok
+    assert values(sink) == [f"{2 * i}" for i in range(1, 51)]
+
+
+def test_processes_over_zenoh_deliver_in_order(tmp_path):
+    sink = tmp_path / "sink.txt"
+    launcher = ProcessLauncher(graph_from_dict(chain(sink)))
+    stopper = threading.Thread(target=lambda: wait_for(lambda: len(values(sink)) == 50, 60.0) and launcher.request_stop())
+    stopper.start()
+    result = launcher.run(duration_s=60.0)
+    stopper.join()
+    assert result.ok
+    assert values(sink) == [f"{2 * i}" for i in range(1, 51)]
+    assert all(w.popen.returncode is not None for w in launcher.workers)  # every process reaped
+
+
+def test_two_hosts_with_explicit_endpoints(tmp_path):
+    from deploy.transport import free_loopback_endpoint
+
+    sink = tmp_path / "sink.txt"
+    a, b = free_loopback_endpoint(), free_loopback_endpoint()
+    data = chain(sink)
+    data["hosts"] = {"arm_pc": {"listen": [a]}, "gpu_pc": {"listen": [b], "connect": [a]}}
+    for name in ("src", "sink"):
+        data["nodes"][name]["host"] = "arm_pc"
+    data["nodes"]["dbl"]["host"] = "gpu_pc"  # the middle of the chain on the other host: two hops across
+    graph = graph_from_dict(data)
+    arm, gpu = ProcessLauncher(graph, "arm_pc"), ProcessLauncher(graph, "gpu_pc")
+    results = {}
+    threads = [threading.Thread(target=lambda n=n, l=l: results.update({n: l.run(duration_s=60.0)}))
+               for n, l in (("arm", arm), ("gpu", gpu))]
+    for t in threads:
+        t.start()
+    done = wait_for(lambda: len(values(sink)) == 50, 60.0)
+    arm.request_stop()
+    gpu.request_stop()
+    for t in threads:
+        t.join(30)
+    assert done, values(sink)
+    assert values(sink) == [f"{2 * i}" for i in range(1, 51)]
+
+
+def test_dead_node_triggers_safe_stop(tmp_path):
+    sink = tmp_path / "sink.txt"
+    graph = graph_from_dict(chain(sink, count=10_000, rate=50.0))
+    launcher = ProcessLauncher(graph)
+
+    def kill_source():
+        if wait_for(lambda: len(values(sink)) >= 5, 60.0):
+            src = next(w for w in launcher.workers if w.name == "src")
+            os.kill(src.popen.pid, signal.SIGKILL)
+
+    killer = threading.Thread(target=kill_source)
+    killer.start()
+    result = launcher.run(duration_s=90.0)
+    killer.join()
+    assert result.reason in ("node_died", "heartbeat_lost")
+    events = [(e.event, e.node) for e in result.events]
+    assert (result.reason, "src") in events and "safe_stop" in [e for e, _ in events]
+    assert any(line.startswith("safe_stop") for line in values(sink))  # the sink (a driver) was told to stop
+
+
+def test_node_exception_is_reported_and_stops_the_graph(tmp_path):
+    sink = tmp_path / "sink.txt"
+    result = ThreadLauncher(graph_from_dict(chain(sink, count=100, crash_after=3))).run(duration_s=10.0)
+    assert result.reason == "node_failed"
+    failed = [e for e in result.events if e.event == "node_failed"]
+    assert failed and failed[0].node == "src" and "crashed on purpose" in failed[0].message
+
+
+def _descendants(pid: int) -> list[int]:
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(entry.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs /proc to find child processes")
+def test_sigint_stops_everything_quickly(tmp_path):
+    sink = tmp_path / "sink.txt"
+    graph_file = tmp_path / "graph.yaml"
+    graph_file.write_text(yaml.safe_dump(chain(sink, count=100_000, rate=50.0)))
+    proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "run", "--graph", str(graph_file),
+                             "--log", str(tmp_path / "run.mcap")], cwd=REPO)
+    try:
+        assert wait_for(lambda: len(values(sink)) >= 5, 90.0), "graph did not come up"
+        children = _descendants(proc.pid)
+        assert len(children) == 4  # recorder, src, dbl, sink
+        start = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        proc.wait(10)
+        elapsed = time.monotonic() - start
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0
+    assert elapsed < 5.0
+    assert not [c for c in children if _alive(c)]
+
+
+def test_grouped_nodes_share_a_process(tmp_path):
+    data = chain(tmp_path / "s.txt")
+    for name in ("dbl", "sink"):
+        data["nodes"][name]["process"] = "work"
+    graph = graph_from_dict(data)
+    assert graph.processes() == {"src": ["src"], "work": ["dbl", "sink"]}
+    assert replace(graph, nodes={}).processes() == {}

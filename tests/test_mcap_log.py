@@ -1,0 +1,178 @@
+"""MCAP recording, reading (also of damaged files), export, Foxglove schemas and replay."""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from deploy import messages as m
+from deploy.cli import main as deploy
+from deploy.codec import CODECS, DecodeError, codec_for
+from deploy.graph import graph_from_dict
+from deploy.launcher import ProcessLauncher
+from deploy.mcap_log import LogError, read_log, summarise
+from deploy.node import RawMessage
+from deploy.recorder import Recorder, RecorderParams, recorder_spec
+from deploy.replay import compare, replay_graph
+from tests.test_graph_runtime import chain, values, wait_for
+
+SAMPLE = Path(__file__).parent / "data" / "sample_run.mcap"
+
+
+def examples() -> list:
+    pose = np.eye(4)
+    pose[:3, 3] = [0.1, -0.2, 0.3]
+    return [
+        m.JointState(5, "base", ("a", "b"), np.array([0.1, 0.2]), np.zeros(2), np.ones(2), ("C23 joint limit",)),
+        m.JointTargets(6, "base", ("a",), np.array([1.5])),
+        m.GraspCandidates(7, "object", "leap", ("j0", "j1"), ("palm", "tip"), np.arange(6.0).reshape(3, 2),
+                          np.stack([pose] * 3), np.stack([np.stack([pose, pose])] * 3), np.array([3.0, 2.0, 1.0])),
+        m.Status(8, "perception", m.Level.WARNING, "lost_track", "fitness 0.1"),
+        m.Heartbeat(9, "grasp", 1234, 17, {"cloud": 3}),
+        m.SafeStop(10, "node_died: arm"),
+        m.DepthImage(11, "camera_color_optical_frame", np.arange(12, dtype=np.uint16).reshape(3, 4)),
+        m.ColorImage(12, "camera_color_optical_frame", np.full((2, 3, 3), 7, dtype=np.uint8)),
+        m.CameraInfo(13, "camera_color_optical_frame", m.CameraIntrinsics.from_fov(640, 480, 87.0, 58.0)),
+        m.PointCloud(14, "base", np.random.default_rng(0).normal(size=(100, 3)).astype(np.float32)),
+        m.Transforms(15, (m.Transform("base", "camera_link", pose),)),
+    ]
+
+
+def same(a, b) -> bool:
+    if isinstance(a, np.ndarray):
+        return np.allclose(a, b, atol=1e-6)
+    if isinstance(a, (tuple, list)):
+        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+    if hasattr(a, "__dataclass_fields__"):
+        return all(same(getattr(a, f), getattr(b, f)) for f in a.__dataclass_fields__)
+    return a == b
+
+
+def test_every_message_type_round_trips():
+    msgs = examples()
+    assert {type(x) for x in msgs} == set(CODECS)
+    for msg in msgs:
+        codec = codec_for(type(msg))
+        assert same(codec.decode(codec.encode(msg)), msg), type(msg).__name__
+    with pytest.raises(DecodeError, match="tro.JointState"):
+        codec_for(m.JointState).decode(b"\xff\xff\xff")
+    with pytest.raises(TypeError, match="expected JointTargets"):
+        codec_for(m.JointTargets).encode(msgs[0])
+
+
+def record(path: Path, msgs: list, chunk_size: int = 1 << 20) -> None:
+    topics = {f"/{type(x).__name__.lower()}": type(x).__name__ for x in msgs}
+    if "/depthimage" in topics:
+        topics["/camera/depth"] = topics.pop("/depthimage")
+    rec = Recorder(RecorderParams(str(path), topics, {"versions": {"python": "x"}}, chunk_size=chunk_size), io=None)
+    rec.start()
+    for i, msg in enumerate(msgs):
+        topic = "/camera/depth" if isinstance(msg, m.DepthImage) else f"/{type(msg).__name__.lower()}"
+        rec.on_raw(RawMessage(topic, codec_for(type(msg)).encode(msg), 1000 + i, i + 1, 2000 + i))
+    rec.close()
+
+
+def test_logs_open_with_foxglove_schemas(tmp_path):
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    path = tmp_path / "types.mcap"
+    record(path, examples())
+    with path.open("rb") as f:
+        decoded = {ch.topic: (schema, msg) for schema, ch, _, msg in
+                   make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()}
+    expected = {"/camera/depth": "foxglove.RawImage", "/colorimage": "foxglove.RawImage",
+                "/camerainfo": "foxglove.CameraCalibration", "/pointcloud": "foxglove.PointCloud",
+                "/transforms": "foxglove.FrameTransforms", "/jointstate": "tro.JointState",
+                "/graspcandidates": "tro.GraspCandidates"}
+    for topic, name in expected.items():
+        schema, _ = decoded[topic]
+        assert (schema.name, schema.encoding) == (name, "protobuf")
+    assert decoded["/camera/depth"][1].encoding == "16UC1"
+    assert decoded["/transforms"][1].transforms[0].parent_frame_id == "base"
+    log = read_log(path)
+    assert log.complete and not log.errors and log.metadata["versions"] == {"python": "x"}
+    assert same(log.decode(log.topic("/pointcloud")[0]), examples()[9])
+
+
+def test_truncated_and_corrupt_files_read_up_to_the_damage(tmp_path):
+    msgs = [m.JointTargets(i, "base", ("a",), np.array([float(i)])) for i in range(400)]
+    whole = tmp_path / "whole.mcap"
+    record(whole, msgs, chunk_size=2048)
+    data = whole.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    log = read_log(cut)
+    assert not log.complete and 0 < len(log.messages) < 400
+    assert [int(x.log_ns) for x in log.messages] == list(range(2000, 2000 + len(log.messages)))  # a prefix, in order
+    assert "offset" in log.errors[0] and "truncated" in log.errors[0]
+    garbage = tmp_path / "garbage.mcap"
+    garbage.write_bytes(b"not an mcap file at all")
+    with pytest.raises(LogError, match="bad magic at offset 0"):
+        read_log(garbage)
+    from mcap.reader import make_reader
+
+    with whole.open("rb") as f:
+        chunk = make_reader(f).get_summary().chunk_indexes[1]
+    flipped = bytearray(data)
+    flipped[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0xFF  # the second chunk is lost, the rest reads
+    bad = tmp_path / "flipped.mcap"
+    bad.write_bytes(bytes(flipped))
+    log = read_log(bad)
+    assert len(log.errors) == 1 and f"offset {chunk.chunk_start_offset}" in log.errors[0]
+    assert 0 < len(log.messages) < 400 and log.messages[-1].log_ns == 2000 + 399
+
+
+def test_sigkill_during_recording_leaves_a_readable_file(tmp_path):
+    sink, path = tmp_path / "sink.txt", tmp_path / "run.mcap"
+    graph = graph_from_dict(chain(sink, count=100_000, rate=100.0))
+    graph = replace(graph, nodes={"recorder": recorder_spec(graph, path, chunk_size=4096), **graph.nodes})
+    launcher = ProcessLauncher(graph)
+
+    def kill_recorder():
+        if wait_for(lambda: len(values(sink)) >= 100, 60.0):
+            os.kill(next(w for w in launcher.workers if w.name == "recorder").popen.pid, signal.SIGKILL)
+
+    killer = threading.Thread(target=kill_recorder)
+    killer.start()
+    result = launcher.run(duration_s=90.0)
+    killer.join()
+    assert result.reason in ("node_died", "heartbeat_lost")
+    log = read_log(path)
+    assert not log.complete and log.errors
+    a = [log.decode(x).position[0] for x in log.topic("/a")]
+    assert len(a) >= 50 and a == list(range(1, len(a) + 1))  # everything up to the last chunk, in order
+    assert "graph" in log.metadata
+
+
+def test_log_info_and_export(tmp_path, capsys):
+    assert deploy(["log", "info", str(SAMPLE)]) == 0
+    out = capsys.readouterr().out
+    assert "/a" in out and "tro.JointTargets" in out and "complete" in out
+    summary = {s.topic: s for s in summarise(read_log(SAMPLE))}
+    assert summary["/a"].count == summary["/b"].count == 40 and summary["/a"].lost == 0
+    assert deploy(["log", "export", str(SAMPLE), "--topic", "/b", "-o", str(tmp_path / "b.csv")]) == 0
+    rows = (tmp_path / "b.csv").read_text().splitlines()
+    assert rows[0] == "log_ns,stamp_ns,j.position" and [float(r.split(",")[2]) for r in rows[1:]] == [2.0 * i for i in range(1, 41)]
+    assert deploy(["log", "export", str(SAMPLE), "--topic", "/a", "-o", str(tmp_path / "a.npz")]) == 0
+    assert np.load(tmp_path / "a.npz")["position"].shape == (40, 1)
+    assert deploy(["log", "export", str(SAMPLE), "--topic", "/nope", "-o", str(tmp_path / "x.csv")]) == 2
+    assert deploy(["log", "info", str(tmp_path / "missing.mcap")]) == 2
+
+
+def test_replay_of_a_deterministic_node_is_identical(tmp_path):
+    recorded = read_log(SAMPLE)
+    graph, produced = replay_graph(recorded, ["dbl"], tmp_path / "replay.mcap", speed=4.0)
+    assert produced == ["/b"] and graph.nodes["replay"].params["topics"] == ["/a"]
+    result = ProcessLauncher(graph).run(duration_s=60.0)
+    assert result.ok  # ended by the replay source's end_of_input
+    diff = compare(recorded, read_log(tmp_path / "replay.mcap"), produced)[0]
+    assert (diff.recorded, diff.replayed, diff.identical, diff.first_difference) == (40, 40, 40, None)
+    with pytest.raises(ValueError, match="no nodes"):
+        replay_graph(recorded, ["nope"], tmp_path / "x.mcap")
