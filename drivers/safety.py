@@ -1,39 +1,115 @@
-"""Safety limits enforced in the driver layer, independent of the planner."""
+"""Safety limits enforced in the driver layer, independent of the planner.
+
+Every command a driver sends passes a `CommandGuard`: unknown joints and
+non-finite values are rejected; positions are clamped into the joint limits;
+a step that implies a joint velocity or acceleration beyond the limits (with a
+margin for timing jitter) is rejected; a palm outside the workspace box is
+rejected; a rejected command is never sent and is counted by reason. The
+watchdog tells the driver to hold when commands stop arriving. The motion
+controller runs the same guard before it publishes, so a bad command is
+caught twice.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from deploy.messages import JointTargets
-from planner.robots.config import RobotConfig
+from planner.robots.limits import JointLimits
 
 
 class CommandError(ValueError):
-    """A command that cannot be sent safely (unknown joint, NaN)."""
+    """A command that cannot be sent safely; nothing was sent."""
+
+    def __init__(self, reason: str, message: str):
+        self.reason = reason
+        super().__init__(message)
 
 
 @dataclass(frozen=True)
-class JointLimits:
-    names: tuple[str, ...]
-    lower: np.ndarray
-    upper: np.ndarray
+class SafetyConfig:
+    velocity_margin: float = 1.2
+    """Reject a step implying more than this x the velocity limit (timing jitter allowance)."""
+    acceleration_margin: float = 3.0
+    watchdog_s: float = 0.2
+    """Hold when no command arrived for this long."""
+    max_step_interval_s: float = 0.1
+    """Rates are judged over at most this interval: after a pause, a far target is still a jump."""
 
-    @classmethod
-    def from_config(cls, cfg: RobotConfig) -> "JointLimits":
-        return cls(tuple(cfg.joint_names), np.array([j.lower for j in cfg.joints]), np.array([j.upper for j in cfg.joints]))
+
+PalmCheck = Callable[[dict[str, float]], str]
+"""joint name -> position of the commanded configuration -> "" if allowed, else why not."""
+
+
+@dataclass
+class CommandGuard:
+    limits: JointLimits
+    config: SafetyConfig = field(default_factory=SafetyConfig)
+    workspace: PalmCheck | None = None
+    rejections: dict[str, int] = field(default_factory=dict)
+    _last: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    """joint -> (time s, position, velocity) of the last sent command."""
+    _last_command_s: float | None = None
 
     def clamp(self, targets: JointTargets) -> JointTargets:
-        """Targets for a subset of joints, by name, clamped into the position limits."""
-        unknown = [n for n in targets.names if n not in self.names]
-        if unknown:
-            raise CommandError(f"unknown joints {unknown} (driver joints: {list(self.names)})")
+        """Names and values checked, positions clamped into the limits (no rate checks)."""
+        try:
+            idx = self.limits.index(targets.names)
+        except KeyError as exc:
+            raise self._reject("unknown_joint", str(exc)) from None
         position = np.asarray(targets.position, dtype=float)
         if position.shape != (len(targets.names),):
-            raise CommandError(f"{len(targets.names)} joint names but positions of shape {position.shape}")
+            raise self._reject("malformed", f"{len(targets.names)} joint names but positions of shape {position.shape}")
         if not np.isfinite(position).all():
             bad = [n for n, v in zip(targets.names, position) if not np.isfinite(v)]
-            raise CommandError(f"non-finite targets for joints {bad}; nothing sent")
-        idx = [self.names.index(n) for n in targets.names]
-        return replace(targets, position=np.clip(position, self.lower[idx], self.upper[idx]))
+            raise self._reject("non_finite", f"non-finite targets for joints {bad}; nothing sent")
+        return replace(targets, position=np.clip(position, self.limits.lower[idx], self.limits.upper[idx]))
+
+    def check(self, targets: JointTargets, now_s: float) -> JointTargets:
+        """`clamp`, then the rate and workspace checks against the last sent command; returns what to send."""
+        sent = self.clamp(targets)
+        idx = self.limits.index(sent.names)
+        velocities = {}
+        for name, i, q in zip(sent.names, idx, sent.position):
+            if name not in self._last:
+                continue
+            t0, q0, v0 = self._last[name]
+            dt = min(now_s - t0, self.config.max_step_interval_s)
+            if now_s <= t0:
+                continue
+            v = (q - q0) / dt
+            if abs(v) > self.config.velocity_margin * self.limits.velocity[i]:
+                raise self._reject("velocity", f"joint {name}: step {q - q0:+.4f} rad in {dt * 1e3:.1f} ms is "
+                                               f"{abs(v):.2f} rad/s (limit {self.limits.velocity[i]:.2f})")
+            a = (v - v0) / dt
+            if abs(a) > self.config.acceleration_margin * self.limits.acceleration[i]:
+                raise self._reject("acceleration", f"joint {name}: {abs(a):.1f} rad/s^2 "
+                                                   f"(limit {self.limits.acceleration[i]:.1f})")
+            velocities[name] = v
+        if self.workspace is not None:
+            configuration = {n: q for n, (_, q, _) in self._last.items()}
+            configuration.update(zip(sent.names, map(float, sent.position)))
+            why = self.workspace(configuration)
+            if why:
+                raise self._reject("workspace", why)
+        for name, q in zip(sent.names, sent.position):
+            self._last[name] = (now_s, float(q), velocities.get(name, 0.0))
+        self._last_command_s = now_s
+        return sent
+
+    def reset(self, names, position, now_s: float) -> None:
+        """Start rate checks from the measured state (on connect, after a hold)."""
+        for name, q in zip(names, position):
+            self._last[name] = (now_s, float(q), 0.0)
+        self._last_command_s = None
+
+    def watchdog_expired(self, now_s: float) -> bool:
+        """Commands were flowing and stopped for longer than watchdog_s."""
+        return self._last_command_s is not None and now_s - self._last_command_s > self.config.watchdog_s
+
+    def _reject(self, reason: str, message: str) -> CommandError:
+        self.rejections[reason] = self.rejections.get(reason, 0) + 1
+        return CommandError(reason, message)

@@ -6,19 +6,20 @@ import numpy as np
 
 from deploy.messages import JointState, JointTargets
 from drivers.interfaces import JointDriver
-from drivers.safety import JointLimits
+from drivers.safety import CommandGuard, SafetyConfig
 from planner.robots.config import RobotConfig
+from planner.robots.limits import JointLimits
 from sim_twin.scene import TwinScene
 
 
 class SimJointDriver(JointDriver):
     """The arm or the hand of a `TwinScene`; stamps are simulation time."""
 
-    def __init__(self, scene: TwinScene, part: RobotConfig):
+    def __init__(self, scene: TwinScene, part: RobotConfig, safety: SafetyConfig = SafetyConfig()):
         self.scene = scene
         self.config = part
         self.joint_names = tuple(part.joint_names)
-        self.limits = JointLimits.from_config(part)
+        self.guard = CommandGuard(JointLimits.from_joints(part.joints), safety)
         self._idx = np.array([scene.joint_names.index(n) for n in self.joint_names])
         self._connected = False
 
@@ -37,12 +38,21 @@ class SimJointDriver(JointDriver):
     def command(self, targets: JointTargets) -> JointTargets:
         if not self._connected:
             raise RuntimeError(f"{self.config.name}: command before connect()")
-        sent = self.limits.clamp(targets)
+        sent = self.guard.check(targets, self.scene.time)
         self.scene.set_targets(sent.position, sent.names)
         return sent
 
     def hold(self) -> None:
-        self.scene.set_targets(self.scene.qpos()[self._idx], self.joint_names)
+        q = self.scene.qpos()[self._idx]
+        self.scene.set_targets(q, self.joint_names)
+        self.guard.reset(self.joint_names, q, self.scene.time)
+
+    def enforce_watchdog(self) -> bool:
+        """Hold if commands stopped arriving (call every physics step); True when it fired."""
+        if self._connected and self.guard.watchdog_expired(self.scene.time):
+            self.hold()
+            return True
+        return False
 
     def disable(self) -> None:
         self.scene.set_drive_enabled(self.joint_names, False)

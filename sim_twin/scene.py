@@ -17,6 +17,7 @@ import numpy as np
 import sapien
 
 from planner.objects import ObjectShape
+from planner.robots.workcell import Table
 from planner.robots.description import Assembly
 from sim_twin.clock import Clock, LockstepClock
 from sim_twin.objects import ObjectPhysics, build_object
@@ -39,9 +40,8 @@ class TwinConfig:
     # the twin disables gravity on the robot and uses stiff drives instead.
     arm_drive: DriveGains = field(default_factory=lambda: DriveGains(stiffness=2.0e4, damping=4.0e2))
     hand_drive: DriveGains = field(default_factory=lambda: DriveGains(stiffness=10.0, damping=0.3))
-    table_size: tuple[float, float, float] = (1.0, 1.2, 0.05)
-    table_center_xy: tuple[float, float] = (0.45, 0.0)
-    """Table top at z = 0 of the base frame (the arm stands on it)."""
+    table: Table = field(default_factory=Table)
+    """Table top at z = 0 of the base frame (the arm stands on it); the same one PlaCo avoids."""
 
 
 class TwinScene:
@@ -89,10 +89,10 @@ class TwinScene:
         self.reset(self._targets)
 
     def _add_table(self) -> None:
-        half = np.asarray(self.config.table_size) / 2
+        half = np.asarray(self.config.table.size) / 2
         builder = self.scene.create_actor_builder()
         builder.add_box_collision(half_size=half)
-        cx, cy = self.config.table_center_xy
+        cx, cy = self.config.table.center_xy
         builder.set_initial_pose(sapien.Pose([cx, cy, -half[2]]))
         self.table = builder.build_static(name="table")
 

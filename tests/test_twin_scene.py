@@ -2,6 +2,8 @@ import numpy as np
 import pytest
 
 from deploy.messages import JointTargets
+from planner.motion.trajectory import plan
+from planner.robots.limits import JointLimits
 from drivers.safety import CommandError
 from planner.robots.description import load_assembly
 from sim_twin.drivers import SimJointDriver
@@ -25,14 +27,22 @@ def test_home_is_held_and_targets_are_reached(assembly):
     scene, arm, hand = _drivers(assembly)
     scene.step(120)
     assert np.abs(scene.qpos() - assembly.home()).max() < 1e-3
-    target = np.array(assembly.arm.config.home_vector()) + np.array([0.2, -0.1, 0.0, 0.3, 0.0, -0.2, 0.5])
-    arm.command(JointTargets(0, "base", arm.joint_names, target))
+    home = np.array(assembly.arm.config.home_vector())
+    target = home + np.array([0.2, -0.1, 0.0, 0.3, 0.0, -0.2, 0.5])
+    with pytest.raises(CommandError, match="rad/s"):  # a 0.5 rad jump is refused by the driver's rate check
+        arm.command(JointTargets(0, "base", arm.joint_names, target))
+    limits = JointLimits.from_joints(assembly.arm.config.joints)
+    trajectory = plan(limits, home, target)  # streamed along a jerk-limited trajectory at 120 Hz instead
+    for k in range(1, int(trajectory.duration * 120) + 2):
+        arm.command(JointTargets(0, "base", arm.joint_names, np.array(trajectory.at_time(min(k / 120, trajectory.duration))[0])))
+        scene.step(2)
     # LEAP: curl every finger halfway, by name ("1" is index MCP flexion, "12" thumb)
     curl = {"1": 0.8, "2": 0.6, "5": 0.8, "9": 0.8, "12": 1.0, "13": 0.5}
-    hand.command(JointTargets(0, "base", tuple(curl), np.array(list(curl.values()))))
-    scene.step(480)
+    for k in range(1, 11):  # hand targets stream too: at most 1.6 rad/s here
+        hand.command(JointTargets(0, "base", tuple(curl), np.array(list(curl.values())) * k / 10))
+        scene.step(12)
+    scene.step(120)
     state = arm.read_state()
-    assert state.stamp_ns == pytest.approx(600 / 240 * 1e9, abs=1)
     assert np.abs(state.position - target).max() < 5e-3
     hstate = hand.read_state()
     for name, value in curl.items():
@@ -81,7 +91,7 @@ def test_same_inputs_give_identical_trajectories(assembly):
         scene, arm, hand = _drivers(assembly)
         trace = []
         for k in range(60):
-            arm.command(JointTargets(0, "base", ("joint1",), np.array([0.01 * k])))
+            arm.command(JointTargets(0, "base", ("joint1",), np.array([0.002 * k])))
             hand.command(JointTargets(0, "base", ("1", "5"), np.array([0.02 * k, 0.01 * k])))
             scene.step(4)
             trace.append(scene.qpos())

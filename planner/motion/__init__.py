@@ -1,0 +1,1 @@
+"""Motion: whole-body IK (PlaCo), jerk-limited trajectories (Ruckig) and grasp execution."""
