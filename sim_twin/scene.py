@@ -40,6 +40,8 @@ class TwinConfig:
     # the twin disables gravity on the robot and uses stiff drives instead.
     arm_drive: DriveGains = field(default_factory=lambda: DriveGains(stiffness=2.0e4, damping=4.0e2))
     hand_drive: DriveGains = field(default_factory=lambda: DriveGains(stiffness=10.0, damping=0.3))
+    robot_friction: float = 1.0
+    """Static and dynamic friction of the hand's (and arm's) surfaces (rubber-tipped fingers: ~1)."""
     table: Table = field(default_factory=Table)
     """Table top at z = 0 of the base frame (the arm stands on it); the same one PlaCo avoids."""
 
@@ -58,6 +60,7 @@ class TwinScene:
         path = assembly.export(Path(self._urdf_dir.name) / f"{assembly.name}.urdf", visuals=False)
         loader = self.scene.create_urdf_loader()
         loader.fix_root_link = True
+        loader.set_material(config.robot_friction, config.robot_friction, 0.0)
         self.robot = loader.load(str(path))
         for link in self.robot.get_links():
             link.disable_gravity = True

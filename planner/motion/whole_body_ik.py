@@ -289,9 +289,11 @@ class WholeBodyIK:
             return IKResult(current.copy(), False, precheck, float("inf"), float("inf"), {}, float("inf"), "", 0,
                             time.perf_counter() - start)
         best, iterations = None, 0
+        # the posture pulls joints no task constrains: the arm to where it is, the fingers to the grasp's
+        posture = self.seeds(target, current)[0][1]
         for name, seed in self.seeds(target, current):
             self._set(seed)
-            solver = self._build(target, current)
+            solver = self._build(target, posture)
             for _ in range(self.config.iterations):
                 try:
                     solver.solve(True)
@@ -336,3 +338,45 @@ class WholeBodyIK:
         if at_limit:
             return f"joint_limit: {', '.join(at_limit)} at a limit (palm off by {dp * 1e3:.1f} mm, {dr:.1f} deg)"
         return f"unreachable: palm off by {dp * 1e3:.1f} mm, {dr:.1f} deg"
+
+
+@dataclass(frozen=True)
+class RankedGrasp:
+    index: int
+    """Position in the candidate list."""
+    result: IKResult
+    score: float
+    """Lower is better; inf for infeasible candidates."""
+    why: str
+    """The terms of the score, or why the candidate was dropped (logged)."""
+
+
+@dataclass(frozen=True)
+class RankingWeights:
+    residual: float = 100.0
+    """per metre of palm + worst fingertip residual"""
+    limit_margin: float = 1.0
+    """per radian below `margin_floor` of the smallest distance to a joint limit"""
+    margin_floor: float = 0.2
+    motion: float = 0.1
+    """per radian of joint-space distance from the current configuration"""
+
+
+def rank_grasps(ik: WholeBodyIK, candidates: list[IKTarget], current: np.ndarray,
+                weights: RankingWeights = RankingWeights()) -> list[RankedGrasp]:
+    """Solve every candidate; feasible ones first, best first, each with the reasons for its score."""
+    ranked = []
+    for i, target in enumerate(candidates):
+        r = ik.solve(target, current)
+        if not r.converged:
+            ranked.append(RankedGrasp(i, r, float("inf"), f"infeasible: {r.reason}"))
+            continue
+        residual = r.palm_error_m + r.max_fingertip_error
+        margin = float(np.min(np.minimum(r.joints - ik.lower, ik.upper - r.joints)))
+        motion = float(np.linalg.norm(r.joints - current))
+        terms = (weights.residual * residual, weights.limit_margin * max(0.0, weights.margin_floor - margin),
+                 weights.motion * motion)
+        ranked.append(RankedGrasp(i, r, float(sum(terms)),
+                                  f"residual {residual * 1e3:.2f} mm, limit margin {margin:.2f} rad, "
+                                  f"motion {motion:.2f} rad (seed {r.seed})"))
+    return sorted(ranked, key=lambda g: (g.score, g.index))

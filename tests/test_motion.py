@@ -1,0 +1,202 @@
+"""Whole-body IK, Ruckig trajectories, the command guard and grasp execution in the twin."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from deploy.messages import JointTargets
+from drivers.safety import CommandError, CommandGuard, SafetyConfig
+from planner.motion.grasp_execution import (
+    TERMINAL, GraspExecutor, GraspPlanConfig, Phase, approach_direction, hand_target, plan_grasp,
+)
+from planner.motion.trajectory import OnlineTrajectory, TrajectoryError, plan
+from planner.motion.whole_body_ik import IKTarget, WholeBodyIK, rank_grasps
+from planner.objects import named_object
+from planner.robots.description import load_assembly
+from planner.robots.limits import JointLimits
+
+
+@pytest.fixture(scope="module")
+def assembly():
+    return load_assembly("leap", "xarm7")
+
+
+@pytest.fixture(scope="module")
+def ik(assembly):
+    return WholeBodyIK(assembly)
+
+
+def random_reachable(ik: WholeBodyIK, rng: np.random.Generator) -> np.ndarray:
+    """A configuration near the ready pose with the hand clear of the table and of the arm."""
+    while True:
+        q = ik.home.copy()
+        q[:7] += rng.uniform(-0.6, 0.6, 7)
+        q[7:] = 0.5 * rng.uniform(ik.lower[7:], ik.upper[7:])
+        q = np.clip(q, ik.lower, ik.upper)
+        frames = ik.forward(q, ik.assembly.hand.link_names)
+        if min(f[2, 3] for f in frames.values()) > 0.03 and ik.min_clearance() > 0.01:
+            return q
+
+
+def test_ik_reaches_fk_targets(ik):
+    """Seeded as the pipeline seeds it: the arm where it is (home), the fingers from the grasp."""
+    rng = np.random.default_rng(7)
+    palm = ik.assembly.palm_link
+    ok = 0
+    for _ in range(200):
+        q = random_reachable(ik, rng)
+        target = hand_target(ik, ik.forward(q, [palm])[palm], q[7:])
+        r = ik.solve(target, ik.home)
+        good = r.converged and r.palm_error_m < 1e-3 and r.palm_error_deg < 1.0 and r.max_fingertip_error < 1e-3
+        ok += good
+        if r.converged:  # converged means within tolerance: the flag is never a wrong answer
+            assert good
+    assert ok >= 190
+
+
+def test_ik_reports_failure_not_a_wrong_answer(ik):
+    palm = ik.forward(ik.home, [ik.assembly.palm_link])[ik.assembly.palm_link]
+    far = palm.copy()
+    far[:3, 3] = [2.0, 0.0, 0.4]
+    r = ik.solve(IKTarget(far, {}), ik.home)
+    assert not r.converged and r.reason.startswith("unreachable")
+    under = hand_target(ik, palm, ik.home[7:])
+    sunk = IKTarget(under.palm.copy(), {k: v - [0, 0, 0.45] for k, v in under.links.items()}, under.hand_joints)
+    sunk.palm[2, 3] -= 0.45
+    r = ik.solve(sunk, ik.home)
+    assert not r.converged and r.reason.startswith("collision") and "table" in r.reason
+    bad = ik.solve(IKTarget(np.full((4, 4), np.nan), {}), ik.home)
+    assert not bad.converged and "finite" in bad.reason
+
+
+def test_ranking_drops_infeasible_and_explains(ik):
+    rng = np.random.default_rng(3)
+    palm = ik.assembly.palm_link
+    near = random_reachable(ik, rng)
+    good = hand_target(ik, ik.forward(near, [palm])[palm], near[7:])
+    far = IKTarget(good.palm.copy(), {})
+    far.palm[:3, 3] = [0.0, 2.0, 0.5]
+    ranked = rank_grasps(ik, [far, good], ik.home)
+    assert [g.index for g in ranked] == [1, 0]
+    assert np.isfinite(ranked[0].score) and "residual" in ranked[0].why
+    assert ranked[1].score == float("inf") and ranked[1].why.startswith("infeasible: unreachable")
+
+
+def test_ruckig_respects_limits_and_retargets_continuously(assembly):
+    limits = JointLimits.from_joints(assembly.joints)
+    start = np.asarray(assembly.home())
+    rng = np.random.default_rng(0)
+    goal = np.clip(start + rng.uniform(-1.0, 1.0, len(start)), limits.lower, limits.upper)
+    dt = 0.004
+    online = OnlineTrajectory(limits, dt, start)
+    online.set_target(goal)
+    states = [online.state]
+    for k in range(2500):
+        if k == 60:  # re-target mid-motion, at speed
+            online.set_target(np.clip(start - 0.5 * (goal - start), limits.lower, limits.upper))
+        states.append(online.step())
+        if states[-1].finished and k > 60:
+            break
+    assert states[-1].finished
+    p = np.array([s.position for s in states])
+    v = np.array([s.velocity for s in states])
+    a = np.array([s.acceleration for s in states])
+    tol = 1e-9
+    assert (np.abs(v) <= limits.velocity + tol).all() and (np.abs(a) <= limits.acceleration + tol).all()
+    assert (np.abs(np.diff(a, axis=0)) / dt <= limits.jerk * (1 + 1e-6)).all()
+    assert (p >= limits.lower - tol).all() and (p <= limits.upper + tol).all()
+    # continuity across the re-target: position moves by at most v*dt, velocity by at most a*dt
+    assert (np.abs(p[61] - p[60]) <= limits.velocity * dt + 1e-9).all()
+    assert (np.abs(v[61] - v[60]) <= limits.acceleration * dt + 1e-9).all()
+    assert np.abs(v[60]).max() > 0.1  # it really was moving
+    offline = plan(limits, start, goal)
+    assert offline.duration > 0 and np.allclose(offline.at_time(offline.duration)[0], goal)
+    with pytest.raises(TrajectoryError, match="outside the position limits"):
+        online.set_target(limits.upper + 1.0)
+
+
+def test_command_guard_rejects_and_counts(assembly):
+    limits = JointLimits.from_joints(assembly.arm.config.joints)
+    names = limits.names
+    inside = lambda q: "" if q.get("joint1", 0.0) < 0.5 else "palm outside the workspace box"  # noqa: E731
+    guard = CommandGuard(limits, SafetyConfig(watchdog_s=0.1), workspace=inside)
+    q = np.zeros(7)
+    guard.reset(names, q, 0.0)
+    assert guard.check(JointTargets(0, "base", names, q + 1e-5), 0.004).position[0] == pytest.approx(1e-5)
+    with pytest.raises(CommandError, match="rad/s") as err:
+        guard.check(JointTargets(0, "base", names, q + 0.3), 0.008)
+    assert err.value.reason == "velocity"
+    with pytest.raises(CommandError, match="rad/s"):  # a far target after a pause is still a jump
+        guard.check(JointTargets(0, "base", names, q + 0.3), 5.0)
+    guard.check(JointTargets(0, "base", names, q + 1e-5), 5.0)  # at rest
+    with pytest.raises(CommandError, match="rad/s\\^2") as err:  # 0 -> 1 rad/s in 4 ms
+        guard.check(JointTargets(0, "base", names, q + 1e-5 + 0.004), 5.004)
+    assert err.value.reason == "acceleration"
+    position, velocity, t = 1e-5, 0.0, 5.004
+    for _ in range(2000):  # approach the workspace edge within the limits: 2 rad/s^2 up to 0.5 rad/s
+        t += 0.004
+        velocity = min(0.5, velocity + 2.0 * 0.004)
+        position += velocity * 0.004
+        try:
+            guard.check(JointTargets(0, "base", names, np.full(7, position)), t)
+        except CommandError as exc:
+            assert exc.reason == "workspace"
+            break
+    else:
+        pytest.fail("workspace limit never hit")
+    assert guard.rejections == {"velocity": 2, "acceleration": 1, "workspace": 1}
+    assert not guard.watchdog_expired(t)
+    assert guard.watchdog_expired(t + 0.2)
+    clamped = guard.clamp(JointTargets(0, "base", ("joint4",), np.array([9.0])))
+    assert clamped.position[0] == pytest.approx(limits.upper[names.index("joint4")])
+
+
+def side_grasp(ik: WholeBodyIK, xy: tuple[float, float]) -> IKTarget:
+    """A hand-made power grasp of a standing 6 cm cylinder: palm facing +x from the robot's side,
+    fingers horizontal along -y wrapping around it, thumb up."""
+    palm = np.eye(4)
+    palm[:3, :3] = np.array([[0, 0, -1], [-1, 0, 0], [0, 1, 0]], dtype=float)
+    palm[:3, 3] = [xy[0] - 0.065, xy[1], 0.11]
+    names = ik.hand_joints
+    q = dict.fromkeys(names, 0.0)
+    for finger in range(3):
+        q[str(4 * finger + 1)], q[str(4 * finger + 2)], q[str(4 * finger + 3)] = 0.6, 0.9, 0.6
+    q.update({"12": 0.8, "13": 0.0, "14": 0.4, "15": 0.4})
+    return hand_target(ik, palm, np.array([q[n] for n in names]))
+
+
+def test_twin_grasps_and_lifts_a_cylinder(assembly, ik):
+    from sim_twin.drivers import SimJointDriver
+    from sim_twin.scene import TwinScene
+
+    xy = (0.5, 0.0)
+    grasp = side_grasp(ik, xy)
+    assert approach_direction(ik, grasp.palm) == pytest.approx([1.0, 0.0, 0.0], abs=1e-9)
+    plan_ = plan_grasp(ik, grasp, ik.home, GraspPlanConfig(squeeze=0.5, open_fraction=0.8, lift_height=0.10))
+    assert all(r.converged for r in plan_.solves.values())
+    scene = TwinScene(assembly)
+    cylinder = named_object("cylinder")
+    assert cylinder.size == (0.03, 0.12)
+    scene.add_object(cylinder, xy)
+    arm, hand = SimJointDriver(scene, assembly.arm.config), SimJointDriver(scene, assembly.hand.config)
+    arm.connect()
+    hand.connect()
+    control_dt = 1.0 / 120.0
+    steps = round(control_dt / scene.config.timestep)
+    executor = GraspExecutor(plan_, OnlineTrajectory(JointLimits.from_joints(assembly.joints), control_dt, scene.qpos()),
+                             arm_joints=7, lift_height=0.10)
+    z0 = scene.object_pose("cylinder")[2, 3]
+    executor.start(0.0, z0)
+    names, t = assembly.joint_names, 0.0
+    while executor.phase not in TERMINAL and t < 30.0:
+        q = executor.update(t, scene.qpos(), scene.object_pose("cylinder")[2, 3])
+        arm.command(JointTargets(scene.clock.now_ns(), "base", tuple(names[:7]), q[:7]))
+        hand.command(JointTargets(scene.clock.now_ns(), "base", tuple(names[7:]), q[7:]))
+        scene.step(steps)
+        t += control_dt
+    phases = [tr.target for tr in executor.transitions]
+    assert phases == [Phase.APPROACH, Phase.GRASP, Phase.CLOSE, Phase.LIFT, Phase.VERIFY, Phase.DONE], executor.transitions
+    scene.step(240)  # held for another second: not dropped
+    assert scene.object_pose("cylinder")[2, 3] - z0 > 0.09
+    assert arm.guard.rejections == {} and hand.guard.rejections == {}
