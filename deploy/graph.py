@@ -48,6 +48,9 @@ class NodeSpec:
     process: str = ""
     """OS process group; nodes naming the same group share a process (default: one per node)."""
     host: str = "local"
+    heartbeat_timeout_s: float = 0.0
+    """This node's silence limit (0 = the graph's); raise it for a node whose callbacks run long
+    (a grasp model sampling on a CPU)."""
 
 
 @dataclass(frozen=True)
@@ -73,6 +76,9 @@ class GraphConfig:
     """After a safe stop, time for drivers to hold and disable before the graph is taken down."""
     external_topics: dict[str, str] = field(default_factory=dict)
     """topic -> message type for topics fed from outside the graph (e.g. a replay)."""
+
+    def heartbeat_timeout(self, node: str) -> float:
+        return self.nodes[node].heartbeat_timeout_s or self.heartbeat_timeout_s
 
     def process_of(self, node: str) -> str:
         return self.nodes[node].process or node

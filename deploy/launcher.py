@@ -89,6 +89,8 @@ class Supervisor:
         self._status = bus.publisher(STATUS_TOPIC)
         self._safe_stop = bus.publisher(SAFE_STOP_TOPIC)
         self._sequence = 0
+        self._beating_done = threading.Event()
+        self._beater = threading.Thread(target=self._beat_loop, name="supervisor-heartbeat", daemon=True)
         beat, status = codec_for(Heartbeat), codec_for(Status)
         bus.subscribe(HEARTBEAT_TOPIC, lambda env: self._on_beat(beat.decode(env.payload)))
         bus.subscribe(STATUS_TOPIC, lambda env: self._on_status(status.decode(env.payload)))
@@ -115,10 +117,14 @@ class Supervisor:
         log.log(logging.ERROR if level >= Level.ERROR else logging.INFO, "%s %s: %s", event, node, message)
         return status
 
-    def _heartbeat(self) -> None:
-        self._sequence += 1
-        self._beat.put(codec_for(Heartbeat).encode(
-            Heartbeat(time.time_ns(), f"{SUPERVISOR_PREFIX}:{self.host}", os.getpid(), self._sequence)))
+    def _beat_loop(self) -> None:
+        """Beats from release until the last node is down: nodes shut down in turn must not
+        take a slow shutdown for a lost supervisor."""
+        while not self._beating_done.is_set():
+            self._sequence += 1
+            self._beat.put(codec_for(Heartbeat).encode(
+                Heartbeat(time.time_ns(), f"{SUPERVISOR_PREFIX}:{self.host}", os.getpid(), self._sequence)))
+            self._beating_done.wait(self.graph.heartbeat_period_s)
 
     def _failure(self, workers: list[Worker]) -> tuple[str, str, str] | None:
         """(event, node, message) for the first failure seen, else None."""
@@ -132,7 +138,7 @@ class Supervisor:
                 return "node_died", ",".join(w.nodes), f"process {w.name} exited"
         now = time.monotonic()
         for node in self.nodes:
-            if now - beats.get(node, now) > self.graph.heartbeat_timeout_s:
+            if now - beats.get(node, now) > self.graph.heartbeat_timeout(node):
                 return "heartbeat_lost", node, f"no heartbeat for {now - beats[node]:.1f} s"
         return None
 
@@ -150,8 +156,9 @@ class Supervisor:
                 failure = ("startup_timeout", ",".join(missing), f"not up after {self.graph.startup_timeout_s} s")
             time.sleep(period / 2)
         end = None if duration_s is None else time.monotonic() + duration_s
+        if failure is None and not self._beater.is_alive():
+            self._beater.start()  # releases the nodes
         while failure is None and not self._stop_requested.is_set():
-            self._heartbeat()
             failure = self._failure(workers)
             if end is not None and time.monotonic() >= end:
                 break
@@ -163,11 +170,7 @@ class Supervisor:
         self._publish_status(Level.ERROR, event, node, message)
         self._publish_status(Level.ERROR, "safe_stop", f"{SUPERVISOR_PREFIX}:{self.host}", f"{event}: {node}")
         self._safe_stop.put(codec_for(SafeStop).encode(SafeStop(time.time_ns(), f"{event}: {node}: {message}")))
-        # keep beating through the grace period: nodes holding and disabling must not think us lost
-        grace_end = time.monotonic() + self.graph.safe_stop_grace_s
-        while time.monotonic() < grace_end:
-            self._heartbeat()
-            time.sleep(min(period, max(0.0, grace_end - time.monotonic())))
+        time.sleep(self.graph.safe_stop_grace_s)  # drivers hold and disable; the beat thread keeps beating
         self.stop(workers)
         return GraphResult(event, self.events)
 
@@ -178,6 +181,7 @@ class Supervisor:
                 log.warning("%s did not stop within %.1f s; killing it", w.name, self.graph.shutdown_timeout_s)
                 w.kill()
                 w.wait(self.graph.shutdown_timeout_s)
+        self._beating_done.set()
 
 
 class ProcessWorker:

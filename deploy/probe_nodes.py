@@ -72,3 +72,63 @@ class ProbeSink(Node):
     def close(self) -> None:
         Path(self.params.out).parent.mkdir(parents=True, exist_ok=True)
         np.save(self.params.out, np.array(self.latencies))
+
+
+@dataclass(frozen=True)
+class ControlProbeParams:
+    out: str
+    """.npy of tick times (s, monotonic), written at close."""
+    dofs: int = 23
+
+
+class ControlProbe(Node):
+    """A control loop's shape: one Ruckig cycle for `dofs` joints per tick; records when each tick ran."""
+
+    Params = ControlProbeParams
+
+    def start(self) -> None:
+        from ruckig import InputParameter, OutputParameter, Ruckig
+
+        n = self.params.dofs
+        self.times: list[float] = []
+        self.otg, self.inp, self.out = Ruckig(n, 0.004), InputParameter(n), OutputParameter(n)
+        self.inp.max_velocity, self.inp.max_acceleration, self.inp.max_jerk = [1.5] * n, [6.0] * n, [60.0] * n
+        self.inp.target_position = [1.0] * n
+
+    def tick(self, now_ns: int) -> None:
+        self.times.append(time.monotonic())
+        self.otg.update(self.inp, self.out)
+        self.out.pass_to_input(self.inp)
+
+    def close(self) -> None:
+        Path(self.params.out).parent.mkdir(parents=True, exist_ok=True)
+        np.save(self.params.out, np.array(self.times))
+
+
+@dataclass(frozen=True)
+class BusyModelParams:
+    preset: str = "cpu"
+    batch: int = 16
+
+
+class BusyModel(Node):
+    """Keeps a core busy with T(R,O) denoiser steps, as the grasp generator does in a closed loop."""
+
+    Params = BusyModelParams
+
+    def start(self) -> None:
+        import torch
+
+        from planner.grasp_models.train import build_model
+
+        torch.set_num_threads(1)
+        self.model, _ = build_model(self.params.preset, ["leap"])
+        self.model.eval()
+        self.clouds = torch.randn(self.params.batch, 512, 3) * 0.05
+        self.nodes = self.model.object_nodes(self.clouds)
+
+    def tick(self, now_ns: int) -> None:
+        import torch
+
+        with torch.no_grad():
+            self.model.sample(self.nodes, "leap", torch.Generator().manual_seed(0))

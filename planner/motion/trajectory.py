@@ -32,26 +32,32 @@ class TrajectoryState:
     finished: bool
 
 
-def _input(limits: JointLimits, position, velocity, acceleration, target) -> InputParameter:
-    n = len(limits.names)
+def _check_target(limits: JointLimits, target) -> np.ndarray:
     target = np.asarray(target, dtype=float)
+    n = len(limits.names)
     if target.shape != (n,) or not np.isfinite(target).all():
         raise TrajectoryError(f"target must be {n} finite joint values, got {target!r}")
-    outside = [nm for nm, t, lo, hi in zip(limits.names, target, limits.lower, limits.upper) if not lo <= t <= hi]
-    if outside:
-        raise TrajectoryError(f"targets outside the position limits for joints {outside}")
+    outside = (target < limits.lower) | (target > limits.upper)
+    if outside.any():
+        raise TrajectoryError(f"targets outside the position limits for joints {[limits.names[i] for i in np.flatnonzero(outside)]}")
+    return target
+
+
+def _input(limits: JointLimits, position, target) -> InputParameter:
+    """At rest at `position`, heading for `target`, with every limit set."""
+    n = len(limits.names)
     inp = InputParameter(n)
     inp.current_position = list(map(float, position))
-    inp.current_velocity = list(map(float, velocity))
-    inp.current_acceleration = list(map(float, acceleration))
+    inp.current_velocity = [0.0] * n
+    inp.current_acceleration = [0.0] * n
     inp.target_position = list(map(float, target))
     inp.target_velocity = [0.0] * n
     inp.target_acceleration = [0.0] * n
-    inp.max_velocity = list(map(float, limits.velocity))
-    inp.max_acceleration = list(map(float, limits.acceleration))
-    inp.max_jerk = list(map(float, limits.jerk))
-    inp.min_position = list(map(float, limits.lower))
-    inp.max_position = list(map(float, limits.upper))
+    inp.max_velocity = limits.velocity.tolist()
+    inp.max_acceleration = limits.acceleration.tolist()
+    inp.max_jerk = limits.jerk.tolist()
+    inp.min_position = limits.lower.tolist()
+    inp.max_position = limits.upper.tolist()
     return inp
 
 
@@ -59,7 +65,7 @@ def plan(limits: JointLimits, start: np.ndarray, goal: np.ndarray) -> Trajectory
     """A rest-to-rest, time-optimal, synchronised trajectory (`.duration`, `.at_time(t)`)."""
     n = len(limits.names)
     trajectory = Trajectory(n)
-    result = Ruckig(n).calculate(_input(limits, start, np.zeros(n), np.zeros(n), goal), trajectory)
+    result = Ruckig(n).calculate(_input(limits, start, _check_target(limits, goal)), trajectory)
     if result not in (Result.Working, Result.Finished):
         raise TrajectoryError(f"Ruckig failed: {result}")
     return trajectory
@@ -71,12 +77,13 @@ class OnlineTrajectory:
             raise ValueError(f"control_dt must be > 0, got {control_dt}")
         self.limits, self.dt = limits, control_dt
         n = len(limits.names)
+        start = _check_target(limits, start)
         self._otg = Ruckig(n, control_dt)
         self._out = OutputParameter(n)
-        start = np.asarray(start, dtype=float)
+        # one input, kept across cycles: Ruckig recalculates only when the target changes
+        self._input = _input(limits, start, start)
         self._state = TrajectoryState(start.copy(), np.zeros(n), np.zeros(n), True)
         self.target = start.copy()
-        self._input: InputParameter | None = None
 
     @property
     def state(self) -> TrajectoryState:
@@ -84,25 +91,19 @@ class OnlineTrajectory:
 
     def set_target(self, target: np.ndarray) -> None:
         """Re-plan towards `target` from the current motion state (continuous in position, velocity, acceleration)."""
-        s = self._state
-        self._input = _input(self.limits, s.position, s.velocity, s.acceleration, target)
-        self.target = np.asarray(target, dtype=float).copy()
+        self.target = _check_target(self.limits, target).copy()
+        self._input.target_position = self.target.tolist()
 
     def step(self) -> TrajectoryState:
         """Advance one control period."""
-        if self._input is None:
-            return self._state
         result = self._otg.update(self._input, self._out)
         if result not in (Result.Working, Result.Finished):
             raise TrajectoryError(f"Ruckig failed: {result}")
+        self._out.pass_to_input(self._input)
         self._state = TrajectoryState(np.array(self._out.new_position), np.array(self._out.new_velocity),
                                       np.array(self._out.new_acceleration), result == Result.Finished)
-        self._out.pass_to_input(self._input)
-        if result == Result.Finished:
-            self._input = None
         return self._state
 
     def stop(self) -> None:
         """Brake to rest where possible: re-target the current position (jerk-limited, not a jump)."""
-        s = self._state
-        self.set_target(np.clip(s.position, self.limits.lower, self.limits.upper))
+        self.set_target(np.clip(self._state.position, self.limits.lower, self.limits.upper))
