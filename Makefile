@@ -10,10 +10,12 @@ $(STAMP): pyproject.toml scripts/setup.sh
 	VENV=$(VENV) scripts/setup.sh
 	touch $(STAMP)
 
-# Main job on the twin (no robot, no GPU).
+# Main job on the twin (no robot, no GPU): the node graph grasps and lifts a
+# cylinder, recorded to MCAP; then the log's summary.
 demo: setup
 	$(VENV)/bin/deploy robot info --robot xarm7 --hand leap
-	$(VENV)/bin/deploy twin --robot xarm7 --hand leap --object cylinder --out runs/twin
+	$(VENV)/bin/deploy run --twin --robot xarm7 --hand leap --duration 25 --log runs/demo/run.mcap
+	$(VENV)/bin/deploy log info runs/demo/run.mcap
 
 test: setup
 	$(PY) -m pytest

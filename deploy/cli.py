@@ -219,26 +219,56 @@ def _default_log_path() -> Path:
     return Path("runs/logs") / time.strftime("run_%Y%m%d_%H%M%S.mcap")
 
 
-def cmd_run(args) -> int:
-    import logging
+TWIN_GRAPH = Path(__file__).resolve().parents[1] / "configs" / "graphs" / "twin_scripted_grasp.yaml"
+
+
+def _with_robot(graph, robot: str | None, hand: str | None):
+    """--robot/--hand override the `robot`/`hand` params of every node that has them."""
     from dataclasses import replace
 
-    from deploy.graph import load_graph
+    nodes = {}
+    for name, spec in graph.nodes.items():
+        params = dict(spec.params)
+        for key, value in (("robot", robot), ("hand", hand)):
+            if value is not None and key in params:
+                params[key] = value
+        nodes[name] = replace(spec, params=params)
+    return replace(graph, nodes=nodes)
+
+
+def cmd_run(args) -> int:
+    import logging
+    import tempfile
+    from dataclasses import replace
+
+    from deploy.graph import load_graph, validate
     from deploy.launcher import ProcessLauncher
     from deploy.recorder import recorder_spec
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        graph = load_graph(args.graph)
-        if not args.no_log:
-            path = args.log or _default_log_path()
-            graph = replace(graph, nodes={"recorder": recorder_spec(graph, path), **graph.nodes})
-            print(f"recording to {path}")
-        launcher = ProcessLauncher(graph, args.host)
-    except (ConfigError, ValueError, ImportError) as exc:
-        print(f"deploy: error: {exc}", file=sys.stderr)
+    if args.graph is None and not args.twin:
+        print("deploy: error: the hardware graph needs the xArm7 and hand drivers, which this version does not "
+              "have yet; run on the twin (--twin) or give a graph (--graph)", file=sys.stderr)
         return 2
-    result = launcher.run(args.duration)
+    with tempfile.TemporaryDirectory(prefix="tro-run-") as tmp:
+        try:
+            source = args.graph or TWIN_GRAPH
+            graph = _with_robot(load_graph(source), args.robot, args.hand)
+            validate(graph, source)
+            attachments = {}
+            robots = {(s.params.get("robot"), s.params.get("hand")) for s in graph.nodes.values() if "hand" in s.params}
+            for robot, hand in sorted(robots, key=str):
+                urdf = load_assembly(hand, robot).export(Path(tmp) / f"{f'{robot}_' if robot else ''}{hand}.urdf")
+                attachments[urdf.name] = str(urdf)
+            if not args.no_log:
+                path = args.log or _default_log_path()
+                graph = replace(graph, nodes={"recorder": recorder_spec(graph, path, attachments), **graph.nodes})
+                print(f"recording to {path}")
+            launcher = ProcessLauncher(graph, args.host)
+        except (ConfigError, ValueError, ImportError, DescriptionError, UnknownRobotError) as exc:
+            print(f"deploy: error: {exc}", file=sys.stderr)
+            return 2
+        result = launcher.run(args.duration)
     print(f"graph {graph.name} stopped: {result.reason}")
     return 0 if result.ok else 1
 
@@ -367,7 +397,10 @@ def build_parser() -> argparse.ArgumentParser:
     grasp.set_defaults(func=cmd_grasp)
 
     run = sub.add_parser("run", help="launch a node graph (one OS process per node group), recorded to MCAP")
-    run.add_argument("--graph", type=Path, required=True, help="graph YAML (configs/graphs/)")
+    run.add_argument("--graph", type=Path, help="graph YAML (configs/graphs/); default with --twin: the twin graph")
+    run.add_argument("--twin", action="store_true", help="the SAPIEN digital twin instead of the hardware")
+    run.add_argument("--robot", default=None, help="override the arm of every node (default: the graph's)")
+    run.add_argument("--hand", default=None, help="override the hand of every node (default: the graph's)")
     run.add_argument("--log", type=Path, help="MCAP path (default: runs/logs/run_<time>.mcap)")
     run.add_argument("--no-log", action="store_true", help="do not record")
     run.add_argument("--host", default="local", help="run this host's nodes of a multi-host graph")

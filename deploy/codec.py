@@ -112,6 +112,11 @@ def _targets_from(p) -> m.JointTargets:
 
 
 def _grasps_to(msg: m.GraspCandidates):
+    k, n, links = len(msg.joints), len(msg.joint_names), len(msg.link_names)
+    for name, value, shape in (("joints", msg.joints, (k, n)), ("wrist_poses", msg.wrist_poses, (k, 4, 4)),
+                               ("link_poses", msg.link_poses, (k, links, 4, 4)), ("scores", msg.scores, (k,))):
+        if np.shape(value) != shape:
+            raise ValueError(f"GraspCandidates.{name} has shape {np.shape(value)}, expected {shape}")
     p = PROTO["GraspCandidates"](frame_id=msg.frame_id, hand=msg.hand, joint_names=list(msg.joint_names),
                                  link_names=list(msg.link_names), count=len(msg.joints), joints=_f32(msg.joints),
                                  wrist_poses=_f32(msg.wrist_poses), link_poses=_f32(msg.link_poses),

@@ -16,7 +16,7 @@ import time
 import traceback
 from typing import Any
 
-from deploy.codec import codec_for
+from deploy.codec import DecodeError, codec_for
 from deploy.graph import HEARTBEAT_TOPIC, SAFE_STOP_TOPIC, STATUS_TOPIC, GraphConfig, node_class
 from deploy.inbox import Inbox
 from deploy.messages import Heartbeat, Level, SafeStop, Status
@@ -48,6 +48,7 @@ class NodeRunner:
         self._last_supervisor_beat = 0.0
         self._sequence = 0
         self.failed: str | None = None
+        self.decode_errors: dict[str, int] = {}
         self.thread = threading.Thread(target=self._run, name=f"node:{name}", daemon=True)
 
     # --- NodeIO ---
@@ -107,7 +108,13 @@ class NodeRunner:
         elif port == _SAFE_STOP_PORT:
             self.node.on_safe_stop(codec_for(SafeStop).decode(item.payload).reason)
         else:
-            self.node.on_message(port, codec_for(self.cls.inputs[port]).decode(item.payload))
+            try:
+                message = codec_for(self.cls.inputs[port]).decode(item.payload)
+            except DecodeError as exc:  # a bad message is dropped and reported; it never kills the node
+                self.decode_errors[port] = self.decode_errors.get(port, 0) + 1
+                self.report(Level.WARNING, "decode_error", f"{port} ({item.topic}): {exc}")
+                return
+            self.node.on_message(port, message)
 
     def _run(self) -> None:
         try:
@@ -146,8 +153,9 @@ class NodeRunner:
                     raise RuntimeError("supervisor heartbeat lost; stopped")
             if tick_period is not None and now >= next_tick:
                 self.node.tick(time.time_ns())
-                # a tick that overran skips the missed ticks instead of bursting to catch up
-                next_tick = max(next_tick + tick_period, time.monotonic())
+                next_tick += tick_period
+                if next_tick <= time.monotonic():  # overran: skip the missed ticks rather than burst to catch up
+                    next_tick = time.monotonic() + tick_period
             deadline = min(next_beat, next_tick) if tick_period is not None else next_beat
             while (item := self.inbox.get(max(0.0, deadline - time.monotonic()))) is not None:
                 self._dispatch(*item)

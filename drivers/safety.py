@@ -12,6 +12,7 @@ caught twice.
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
@@ -33,7 +34,10 @@ class CommandError(ValueError):
 class SafetyConfig:
     velocity_margin: float = 1.2
     """Reject a step implying more than this x the velocity limit (timing jitter allowance)."""
-    acceleration_margin: float = 3.0
+    acceleration_margin: float = 2.0
+    acceleration_window_s: float = 0.1
+    """Acceleration is judged from velocities over windows this long: second differences of commands
+    one control period apart turn a millimetre of offset or a late packet into hundreds of rad/s^2."""
     watchdog_s: float = 0.2
     """Hold when no command arrived for this long."""
     max_step_interval_s: float = 0.1
@@ -51,7 +55,9 @@ class CommandGuard:
     workspace: PalmCheck | None = None
     rejections: dict[str, int] = field(default_factory=dict)
     _last: dict[str, tuple[float, float, float]] = field(default_factory=dict)
-    """joint -> (time s, position, velocity) of the last sent command."""
+    """joint -> (arrival time s, stamp s, position) of the last sent command."""
+    _history: dict[str, deque] = field(default_factory=dict)
+    """joint -> recent (arrival time s, position) of sent commands, for the windowed acceleration."""
     _last_command_s: float | None = None
 
     def clamp(self, targets: JointTargets) -> JointTargets:
@@ -72,39 +78,60 @@ class CommandGuard:
         """`clamp`, then the rate and workspace checks against the last sent command; returns what to send."""
         sent = self.clamp(targets)
         idx = self.limits.index(sent.names)
-        velocities = {}
+        stamp_s = sent.stamp_ns / 1e9
         for name, i, q in zip(sent.names, idx, sent.position):
             if name not in self._last:
                 continue
-            t0, q0, v0 = self._last[name]
-            dt = min(now_s - t0, self.config.max_step_interval_s)
-            if now_s <= t0:
+            t0, s0, q0 = self._last[name]
+            # the longer of the arrival and the stamp intervals: a burst of commands delayed by the transport
+            # is judged at the pace it was sent, and stamps cannot make a real jump look slow
+            dt = min(max(now_s - t0, stamp_s - s0), self.config.max_step_interval_s)
+            if dt <= 0:
                 continue
             v = (q - q0) / dt
             if abs(v) > self.config.velocity_margin * self.limits.velocity[i]:
                 raise self._reject("velocity", f"joint {name}: step {q - q0:+.4f} rad in {dt * 1e3:.1f} ms is "
                                                f"{abs(v):.2f} rad/s (limit {self.limits.velocity[i]:.2f})")
-            a = (v - v0) / dt
-            if abs(a) > self.config.acceleration_margin * self.limits.acceleration[i]:
-                raise self._reject("acceleration", f"joint {name}: {abs(a):.1f} rad/s^2 "
+            a = self._window_acceleration(name, now_s, q)
+            if a is not None and abs(a) > self.config.acceleration_margin * self.limits.acceleration[i]:
+                raise self._reject("acceleration", f"joint {name}: {abs(a):.1f} rad/s^2 over "
+                                                   f"{self.config.acceleration_window_s * 1e3:.0f} ms windows "
                                                    f"(limit {self.limits.acceleration[i]:.1f})")
-            velocities[name] = v
         if self.workspace is not None:
-            configuration = {n: q for n, (_, q, _) in self._last.items()}
+            configuration = {n: q for n, (_, _, q) in self._last.items()}
             configuration.update(zip(sent.names, map(float, sent.position)))
             why = self.workspace(configuration)
             if why:
                 raise self._reject("workspace", why)
+        horizon = 3 * self.config.acceleration_window_s
         for name, q in zip(sent.names, sent.position):
-            self._last[name] = (now_s, float(q), velocities.get(name, 0.0))
+            self._last[name] = (now_s, stamp_s, float(q))
+            history = self._history.setdefault(name, deque())
+            history.append((now_s, float(q)))
+            while history and now_s - history[0][0] > horizon:
+                history.popleft()
         self._last_command_s = now_s
         return sent
 
     def reset(self, names, position, now_s: float) -> None:
         """Start rate checks from the measured state (on connect, after a hold)."""
         for name, q in zip(names, position):
-            self._last[name] = (now_s, float(q), 0.0)
+            self._last[name] = (now_s, float("inf"), float(q))  # no stamp yet: arrival time only
+            self._history[name] = deque([(now_s, float(q))])
         self._last_command_s = None
+
+    def _window_acceleration(self, name: str, now_s: float, q: float) -> float | None:
+        """(v over the last window - v over the window before) / window, or None without enough history."""
+        window = self.config.acceleration_window_s
+        history = self._history.get(name, ())
+        a = next(((t, p) for t, p in reversed(history) if now_s - t >= window), None)
+        if a is None:
+            return None
+        b = next(((t, p) for t, p in reversed(history) if a[0] - t >= window), None)
+        if b is None:
+            return None
+        v1, v0 = (q - a[1]) / (now_s - a[0]), (a[1] - b[1]) / (a[0] - b[0])
+        return (v1 - v0) / (0.5 * (now_s - b[0]))
 
     def watchdog_expired(self, now_s: float) -> bool:
         """Commands were flowing and stopped for longer than watchdog_s."""

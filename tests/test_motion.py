@@ -129,11 +129,21 @@ def test_command_guard_rejects_and_counts(assembly):
     assert err.value.reason == "velocity"
     with pytest.raises(CommandError, match="rad/s"):  # a far target after a pause is still a jump
         guard.check(JointTargets(0, "base", names, q + 0.3), 5.0)
-    guard.check(JointTargets(0, "base", names, q + 1e-5), 5.0)  # at rest
-    with pytest.raises(CommandError, match="rad/s\\^2") as err:  # 0 -> 1 rad/s in 4 ms
-        guard.check(JointTargets(0, "base", names, q + 1e-5 + 0.004), 5.004)
+    t = 5.0
+    while t < 5.2:  # at rest
+        guard.check(JointTargets(0, "base", names, q + 1e-5), t)
+        t += 0.004
+    position = 1e-5
+    with pytest.raises(CommandError, match="rad/s\\^2") as err:  # 0 -> 1.4 rad/s at once: within the velocity
+        for _ in range(100):                                   # limit, far beyond the acceleration limit
+            guard.check(JointTargets(0, "base", names, np.full(7, position + 1.4 * 0.004)), t)
+            position, t = position + 1.4 * 0.004, t + 0.004
     assert err.value.reason == "acceleration"
-    position, velocity, t = 1e-5, 0.0, 5.004
+    rest = position
+    for _ in range(60):  # back to rest at the last accepted position
+        t += 0.004
+        guard.check(JointTargets(0, "base", names, np.full(7, rest)), t)
+    velocity = 0.0
     for _ in range(2000):  # approach the workspace edge within the limits: 2 rad/s^2 up to 0.5 rad/s
         t += 0.004
         velocity = min(0.5, velocity + 2.0 * 0.004)

@@ -1,0 +1,31 @@
+# The twin executes a hand-made grasp: no perception, no grasp model. The
+# object's pose comes from the twin's ground truth; everything downstream
+# (IK ranking, planning, execution, Ruckig, command guards, logging) is the
+# same code the full pipeline runs.
+#   deploy run --graph configs/graphs/twin_scripted_grasp.yaml --duration 20
+name: twin_scripted_grasp
+heartbeat_timeout_s: 3.0
+nodes:
+  twin:
+    class: sim_twin.nodes.TwinNode
+    rate_hz: 120
+    params: {robot: xarm7, hand: leap, tick_hz: 120, camera_hz: 5,
+             objects: [{name: cylinder, x: 0.5, y: 0.0}]}
+    subscribes: {arm_targets: /arm/targets, hand_targets: /hand/targets}
+    publishes: {arm_state: /arm/state, hand_state: /hand/state, depth: /camera/depth,
+                camera_info: /camera/camera_info, transforms: /tf, object_truth: /twin/object_truth}
+  grasps:
+    class: planner.nodes.ScriptedGraspNode
+    rate_hz: 1
+    params: {hand: leap}
+    publishes: {grasps: /grasp/candidates}
+  motion:
+    class: planner.nodes.MotionNode   # clocked by /arm/state (120 Hz from the twin)
+    heartbeat_timeout_s: 10.0   # ranking solves IK for every candidate in one callback
+    params: {robot: xarm7, hand: leap, control_hz: 120, object_frame: cylinder_truth}
+    subscribes:
+      arm_state: {topic: /arm/state, queue: fifo, depth: 10}   # every state is a control cycle
+      hand_state: /hand/state
+      grasps: /grasp/candidates
+      object_pose: /twin/object_truth
+    publishes: {arm_targets: /arm/targets, hand_targets: /hand/targets}

@@ -1,0 +1,212 @@
+"""Planner graph nodes: they wire planner library code to topics.
+
+- `MotionNode`: grasp candidates (object frame) + tracked object pose + joint
+  states -> whole-body IK ranking -> grasp plan -> execution state machine ->
+  Ruckig at control rate -> arm and hand targets, checked by the same command
+  guard the drivers run. Every ranking and phase change goes to /status. The
+  control cycle runs on each arm state (read -> update -> write, clocked by
+  the driver), so a stalled driver or simulator never receives a target the
+  trajectory reached while it was not looking.
+- `ScriptedGraspNode`: publishes one hand-made grasp in the object frame, for
+  runs without a grasp model (bring-up, hardware checks, the twin demo).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from deploy.messages import GraspCandidates, JointState, JointTargets, Level, Transforms
+from deploy.node import Node
+
+
+def _pose(xyz, rpy) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    pose = np.eye(4)
+    pose[:3, :3] = Rotation.from_euler("xyz", rpy).as_matrix()
+    pose[:3, 3] = xyz
+    return pose
+
+
+@dataclass(frozen=True)
+class ScriptedGraspParams:
+    hand: str = "leap"
+    palm_xyz: tuple[float, float, float] = (-0.065, 0.0, 0.05)
+    """Palm link position in the object frame (m)."""
+    palm_rpy: tuple[float, float, float] = (1.5707963267948966, 0.0, -1.5707963267948966)
+    """Palm link orientation in the object frame (roll, pitch, yaw; rad). The default is a side power grasp of a
+    standing 6 cm cylinder: palm facing +x from the robot's side, fingers along -y, thumb up."""
+    joints: dict[str, float] = field(default_factory=lambda: {
+        "1": 0.6, "2": 0.9, "3": 0.6, "5": 0.6, "6": 0.9, "7": 0.6, "9": 0.6, "10": 0.9, "11": 0.6,
+        "12": 0.8, "14": 0.4, "15": 0.4})
+    """Hand joints of the grasp by name; the rest at the hand's home."""
+    frame_id: str = "object"
+
+
+class ScriptedGraspNode(Node):
+    Params = ScriptedGraspParams
+    outputs = {"grasps": GraspCandidates}
+
+    def start(self) -> None:
+        import torch
+
+        from planner.robots.description import load_assembly
+        from planner.robots.hand_model import HandModel
+
+        hand = HandModel(load_assembly(self.params.hand))
+        config = hand.kinematics.assembly.hand.config
+        unknown = sorted(set(self.params.joints) - set(config.joint_names))
+        if unknown:
+            raise ValueError(f"scripted grasp: {config.name} has no joints {unknown}")
+        q = np.array([self.params.joints.get(n, h) for n, h in zip(config.joint_names, config.home_vector())])
+        with torch.no_grad():
+            links = hand.kinematics.forward(torch.as_tensor(q, dtype=torch.float32)[None])[0].double().numpy()
+        names = hand.kinematics.link_names  # links with geometry, then the fingertip frames
+        wrist = _pose(self.params.palm_xyz, self.params.palm_rpy) @ np.linalg.inv(links[names.index(config.tip_link)])
+        self.message = lambda stamp: GraspCandidates(
+            stamp, self.params.frame_id, config.name, tuple(config.joint_names), tuple(names), q[None],
+            wrist[None], (wrist @ links)[None], np.zeros(1))
+
+    def tick(self, now_ns: int) -> None:
+        self.io.publish("grasps", self.message(now_ns))
+
+
+@dataclass(frozen=True)
+class MotionParams:
+    robot: str = "xarm7"
+    hand: str = "leap"
+    control_hz: float = 120.0
+    """The arm state's rate: one control cycle (trajectory step, targets out) per arm state received."""
+    object_frame: str = "object"
+    """child frame of the object's pose in the object_pose Transforms (the tracker's, or the twin's truth)."""
+    backoff: float = 0.08
+    open_fraction: float = 0.8
+    squeeze: float = 0.5
+    lift_height: float = 0.10
+    attempts: int = 1
+    """Grasps to try before giving up (each a fresh ranking of the newest candidates)."""
+
+
+class MotionNode(Node):
+    Params = MotionParams
+    inputs = {"arm_state": JointState, "hand_state": JointState, "grasps": GraspCandidates, "object_pose": Transforms}
+    outputs = {"arm_targets": JointTargets, "hand_targets": JointTargets}
+
+    def start(self) -> None:
+        from drivers.safety import CommandGuard
+        from planner.motion.whole_body_ik import WholeBodyIK
+        from planner.robots.description import load_assembly
+        from planner.robots.limits import JointLimits
+
+        p = self.params
+        self.assembly = load_assembly(p.hand, p.robot)
+        self.ik = WholeBodyIK(self.assembly)
+        self.limits = JointLimits.from_joints(self.assembly.joints)
+        self.guard = CommandGuard(self.limits)
+        self.arm_names = tuple(self.assembly.arm.config.joint_names)
+        self.hand_names = tuple(self.assembly.hand.config.joint_names)
+        self.measured: dict[str, np.ndarray] = {}
+        self.grasps: GraspCandidates | None = None
+        self.object_pose: np.ndarray | None = None
+        self.executor = None
+        self.attempts = 0
+        self.reported = 0
+        self.t0 = time.monotonic()
+
+    def on_message(self, port: str, message) -> None:
+        if port in ("arm_state", "hand_state"):
+            self.measured[port] = np.asarray(message.position)
+            if port == "arm_state":  # the control cycle is clocked by the arm's state: read -> update -> write
+                self._control()
+        elif port == "grasps":
+            self.grasps = message
+        elif port == "object_pose":
+            for t in message.transforms:
+                if t.child == self.params.object_frame:
+                    self.object_pose = np.asarray(t.matrix)
+
+    def _q(self) -> np.ndarray | None:
+        if "arm_state" not in self.measured or "hand_state" not in self.measured:
+            return None
+        return np.concatenate([self.measured["arm_state"], self.measured["hand_state"]])
+
+    def _targets(self, grasps: GraspCandidates, pose: np.ndarray) -> list:
+        from planner.motion.grasp_execution import hand_target
+
+        palm = grasps.link_names.index(self.assembly.palm_link)
+        order = [grasps.joint_names.index(n) for n in self.ik.hand_joints]
+        return [hand_target(self.ik, pose @ grasps.link_poses[k, palm], grasps.joints[k][order])
+                for k in range(len(grasps.joints))]
+
+    def _begin(self, now: float, q: np.ndarray) -> None:
+        from planner.motion.grasp_execution import GraspExecutor, GraspPlanConfig, PlanningError, plan_grasp
+        from planner.motion.trajectory import OnlineTrajectory
+        from planner.motion.whole_body_ik import rank_grasps
+
+        p = self.params
+        self.attempts += 1
+        targets = self._targets(self.grasps, self.object_pose)
+        ranked = rank_grasps(self.ik, targets, q)
+        for r in ranked:
+            self.io.report(Level.INFO, "grasp_ranking", f"candidate {r.index}: score {r.score:.3f}: {r.why}")
+        config = GraspPlanConfig(backoff=p.backoff, open_fraction=p.open_fraction, squeeze=p.squeeze,
+                                 lift_height=p.lift_height)
+        for r in ranked:
+            if not np.isfinite(r.score):
+                break
+            try:
+                plan = plan_grasp(self.ik, targets[r.index], q, config)
+            except PlanningError as exc:
+                self.io.report(Level.WARNING, "grasp_unplannable", f"candidate {r.index}: {exc}")
+                continue
+            trajectory = OnlineTrajectory(self.limits, 1.0 / p.control_hz, q)
+            self.executor = GraspExecutor(plan, trajectory, len(self.arm_names), p.lift_height)
+            self.executor.start(now, float(self.object_pose[2, 3]))
+            self.stamp0, self.cycle = self.io.now_ns(), 0
+            self.guard.reset(self.arm_names + self.hand_names, q, self.stamp0 / 1e9)
+            self.io.report(Level.INFO, "grasp_selected", f"candidate {r.index} (seed {r.result.seed})")
+            return
+        self.io.report(Level.ERROR, "no_feasible_grasp", f"none of {len(ranked)} candidates can be executed")
+
+    def _control(self) -> None:
+        from drivers.safety import CommandError
+        from planner.motion.grasp_execution import TERMINAL
+
+        q = self._q()
+        if q is None:
+            return
+        now = time.monotonic() - self.t0
+        if self.executor is None or (self.executor.phase.value == "failed" and self.attempts < self.params.attempts):
+            if self.grasps is None or self.object_pose is None or self.attempts >= self.params.attempts:
+                return
+            self._begin(now, q)
+            if self.executor is None:
+                return
+        height = float(self.object_pose[2, 3]) if self.object_pose is not None else None
+        target = self.executor.update(now, q, height)
+        self.cycle += 1
+        for tr in self.executor.transitions[self.reported:]:
+            level = Level.ERROR if tr.target.value in ("failed", "aborted") else Level.INFO
+            self.io.report(level, f"grasp_{tr.target.value}", f"{tr.source.value} -> {tr.target.value}: {tr.reason}")
+        self.reported = len(self.executor.transitions)
+        if self.executor.phase in TERMINAL and self.executor.trajectory.state.finished:
+            return  # holding: the drivers keep the last target
+        # stamps on the trajectory's clock: one control period apart, whatever the scheduling jitter
+        stamp = self.stamp0 + round(self.cycle * 1e9 / self.params.control_hz)
+        try:
+            checked = self.guard.check(JointTargets(stamp, self.assembly.root_link, self.arm_names + self.hand_names, target),
+                                       stamp / 1e9)
+        except CommandError as exc:
+            self.io.report(Level.ERROR, f"command_rejected:{exc.reason}", str(exc))
+            self.executor.update(now, q, height, fault=f"command rejected: {exc}")
+            return
+        n = len(self.arm_names)
+        self.io.publish("arm_targets", JointTargets(stamp, self.assembly.root_link, self.arm_names, checked.position[:n]))
+        self.io.publish("hand_targets", JointTargets(stamp, self.assembly.root_link, self.hand_names, checked.position[n:]))
+
+    def on_safe_stop(self, reason: str) -> None:
+        if self.executor is not None:
+            self.executor.update(time.monotonic() - self.t0, self._q(), None, fault=f"safe stop: {reason}")

@@ -1,0 +1,53 @@
+"""The twin graph end to end, one OS process per node: a scripted grasp is
+ranked, planned, executed and verified; the run log holds the whole story."""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from deploy.cli import TWIN_GRAPH, main as deploy
+from deploy.graph import load_graph
+from deploy.launcher import ProcessLauncher
+from deploy.mcap_log import read_log, status_events, summarise
+from deploy.recorder import recorder_spec
+from tests.test_graph_runtime import wait_for
+
+
+def test_twin_graph_grasps_and_lifts(tmp_path):
+    path = tmp_path / "run.mcap"
+    graph = load_graph(TWIN_GRAPH)
+    graph = replace(graph, nodes={"recorder": recorder_spec(graph, path), **graph.nodes})
+    launcher = ProcessLauncher(graph)
+    done = lambda: any(e.event in ("grasp_done", "grasp_failed", "grasp_aborted") for e in launcher.supervisor.events)  # noqa: E731
+    stopper = threading.Thread(target=lambda: wait_for(done, 240.0) and launcher.request_stop())
+    stopper.start()
+    result = launcher.run(duration_s=240.0)
+    stopper.join()
+    assert result.ok
+    phases = [e.event for e in result.events if e.node == "motion" and e.event.startswith("grasp_")]
+    assert phases[-6:] == ["grasp_approach", "grasp_grasp", "grasp_close", "grasp_lift", "grasp_verify", "grasp_done"]
+    assert not [e for e in result.events if e.event.startswith("command_rejected")]
+
+    log = read_log(path)
+    assert log.complete and not log.errors
+    topics = {s.topic: s for s in summarise(log)}
+    for topic in ("/arm/state", "/hand/state", "/arm/targets", "/hand/targets", "/camera/depth", "/tf",
+                  "/grasp/candidates", "/twin/object_truth", "/status"):
+        assert topics[topic].count > 0, topic
+    assert topics["/camera/depth"].schema == "foxglove.RawImage" and topics["/tf"].schema == "foxglove.FrameTransforms"
+    heights = [log.decode(m).transforms[0].matrix[2, 3] for m in log.topic("/twin/object_truth")]
+    assert heights[-1] - heights[0] > 0.09  # lifted and still held when the run ended
+    static = log.decode(log.topic("/tf")[0])
+    assert {(t.parent, t.child) for t in static.transforms} == {("link_base", "camera_depth_optical_frame"), ("link7", "base")}
+    assert any(e.event == "grasp_ranking" for e in status_events(log))
+
+
+def test_run_needs_twin_or_graph(capsys):
+    assert deploy(["run", "--no-log"]) == 2
+    assert "--twin" in capsys.readouterr().err
+    assert deploy(["run", "--twin", "--hand", "nope", "--no-log", "--duration", "1"]) == 2
+    assert "unknown hand 'nope'" in capsys.readouterr().err
