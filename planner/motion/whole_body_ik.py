@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import placo
 
-from planner.robots.description import Assembly
+from planner.robots.description import Assembly, DescriptionError
 from planner.robots.workcell import Table
 
 TABLE_LINK = "table"
@@ -121,6 +121,45 @@ def _boxes_for_meshes(robot: ET.Element) -> None:
         origin.set("rpy", " ".join(f"{v:.6g}" for v in rotation.as_euler("xyz")))
         geometry.remove(mesh)
         ET.SubElement(geometry, "box", size=" ".join(f"{v:.6g}" for v in np.asarray(obb.extent)))
+
+
+@dataclass(frozen=True)
+class CollisionPrimitive:
+    link: str
+    origin: np.ndarray
+    """(4, 4) in the link frame"""
+    kind: str
+    """box | sphere | cylinder (along z)"""
+    size: tuple[float, ...]
+    """box: full extents; sphere: (radius,); cylinder: (radius, length)"""
+
+
+def collision_primitives(assembly: Assembly) -> list[CollisionPrimitive]:
+    """Every collision shape of the assembly as a primitive (meshes as their oriented bounding boxes):
+    the geometry PlaCo plans with, and what perception cuts the robot out of the camera's cloud with."""
+    from scipy.spatial.transform import Rotation
+
+    robot = ET.fromstring(assembly.urdf(visuals=False).split("?>", 1)[-1])
+    _boxes_for_meshes(robot)
+    out = []
+    for link in robot.iter("link"):
+        for collision in link.findall("collision"):
+            origin = collision.find("origin")
+            pose = np.eye(4)
+            if origin is not None:
+                pose[:3, :3] = Rotation.from_euler("xyz", [float(v) for v in origin.get("rpy", "0 0 0").split()]).as_matrix()
+                pose[:3, 3] = [float(v) for v in origin.get("xyz", "0 0 0").split()]
+            shape = collision.find("geometry")[0]
+            if shape.tag == "box":
+                size = tuple(float(v) for v in shape.get("size").split())
+            elif shape.tag == "sphere":
+                size = (float(shape.get("radius")),)
+            elif shape.tag == "cylinder":
+                size = (float(shape.get("radius")), float(shape.get("length")))
+            else:
+                raise DescriptionError(f"{assembly.name}: link {link.get('name')}: unsupported collision {shape.tag}")
+            out.append(CollisionPrimitive(link.get("name"), pose, shape.tag, size))
+    return out
 
 
 def _planning_urdf(urdf: str, table: Table, root_link: str) -> str:

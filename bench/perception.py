@@ -1,0 +1,123 @@
+"""Perception benchmarks on twin sequences with known ground truth: a static
+object and the two T(R,O) motion scripts (5 cm/s constant velocity; random
+1.25 cm / 30 deg jumps every 0.25 s), each through depth rendering (D435-like
+noise), segmentation and tracking, for both registration back-ends.
+Reports median / p95 translation and rotation error of the tracked pose, the
+lost-track rate, and the latency per frame (depth image in, pose out) at
+640x480 and 320x240.
+
+    python bench/perception.py [--object box] [--out bench/results/perception.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from perception.cloud import SegmentationConfig, segment_object
+from perception.self_filter import RobotSelfFilter
+from perception.tracking import ObjectTracker, TrackerConfig
+from planner.objects import named_object
+from planner.robots.description import load_assembly
+from sim_twin.camera import TwinCamera, TwinCameraConfig
+from sim_twin.depth_camera import D435_640x480, DepthNoise
+from sim_twin.object_motion import ConstantVelocity, RandomPerturbation
+from sim_twin.scene import TwinScene
+
+FPS = 30.0
+
+
+def truth_sequence(kind: str, start: np.ndarray, seconds: float = 7.5) -> list[np.ndarray]:
+    """Object pose at every camera frame."""
+    frames = int(seconds * FPS)
+    if kind == "static":
+        return [start.copy() for _ in range(frames)]
+    if kind == "constant_velocity":
+        script = ConstantVelocity()
+        out = []
+        for k in range(frames):
+            pose = start.copy()
+            pose[:3, 3] += np.asarray(script.velocity) * k / FPS
+            out.append(pose)
+        return out
+    steps = RandomPerturbation().poses(start, seed=0)
+    return [steps[min(int(k / FPS / 0.25), len(steps) - 1)] for k in range(frames)]
+
+
+def pose_errors(estimates: list, truths: list) -> tuple[np.ndarray, np.ndarray]:
+    """Translation (m) and rotation (deg) error per frame, with the object frame's offset fixed at frame 0."""
+    offset = np.linalg.inv(truths[0]) @ estimates[0]  # truth object frame -> tracker object frame
+    t_err, r_err = [], []
+    for est, truth in zip(estimates, truths):
+        predicted = truth @ offset
+        delta = np.linalg.inv(predicted) @ est
+        t_err.append(np.linalg.norm(est[:3, 3] - predicted[:3, 3]))
+        r_err.append(np.degrees(np.arccos(np.clip((np.trace(delta[:3, :3]) - 1) / 2, -1, 1))))
+    return np.array(t_err), np.array(r_err)
+
+
+def run_sequence(object_name: str, kind: str, backend: str, width: int, seed: int = 0) -> dict:
+    scene = TwinScene(load_assembly("leap", "xarm7"))
+    shape = named_object(object_name)
+    scene.add_object(shape, (0.55, 0.0), scripted=True)
+    start = scene.object_pose(shape.name)
+    intrinsics = D435_640x480.scaled(width, width * 3 // 4)
+    camera = TwinCamera(scene, TwinCameraConfig(intrinsics=intrinsics, noise=DepthNoise(enabled=True), seed=seed))
+    camera.connect()
+    tracker = ObjectTracker(TrackerConfig(backend=backend))
+    robot = RobotSelfFilter(scene.assembly)
+    stride = 2 if width >= 640 else 1
+    truths = truth_sequence(kind, start)
+    estimates, states, latency = [], [], []
+    for truth in truths:
+        scene.move_object(shape.name, truth)
+        scene.step(1)
+        frame = camera.read_frame()
+        t0 = time.perf_counter()
+        seg = segment_object(frame.depth_mm, frame.intrinsics, camera.pose, SegmentationConfig(pixel_stride=stride),
+                             not_robot=lambda p: robot.keep(p, scene.qpos()))
+        result = tracker.update(seg.points)
+        latency.append(time.perf_counter() - t0)
+        states.append(result.state)
+        estimates.append(result.pose if result.pose is not None else np.full((4, 4), np.nan))
+    good = [i for i, s in enumerate(states) if s in ("tracking", "initialised", "redetected")]
+    t_err, r_err = pose_errors([estimates[i] for i in good], [truths[i] for i in good])
+    return {"object": object_name, "sequence": kind, "backend": backend, "resolution": f"{width}x{width * 3 // 4}",
+            "frames": len(truths), "lost_rate": 1.0 - len(good) / len(truths),
+            "t_err_mm_median": float(np.median(t_err) * 1e3), "t_err_mm_p95": float(np.percentile(t_err, 95) * 1e3),
+            "r_err_deg_median": float(np.median(r_err)), "r_err_deg_p95": float(np.percentile(r_err, 95)),
+            "latency_ms_median": float(np.median(latency) * 1e3), "latency_ms_p95": float(np.percentile(latency, 95) * 1e3)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--object", default="box")
+    parser.add_argument("--out", type=Path, default=Path("bench/results/perception.json"))
+    args = parser.parse_args()
+    rows = []
+    for kind in ("static", "constant_velocity", "random_perturbation"):
+        for backend in ("open3d", "kiss"):
+            rows.append(run_sequence(args.object, kind, backend, 640))
+            print(rows[-1])
+    for backend in ("open3d", "kiss"):
+        rows.append(run_sequence(args.object, "constant_velocity", backend, 320))
+    print(f"{'sequence':<20} {'backend':<7} {'res':<8} {'lost':>5} {'t p50 mm':>9} {'t p95':>7} "
+          f"{'r p50 deg':>10} {'r p95':>7} {'ms p50':>7} {'ms p95':>7}")
+    for r in rows:
+        print(f"{r['sequence']:<20} {r['backend']:<7} {r['resolution']:<8} {r['lost_rate']:>5.2f} "
+              f"{r['t_err_mm_median']:>9.2f} {r['t_err_mm_p95']:>7.2f} {r['r_err_deg_median']:>10.2f} "
+              f"{r['r_err_deg_p95']:>7.2f} {r['latency_ms_median']:>7.1f} {r['latency_ms_p95']:>7.1f}")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps({"machine": f"{platform.machine()}, {os.cpu_count()} cores",
+                                    "date": time.strftime("%Y-%m-%d"), "rows": rows}, indent=1))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,152 @@
+"""Object tracking: one pose per frame by registering the frame's object cloud
+to the object's model, the model fused over time.
+
+The object frame is fixed at the first detection: origin at the centroid of
+the detected points, axes those of the base frame. Each frame, the model (in
+the object frame) is registered to the new cloud (in the base frame) from a
+constant-velocity prediction, with one of two back-ends:
+
+- `open3d`: point-to-plane ICP (the default: measured more accurate, see
+  docs/benchmarks.md);
+- `kiss`: kiss-icp's robust point-to-point registration against a voxel
+  hash map of the model (voxel size and thresholds for a 10 cm object, not
+  kiss-icp's 100 m defaults).
+
+Low fitness or a jump larger than physically plausible marks the track lost;
+the next frames re-detect (the model is re-registered around the new
+detection's centroid) until the fit is good again.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from perception.cloud import voxel_downsample
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    backend: Literal["open3d", "kiss"] = "open3d"
+    max_correspondence: float = 0.01
+    """m: ICP pairs farther apart are ignored."""
+    min_fitness: float = 0.5
+    """Share of the model's points with a partner in the frame for a good fit."""
+    max_jump: float = 0.05
+    """m per frame: a larger translation than this is a wrong match, not motion."""
+    max_jump_deg: float = 45.0
+    model_voxel: float = 0.003
+    max_model_points: int = 4000
+    fuse: bool = True
+    """Add each well-registered frame to the model (it grows to the object's unseen sides as it turns)."""
+    iterations: int = 30
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    state: Literal["tracking", "lost", "redetected", "initialised", "no_object"]
+    pose: np.ndarray | None
+    """base <- object (4x4)."""
+    fitness: float
+    inlier_rmse: float
+    object_points: np.ndarray | None
+    """The frame's object points in the object frame."""
+
+
+def _so3_angle_deg(r: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1))))
+
+
+class ObjectTracker:
+    def __init__(self, config: TrackerConfig = TrackerConfig()):
+        self.config = config
+        self.model: np.ndarray | None = None
+        self.pose: np.ndarray | None = None
+        self._velocity = np.eye(4)  # last frame-to-frame motion, for the prediction
+        self.lost = False
+
+    def reset(self) -> None:
+        self.model, self.pose, self._velocity, self.lost = None, None, np.eye(4), False
+
+    def _register(self, scene: np.ndarray, initial: np.ndarray) -> tuple[np.ndarray, float, float]:
+        """base <- object, fitness, inlier RMSE."""
+        if self.config.backend == "open3d":
+            return self._register_open3d(scene, initial)
+        return self._register_kiss(scene, initial)
+
+    def _register_open3d(self, scene: np.ndarray, initial: np.ndarray):
+        import open3d as o3d
+
+        reg = o3d.pipelines.registration
+        source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(self.model))
+        target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(scene))
+        target.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.01, max_nn=20))
+        result = reg.registration_icp(source, target, self.config.max_correspondence, initial,
+                                      reg.TransformationEstimationPointToPlane(),
+                                      reg.ICPConvergenceCriteria(max_iteration=self.config.iterations))
+        return np.asarray(result.transformation), self._fitness(scene, np.asarray(result.transformation))
+
+    def _register_kiss(self, scene: np.ndarray, initial: np.ndarray):
+        from kiss_icp.mapping import VoxelHashMap
+        from kiss_icp.registration import Registration
+
+        voxel = self.config.model_voxel
+        model_map = VoxelHashMap(voxel_size=voxel, max_distance=1.0, max_points_per_voxel=20)
+        model_map.add_points(self.model)
+        registration = Registration(max_num_iterations=self.config.iterations, convergence_criterion=1e-5,
+                                    max_num_threads=1)
+        # kiss-icp aligns the frame's points to the map: it returns object <- base
+        object_from_base = registration.align_points_to_map(
+            scene, model_map, np.linalg.inv(initial), self.config.max_correspondence, self.config.max_correspondence / 3)
+        pose = np.linalg.inv(object_from_base)
+        return pose, self._fitness(scene, pose)
+
+    def _fitness(self, scene: np.ndarray, pose: np.ndarray) -> tuple[float, float]:
+        """(share of the frame's points within max_correspondence of the posed model, RMSE of those).
+
+        Frame -> model, not model -> frame: the fused model is bigger than any one view of it."""
+        from scipy.spatial import cKDTree
+
+        model_in_base = self.model @ pose[:3, :3].T + pose[:3, 3]
+        distance, _ = cKDTree(model_in_base).query(scene, distance_upper_bound=self.config.max_correspondence)
+        inliers = np.isfinite(distance)
+        rmse = float(np.sqrt(np.mean(distance[inliers] ** 2))) if inliers.any() else float("inf")
+        return float(inliers.mean()), rmse
+
+    def update(self, points: np.ndarray | None) -> TrackResult:
+        """One frame's segmented object points (base frame), or None when no object was found."""
+        if points is None or len(points) < 10:
+            self.lost = self.model is not None
+            return TrackResult("no_object", self.pose, 0.0, float("inf"), None)
+        if self.model is None:
+            centre = points.mean(axis=0)
+            self.pose = np.eye(4)
+            self.pose[:3, 3] = centre
+            self.model = voxel_downsample(points - centre, self.config.model_voxel)
+            return TrackResult("initialised", self.pose.copy(), 1.0, 0.0, self.model.copy())
+        if self.lost:  # re-detect: the last orientation, moved to the new detection's centroid
+            initial = self.pose.copy()
+            model_centre = self.model.mean(axis=0) @ initial[:3, :3].T + initial[:3, 3]
+            initial[:3, 3] += points.mean(axis=0) - model_centre
+        else:
+            initial = self._velocity @ self.pose
+        pose, (fitness, rmse) = self._register(points, initial)
+        jump = np.linalg.inv(self.pose) @ pose
+        too_far = np.linalg.norm(jump[:3, 3]) > self.config.max_jump * (4 if self.lost else 1)
+        too_turned = _so3_angle_deg(jump[:3, :3]) > self.config.max_jump_deg * (2 if self.lost else 1)
+        if fitness < self.config.min_fitness or too_far or too_turned:
+            self.lost = True
+            self._velocity = np.eye(4)
+            return TrackResult("lost", self.pose.copy(), fitness, rmse, None)
+        state = "redetected" if self.lost else "tracking"
+        self._velocity = pose @ np.linalg.inv(self.pose)
+        self.pose, self.lost = pose, False
+        object_points = (points - pose[:3, 3]) @ pose[:3, :3]
+        if self.config.fuse:
+            self.model = voxel_downsample(np.concatenate([self.model, object_points]), self.config.model_voxel)
+            if len(self.model) > self.config.max_model_points:
+                keep = np.random.default_rng(0).choice(len(self.model), self.config.max_model_points, replace=False)
+                self.model = self.model[keep]
+        return TrackResult(state, pose.copy(), fitness, rmse, object_points)
