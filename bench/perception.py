@@ -15,20 +15,24 @@ import argparse
 import json
 import os
 import platform
+import sys
 import time
 from pathlib import Path
 
-import numpy as np
+# run as a script, this file's folder comes first on sys.path and its name would hide the perception package
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
-from perception.cloud import SegmentationConfig, segment_object
-from perception.self_filter import RobotSelfFilter
-from perception.tracking import ObjectTracker, TrackerConfig
-from planner.objects import named_object
-from planner.robots.description import load_assembly
-from sim_twin.camera import TwinCamera, TwinCameraConfig
-from sim_twin.depth_camera import D435_640x480, DepthNoise
-from sim_twin.object_motion import ConstantVelocity, RandomPerturbation
-from sim_twin.scene import TwinScene
+import numpy as np  # noqa: E402
+
+from perception.cloud import SegmentationConfig, segment_object  # noqa: E402
+from perception.self_filter import RobotSelfFilter  # noqa: E402
+from perception.tracking import ObjectTracker, TrackerConfig  # noqa: E402
+from planner.objects import named_object  # noqa: E402
+from planner.robots.description import load_assembly  # noqa: E402
+from sim_twin.camera import TwinCamera, TwinCameraConfig  # noqa: E402
+from sim_twin.depth_camera import D435_640x480, DepthNoise  # noqa: E402
+from sim_twin.object_motion import ConstantVelocity, RandomPerturbation  # noqa: E402
+from sim_twin.scene import TwinScene  # noqa: E402
 
 FPS = 30.0
 
@@ -39,7 +43,7 @@ def truth_sequence(kind: str, start: np.ndarray, seconds: float = 7.5) -> list[n
     if kind == "static":
         return [start.copy() for _ in range(frames)]
     if kind == "constant_velocity":
-        script = ConstantVelocity()
+        script = ConstantVelocity(velocity=(0.0, 0.05, 0.0))  # across the table: 37 cm in 7.5 s, in view throughout
         out = []
         for k in range(frames):
             pose = start.copy()
@@ -65,7 +69,7 @@ def pose_errors(estimates: list, truths: list) -> tuple[np.ndarray, np.ndarray]:
 def run_sequence(object_name: str, kind: str, backend: str, width: int, seed: int = 0) -> dict:
     scene = TwinScene(load_assembly("leap", "xarm7"))
     shape = named_object(object_name)
-    scene.add_object(shape, (0.55, 0.0), scripted=True)
+    scene.add_object(shape, (0.55, -0.18 if kind == "constant_velocity" else 0.0), scripted=True)
     start = scene.object_pose(shape.name)
     intrinsics = D435_640x480.scaled(width, width * 3 // 4)
     camera = TwinCamera(scene, TwinCameraConfig(intrinsics=intrinsics, noise=DepthNoise(enabled=True), seed=seed))

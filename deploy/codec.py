@@ -164,6 +164,25 @@ def _safe_stop_from(p) -> m.SafeStop:
     return m.SafeStop(_ns(p.timestamp), p.reason)
 
 
+def _track_to(msg: m.ObjectTrack):
+    p = PROTO["ObjectTrack"](frame_id=msg.frame_id, state=msg.state, detail=msg.detail, fitness=msg.fitness,
+                             inlier_rmse=msg.inlier_rmse, has_pose=int(msg.pose is not None))
+    if msg.pose is not None:
+        p.pose.extend(np.asarray(msg.pose, dtype=float).ravel())
+    if msg.points is not None:
+        p.points = _f32(np.asarray(msg.points).reshape(-1, 3))
+    _stamp(p.timestamp, msg.stamp_ns)
+    _stamp(p.publish_time, msg.publish_ns)
+    return p
+
+
+def _track_from(p) -> m.ObjectTrack:
+    pose = np.array(p.pose).reshape(4, 4) if p.has_pose else None
+    points = _array(p.points, (len(p.points) // 12, 3)) if p.points else None
+    return m.ObjectTrack(_ns(p.timestamp), p.frame_id, p.state, p.detail, pose, points, p.fitness, p.inlier_rmse,
+                         _ns(p.publish_time))
+
+
 # --- Foxglove well-known schemas ---
 
 def _depth_to(msg: m.DepthImage) -> FoxRawImage:
@@ -261,6 +280,7 @@ CODECS: dict[type, Codec] = {c.message_type: c for c in [
     Codec(m.Status, PROTO["Status"], _status_to, _status_from),
     Codec(m.Heartbeat, PROTO["Heartbeat"], _heartbeat_to, _heartbeat_from),
     Codec(m.SafeStop, PROTO["SafeStop"], _safe_stop_to, _safe_stop_from),
+    Codec(m.ObjectTrack, PROTO["ObjectTrack"], _track_to, _track_from),
     Codec(m.DepthImage, FoxRawImage, _depth_to, _depth_from),
     Codec(m.ColorImage, FoxRawImage, _color_to, _color_from),
     Codec(m.CameraInfo, FoxCalibration, _info_to, _info_from),

@@ -191,3 +191,24 @@ class SafeStop:
 
     stamp_ns: int
     reason: str
+
+
+@dataclass(frozen=True)
+class ObjectTrack:
+    """The tracked object in one camera frame."""
+
+    stamp_ns: int
+    """Capture time of the depth frame."""
+    frame_id: str
+    """The pose's parent frame (`base`)."""
+    state: str
+    """initialised | tracking | redetected | lost | no_object | no_input | error"""
+    detail: str
+    """Why, when there is no good pose (e.g. "empty_depth", "camera silent for 1.2 s")."""
+    pose: np.ndarray | None
+    """(4, 4) base <- object, None before the first detection."""
+    points: np.ndarray | None
+    """(N, 3) the object's points in the object frame (what the grasp model takes), None without a fit."""
+    fitness: float = 0.0
+    inlier_rmse: float = float("inf")
+    publish_ns: int = 0

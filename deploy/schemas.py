@@ -35,6 +35,10 @@ MESSAGES: dict[str, list[tuple[str, str, bool]]] = {
     "Heartbeat": [("timestamp", ".google.protobuf.Timestamp", False), ("node", "string", False),
                   ("pid", "int32", False), ("sequence", "uint64", False), ("drops", ".tro.DropCount", True)],
     "SafeStop": [("timestamp", ".google.protobuf.Timestamp", False), ("reason", "string", False)],
+    "ObjectTrack": [("timestamp", ".google.protobuf.Timestamp", False), ("frame_id", "string", False),
+                    ("state", "string", False), ("detail", "string", False), ("has_pose", "uint32", False),
+                    ("pose", "double", True), ("points", "bytes", False), ("fitness", "double", False),
+                    ("inlier_rmse", "double", False), ("publish_time", ".google.protobuf.Timestamp", False)],
 }
 
 

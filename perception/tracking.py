@@ -6,7 +6,7 @@ the detected points, axes those of the base frame. Each frame, the model (in
 the object frame) is registered to the new cloud (in the base frame) from a
 constant-velocity prediction, with one of two back-ends:
 
-- `open3d`: point-to-plane ICP (the default: measured more accurate, see
+- `open3d`: generalized ICP (the default: measured more accurate, see
   docs/benchmarks.md);
 - `kiss`: kiss-icp's robust point-to-point registration against a voxel
   hash map of the model (voxel size and thresholds for a 10 cm object, not
@@ -30,6 +30,9 @@ from perception.cloud import voxel_downsample
 @dataclass(frozen=True)
 class TrackerConfig:
     backend: Literal["open3d", "kiss"] = "open3d"
+    estimation: Literal["point_to_plane", "point_to_point", "generalized"] = "generalized"
+    """open3d's error metric. Generalized ICP: a box seen from one side has faces edge-on to the camera, and
+    point-to-plane slides along them (~1 cm here); GICP held 2-3 mm on the same sequence."""
     max_correspondence: float = 0.01
     """m: ICP pairs farther apart are ignored."""
     min_fitness: float = 0.5
@@ -82,10 +85,17 @@ class ObjectTracker:
         reg = o3d.pipelines.registration
         source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(self.model))
         target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(scene))
-        target.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.01, max_nn=20))
-        result = reg.registration_icp(source, target, self.config.max_correspondence, initial,
-                                      reg.TransformationEstimationPointToPlane(),
-                                      reg.ICPConvergenceCriteria(max_iteration=self.config.iterations))
+        criteria = reg.ICPConvergenceCriteria(max_iteration=self.config.iterations)
+        if self.config.estimation == "generalized":
+            result = reg.registration_generalized_icp(source, target, self.config.max_correspondence, initial,
+                                                      reg.TransformationEstimationForGeneralizedICP(), criteria)
+        elif self.config.estimation == "point_to_point":
+            result = reg.registration_icp(source, target, self.config.max_correspondence, initial,
+                                          reg.TransformationEstimationPointToPoint(), criteria)
+        else:
+            target.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.01, max_nn=20))
+            result = reg.registration_icp(source, target, self.config.max_correspondence, initial,
+                                          reg.TransformationEstimationPointToPlane(), criteria)
         return np.asarray(result.transformation), self._fitness(scene, np.asarray(result.transformation))
 
     def _register_kiss(self, scene: np.ndarray, initial: np.ndarray):
@@ -141,7 +151,8 @@ class ObjectTracker:
             self._velocity = np.eye(4)
             return TrackResult("lost", self.pose.copy(), fitness, rmse, None)
         state = "redetected" if self.lost else "tracking"
-        self._velocity = pose @ np.linalg.inv(self.pose)
+        # a re-detection's jump is not motion: predict from rest after it
+        self._velocity = np.eye(4) if self.lost else pose @ np.linalg.inv(self.pose)
         self.pose, self.lost = pose, False
         object_points = (points - pose[:3, 3]) @ pose[:3, :3]
         if self.config.fuse:

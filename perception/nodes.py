@@ -1,0 +1,117 @@
+"""The perception node: depth + camera info + extrinsics (+ joint states, to cut
+the robot out) -> segmented object cloud -> tracked pose, every frame.
+
+Nothing here raises into the runner: an empty or corrupt frame, no object, a
+lost track or a silent camera each come out as a state on /object/track, and
+the node carries on when the input recovers.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from deploy.messages import CameraInfo, DepthImage, JointState, Level, ObjectTrack, PointCloud, Transform, Transforms
+from deploy.node import Node
+
+
+@dataclass(frozen=True)
+class PerceptionParams:
+    robot: str = "xarm7"
+    hand: str = "leap"
+    backend: Literal["open3d", "kiss"] = "open3d"
+    points: int = 512
+    """Object points published (farthest-point sampled): the grasp model's input size."""
+    pixel_stride: int = 2
+    camera_timeout_s: float = 1.0
+    """No depth frame for this long: the camera is reported silent."""
+    object_frame: str = "object"
+
+
+class PerceptionNode(Node):
+    Params = PerceptionParams
+    inputs = {"depth": DepthImage, "camera_info": CameraInfo, "tf": Transforms, "arm_state": JointState,
+              "hand_state": JointState}
+    outputs = {"track": ObjectTrack, "object_pose": Transforms, "object_cloud": PointCloud}
+
+    def start(self) -> None:
+        from perception.cloud import SegmentationConfig
+        from perception.self_filter import RobotSelfFilter
+        from perception.tracking import ObjectTracker, TrackerConfig
+        from planner.robots.description import load_assembly
+
+        p = self.params
+        self.assembly = load_assembly(p.hand, p.robot)
+        self.robot_filter = RobotSelfFilter(self.assembly)
+        self.tracker = ObjectTracker(TrackerConfig(backend=p.backend))
+        self.segmentation = SegmentationConfig(pixel_stride=p.pixel_stride)
+        self.info: CameraInfo | None = None
+        self.extrinsics: dict[str, np.ndarray] = {}
+        self.joints: dict[str, np.ndarray] = {}
+        self.last_frame = time.monotonic()
+        self.silent = False
+
+    def on_message(self, port: str, message) -> None:
+        if port == "camera_info":
+            self.info = message
+        elif port == "tf":
+            for t in message.transforms:
+                if t.parent == self.assembly.root_link:
+                    self.extrinsics[t.child] = np.asarray(t.matrix)
+        elif port in ("arm_state", "hand_state"):
+            self.joints[port] = np.asarray(message.position)
+        elif port == "depth":
+            self.last_frame = time.monotonic()
+            if self.silent:
+                self.silent = False
+                self.io.report(Level.INFO, "camera_back", "depth frames arrive again")
+            self._process(message)
+
+    def _publish(self, track: ObjectTrack) -> None:
+        self.io.publish("track", track)
+        if track.pose is not None and track.state in ("initialised", "tracking", "redetected"):
+            self.io.publish("object_pose", Transforms(track.stamp_ns, (
+                Transform(self.assembly.root_link, self.params.object_frame, track.pose),)))
+            if track.points is not None:
+                cloud = track.points @ track.pose[:3, :3].T + track.pose[:3, 3]
+                self.io.publish("object_cloud", PointCloud(track.stamp_ns, self.assembly.root_link, cloud))
+
+    def _status(self, frame: DepthImage, state: str, detail: str) -> ObjectTrack:
+        return ObjectTrack(frame.stamp_ns, self.assembly.root_link, state, detail, self.tracker.pose, None,
+                           publish_ns=time.time_ns())
+
+    def _process(self, frame: DepthImage) -> None:
+        from perception.cloud import farthest_point_sample, segment_object
+
+        if self.info is None or frame.frame_id not in self.extrinsics:
+            self._publish(self._status(frame, "no_input", f"waiting for camera info and the base -> {frame.frame_id} transform"))
+            return
+        try:
+            not_robot = None
+            if len(self.joints) == 2:
+                q = np.concatenate([self.joints["arm_state"], self.joints["hand_state"]])
+                not_robot = lambda pts: self.robot_filter.keep(pts, q)  # noqa: E731
+            seg = segment_object(frame.depth_mm, self.info.intrinsics, self.extrinsics[frame.frame_id],
+                                 self.segmentation, not_robot=not_robot)
+            result = self.tracker.update(seg.points)
+        except ValueError as exc:  # a frame that does not fit its intrinsics, a degenerate cloud
+            self._publish(self._status(frame, "error", str(exc)))
+            return
+        detail = "" if seg.status == "ok" else seg.status
+        points = None
+        if result.object_points is not None and len(result.object_points):
+            points = farthest_point_sample(result.object_points, self.params.points)
+        self._publish(ObjectTrack(frame.stamp_ns, self.assembly.root_link, result.state, detail, result.pose, points,
+                                  result.fitness, result.inlier_rmse, time.time_ns()))
+
+    def tick(self, now_ns: int) -> None:
+        silence = time.monotonic() - self.last_frame
+        if silence > self.params.camera_timeout_s and not self.silent:
+            self.silent = True
+            self.io.report(Level.ERROR, "camera_silent", f"no depth frame for {silence:.1f} s")
+            self.io.publish("track", ObjectTrack(now_ns, self.assembly.root_link, "no_input",
+                                                 f"camera silent for {silence:.1f} s", self.tracker.pose, None,
+                                                 publish_ns=now_ns))

@@ -1,0 +1,181 @@
+"""Perception: depth -> cloud -> object, tracking, and the node's behaviour on bad input."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from deploy.messages import CameraInfo, DepthImage, JointState, ObjectTrack, Transform, Transforms
+from perception.cloud import (
+    SegmentationConfig, Workspace, crop, depth_to_points, farthest_point_sample, segment_object, voxel_downsample,
+)
+from perception.tracking import ObjectTracker, TrackerConfig
+from sim_twin.depth_camera import D435_640x480, RaycastDepthRenderer, TriangleMesh, look_at, to_millimetres
+
+CAMERA = look_at((0.95, 0.0, 0.65), (0.45, 0.0, 0.05))
+
+
+def box_mesh(size) -> TriangleMesh:
+    import open3d as o3d
+
+    mesh = o3d.geometry.TriangleMesh.create_box(*size)
+    mesh.translate(-np.asarray(size) / 2)
+    return TriangleMesh(np.asarray(mesh.vertices), np.asarray(mesh.triangles))
+
+
+TABLE = box_mesh((1.0, 1.2, 0.05))
+TABLE_POSE = np.eye(4)
+TABLE_POSE[:3, 3] = [0.45, 0.0, -0.025]
+
+
+def render(objects: list[tuple[TriangleMesh, np.ndarray]], intrinsics=D435_640x480) -> np.ndarray:
+    meshes = [TABLE] + [m for m, _ in objects]
+    poses = [TABLE_POSE] + [p for _, p in objects]
+    return to_millimetres(RaycastDepthRenderer(intrinsics).render(meshes, poses, CAMERA))
+
+
+def box_at(xyz, yaw=0.0) -> np.ndarray:
+    pose = np.eye(4)
+    c, s = np.cos(yaw), np.sin(yaw)
+    pose[:2, :2] = [[c, -s], [s, c]]
+    pose[:3, 3] = xyz
+    return pose
+
+
+def test_box_of_known_size_and_pose():
+    size = (0.06, 0.08, 0.10)
+    centre = np.array([0.55, 0.03, 0.05])
+    depth = render([(box_mesh(size), box_at(centre))])
+    seg = segment_object(depth, D435_640x480, CAMERA, SegmentationConfig(pixel_stride=1))
+    assert seg.status == "ok" and seg.clusters == 1
+    top = seg.points[seg.points[:, 2] > size[2] - 0.003]
+    assert np.abs(top[:, :2].mean(axis=0) - centre[:2]).max() < 0.002  # the top face is fully in view
+    assert abs(np.median(top[:, 2]) - size[2]) < 0.002
+    assert seg.points[:, 2].min() > 0.0  # the table is gone
+    extent = seg.points.max(axis=0) - seg.points.min(axis=0)
+    assert np.all(extent <= np.asarray(size) + 0.006)
+
+
+def test_cloud_helpers():
+    points = depth_to_points(render([]), D435_640x480, CAMERA)
+    assert len(points) > 100_000 and abs(np.median(points[:, 2])) < 1e-3  # the table top at z = 0
+    assert len(crop(points, Workspace(lower=(0.5, -0.1, -0.1), upper=(0.6, 0.1, 0.1)))) < len(points) / 10
+    grid = np.stack(np.meshgrid(*[np.arange(10) * 0.001] * 3), -1).reshape(-1, 3)
+    assert len(voxel_downsample(grid, 0.005)) == 8
+    sample = farthest_point_sample(grid, 16)
+    assert sample.shape == (16, 3) and len(np.unique(sample, axis=0)) == 16
+    with pytest.raises(ValueError, match="intrinsics"):
+        depth_to_points(np.zeros((10, 10), np.uint16), D435_640x480, CAMERA)
+
+
+def test_bad_frames_give_a_status():
+    empty = np.zeros((480, 640), np.uint16)
+    assert segment_object(empty, D435_640x480, CAMERA).status == "empty_depth"
+    assert segment_object(render([]), D435_640x480, CAMERA).status == "no_object"
+    far = render([(box_mesh((0.05, 0.05, 0.05)), box_at((0.55, 0.8, 0.025)))])  # outside the workspace
+    assert segment_object(far, D435_640x480, CAMERA).status == "no_object"
+    nan = np.full((480, 640), np.nan)
+    assert segment_object(nan, D435_640x480, CAMERA).status == "empty_depth"
+
+
+@pytest.mark.parametrize("estimation", ["generalized"])
+def test_tracking_follows_a_moving_box(estimation):
+    mesh = box_mesh((0.05, 0.07, 0.09))
+    tracker = ObjectTracker(TrackerConfig(backend="open3d", estimation=estimation))
+    start = box_at((0.5, -0.05, 0.045))
+    for k in range(30):  # 5 cm/s at 30 fps, turning 1 deg per frame
+        truth = box_at((0.5 + 0.05 * k / 30, -0.05, 0.045), np.radians(k))
+        seg = segment_object(render([(mesh, truth)]), D435_640x480, CAMERA)
+        result = tracker.update(seg.points)
+        assert result.state in ("initialised", "tracking"), (k, result)
+        if k == 0:
+            offset = np.linalg.inv(start) @ result.pose
+    expected = truth @ offset
+    assert np.linalg.norm(result.pose[:3, 3] - expected[:3, 3]) < 0.005
+    turn = np.linalg.inv(expected[:3, :3]) @ result.pose[:3, :3]
+    assert np.degrees(np.arccos(np.clip((np.trace(turn) - 1) / 2, -1, 1))) < 3.0
+
+
+@pytest.mark.parametrize("backend", ["open3d", "kiss"])
+def test_registration_backends_recover_a_known_motion(backend):
+    """Both back-ends, same convention: the model registered to a moved copy of itself gives the motion."""
+    rng = np.random.default_rng(0)
+    model = rng.uniform(-0.04, 0.04, (3000, 3)) * [1.0, 1.0, 0.3]
+    motion = box_at((0.503, -0.048, 0.045), np.radians(5))
+    tracker = ObjectTracker(TrackerConfig(backend=backend))
+    tracker.model = model
+    start = box_at((0.5, -0.05, 0.045))
+    pose, (fitness, rmse) = tracker._register(model @ motion[:3, :3].T + motion[:3, 3], start)
+    assert np.abs(pose - motion).max() < 1e-3 and fitness > 0.95 and rmse < 1e-3
+
+
+def test_track_is_lost_and_recovered():
+    mesh = box_mesh((0.05, 0.07, 0.09))
+    tracker = ObjectTracker()
+    pose = box_at((0.5, 0.0, 0.045))
+    seg = segment_object(render([(mesh, pose)]), D435_640x480, CAMERA)
+    first = tracker.update(seg.points)
+    assert first.state == "initialised"
+    offset = np.linalg.inv(pose) @ first.pose
+    assert tracker.update(None).state == "no_object"  # e.g. fully occluded for a frame
+    moved = box_at((0.56, 0.04, 0.045))  # reappears 7 cm away: beyond a plausible frame-to-frame jump
+    result = tracker.update(segment_object(render([(mesh, moved)]), D435_640x480, CAMERA).points)
+    assert result.state == "redetected"
+    assert np.linalg.norm(result.pose[:3, 3] - (moved @ offset)[:3, 3]) < 0.005
+    again = tracker.update(segment_object(render([(mesh, moved)]), D435_640x480, CAMERA).points)
+    assert again.state == "tracking"
+
+
+class Collector:
+    """The node's io: keeps what it publishes."""
+
+    name = "perception"
+
+    def __init__(self):
+        self.out: list[tuple[str, object]] = []
+        self.events: list[tuple[int, str, str]] = []
+
+    def publish(self, port, message):
+        self.out.append((port, message))
+
+    def publish_raw(self, topic, payload):
+        raise AssertionError("perception publishes typed messages only")
+
+    def now_ns(self):
+        return time.time_ns()
+
+    def report(self, level, event, message):
+        self.events.append((level, event, message))
+
+
+def test_perception_node_states():
+    from perception.nodes import PerceptionNode, PerceptionParams
+
+    io = Collector()
+    node = PerceptionNode(PerceptionParams(camera_timeout_s=0.05), io)
+    node.start()
+    frame = DepthImage(1, "camera_depth_optical_frame", render([(box_mesh((0.05, 0.07, 0.09)), box_at((0.5, 0, 0.045)))]))
+    node.on_message("depth", frame)
+    assert io.out[-1][1].state == "no_input"  # no intrinsics or extrinsics yet
+    node.on_message("camera_info", CameraInfo(1, frame.frame_id, D435_640x480))
+    node.on_message("tf", Transforms(1, (Transform("link_base", frame.frame_id, CAMERA),)))
+    home = np.asarray(node.assembly.home())
+    node.on_message("arm_state", JointState(1, "link_base", (), home[:7], np.zeros(7), np.zeros(7)))
+    node.on_message("hand_state", JointState(1, "link_base", (), home[7:], np.zeros(16), np.zeros(16)))
+    node.on_message("depth", frame)
+    track = io.out[[p for p, _ in io.out].index("track", 1)][1]
+    assert isinstance(track, ObjectTrack) and track.state == "initialised" and track.points.shape == (512, 3)
+    assert "object_pose" in [p for p, _ in io.out] and "object_cloud" in [p for p, _ in io.out]
+    node.on_message("depth", DepthImage(2, frame.frame_id, np.zeros((480, 640), np.uint16)))
+    assert io.out[-1][1].state == "no_object" and io.out[-1][1].detail == "empty_depth"
+    node.on_message("depth", DepthImage(3, frame.frame_id, np.zeros((10, 10), np.uint16)))  # a corrupt frame
+    assert io.out[-1][1].state == "error" and "intrinsics" in io.out[-1][1].detail
+    time.sleep(0.1)
+    node.tick(time.time_ns())  # the camera went silent
+    assert io.out[-1][1].state == "no_input" and "silent" in io.out[-1][1].detail
+    assert io.events[-1][1] == "camera_silent"
+    node.on_message("depth", frame)  # and came back
+    tracks = [m for p, m in io.out if p == "track"]
+    assert io.events[-1][1] == "camera_back" and tracks[-1].state in ("tracking", "redetected")
