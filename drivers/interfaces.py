@@ -31,7 +31,8 @@ class JointDriver(ABC):
 
     @abstractmethod
     def hold(self) -> None:
-        """Stop following targets and hold the current position."""
+        """Stop following targets: an arm holds its current position; a hand keeps its last targets
+        (holding its measured position would release the grip on what it carries)."""
 
     @abstractmethod
     def disable(self) -> None:

@@ -19,7 +19,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from deploy.messages import JointTargets
+from planner.robots.description import Assembly
 from planner.robots.limits import JointLimits
+from planner.robots.workcell import Workspace
 
 
 class CommandError(ValueError):
@@ -42,10 +44,30 @@ class SafetyConfig:
     """Hold when no command arrived for this long."""
     max_step_interval_s: float = 0.1
     """Rates are judged over at most this interval: after a pause, a far target is still a jump."""
+    workspace: Workspace = field(default_factory=Workspace)
+    """Box the palm must stay inside (checked on arm commands)."""
 
 
 PalmCheck = Callable[[dict[str, float]], str]
 """joint name -> position of the commanded configuration -> "" if allowed, else why not."""
+
+
+def palm_workspace_check(assembly: Assembly, box: Workspace) -> PalmCheck:
+    """Forward kinematics of the palm (joints not in the command at their home values) against `box`."""
+    from planner.robots.placo_model import WholeBodyModel
+
+    model = WholeBodyModel(assembly)
+    home = dict(zip(assembly.joint_names, assembly.home()))
+
+    def check(configuration: dict[str, float]) -> str:
+        model.set_joints([configuration.get(n, home[n]) for n in assembly.joint_names])
+        palm = model.frame_pose(assembly.palm_link)[:3, 3]
+        if box.contains(palm):
+            return ""
+        return (f"palm at ({palm[0]:.3f}, {palm[1]:.3f}, {palm[2]:.3f}) m is outside the workspace box "
+                f"{box.lower} .. {box.upper}")
+
+    return check
 
 
 @dataclass
@@ -54,10 +76,11 @@ class CommandGuard:
     config: SafetyConfig = field(default_factory=SafetyConfig)
     workspace: PalmCheck | None = None
     rejections: dict[str, int] = field(default_factory=dict)
-    _last: dict[str, tuple[float, float, float]] = field(default_factory=dict)
-    """joint -> (arrival time s, stamp s, position) of the last sent command."""
+    _last: dict[str, tuple[float, float, float, float]] = field(default_factory=dict)
+    """joint -> (arrival time s, stamp s, position, command time s) of the last sent command; command time
+    advances by the longer of the arrival and stamp intervals (transport jitter does not compress it)."""
     _history: dict[str, deque] = field(default_factory=dict)
-    """joint -> recent (arrival time s, position) of sent commands, for the windowed acceleration."""
+    """joint -> recent (command time s, position) of sent commands, for the windowed acceleration."""
     _last_command_s: float | None = None
 
     def clamp(self, targets: JointTargets) -> JointTargets:
@@ -79,36 +102,41 @@ class CommandGuard:
         sent = self.clamp(targets)
         idx = self.limits.index(sent.names)
         stamp_s = sent.stamp_ns / 1e9
+        command_time = {}
         for name, i, q in zip(sent.names, idx, sent.position):
             if name not in self._last:
+                command_time[name] = now_s
                 continue
-            t0, s0, q0 = self._last[name]
+            t0, s0, q0, c0 = self._last[name]
             # the longer of the arrival and the stamp intervals: a burst of commands delayed by the transport
             # is judged at the pace it was sent, and stamps cannot make a real jump look slow
-            dt = min(max(now_s - t0, stamp_s - s0), self.config.max_step_interval_s)
+            interval = max(now_s - t0, stamp_s - s0, 0.0)
+            command_time[name] = c0 + interval
+            dt = min(interval, self.config.max_step_interval_s)
             if dt <= 0:
                 continue
             v = (q - q0) / dt
             if abs(v) > self.config.velocity_margin * self.limits.velocity[i]:
                 raise self._reject("velocity", f"joint {name}: step {q - q0:+.4f} rad in {dt * 1e3:.1f} ms is "
                                                f"{abs(v):.2f} rad/s (limit {self.limits.velocity[i]:.2f})")
-            a = self._window_acceleration(name, now_s, q)
+            a = self._window_acceleration(name, command_time[name], q)
             if a is not None and abs(a) > self.config.acceleration_margin * self.limits.acceleration[i]:
                 raise self._reject("acceleration", f"joint {name}: {abs(a):.1f} rad/s^2 over "
                                                    f"{self.config.acceleration_window_s * 1e3:.0f} ms windows "
                                                    f"(limit {self.limits.acceleration[i]:.1f})")
         if self.workspace is not None:
-            configuration = {n: q for n, (_, _, q) in self._last.items()}
+            configuration = {n: q for n, (_, _, q, _) in self._last.items()}
             configuration.update(zip(sent.names, map(float, sent.position)))
             why = self.workspace(configuration)
             if why:
                 raise self._reject("workspace", why)
         horizon = 3 * self.config.acceleration_window_s
         for name, q in zip(sent.names, sent.position):
-            self._last[name] = (now_s, stamp_s, float(q))
+            t = command_time[name]
+            self._last[name] = (now_s, stamp_s, float(q), t)
             history = self._history.setdefault(name, deque())
-            history.append((now_s, float(q)))
-            while history and now_s - history[0][0] > horizon:
+            history.append((t, float(q)))
+            while history and t - history[0][0] > horizon:
                 history.popleft()
         self._last_command_s = now_s
         return sent
@@ -116,7 +144,7 @@ class CommandGuard:
     def reset(self, names, position, now_s: float) -> None:
         """Start rate checks from the measured state (on connect, after a hold)."""
         for name, q in zip(names, position):
-            self._last[name] = (now_s, float("inf"), float(q))  # no stamp yet: arrival time only
+            self._last[name] = (now_s, float("inf"), float(q), now_s)  # no stamp yet: arrival time only
             self._history[name] = deque([(now_s, float(q))])
         self._last_command_s = None
 

@@ -13,7 +13,6 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -96,7 +95,7 @@ class MotionNode(Node):
     outputs = {"arm_targets": JointTargets, "hand_targets": JointTargets}
 
     def start(self) -> None:
-        from drivers.safety import CommandGuard
+        from drivers.safety import CommandGuard, SafetyConfig, palm_workspace_check
         from planner.motion.whole_body_ik import WholeBodyIK
         from planner.robots.description import load_assembly
         from planner.robots.limits import JointLimits
@@ -105,7 +104,7 @@ class MotionNode(Node):
         self.assembly = load_assembly(p.hand, p.robot)
         self.ik = WholeBodyIK(self.assembly)
         self.limits = JointLimits.from_joints(self.assembly.joints)
-        self.guard = CommandGuard(self.limits)
+        self.guard = CommandGuard(self.limits, SafetyConfig(), palm_workspace_check(self.assembly, SafetyConfig().workspace))
         self.arm_names = tuple(self.assembly.arm.config.joint_names)
         self.hand_names = tuple(self.assembly.hand.config.joint_names)
         self.measured: dict[str, np.ndarray] = {}
@@ -114,7 +113,9 @@ class MotionNode(Node):
         self.executor = None
         self.attempts = 0
         self.reported = 0
-        self.t0 = time.monotonic()
+        self.cycles = 0
+        """Control cycles since start: the node's clock (cycles / control_hz), the driver's pace rather than the
+        wall's, so phase durations (closing, settling) mean the same in a slowed-down simulation."""
 
     def on_message(self, port: str, message) -> None:
         if port in ("arm_state", "hand_state"):
@@ -178,7 +179,8 @@ class MotionNode(Node):
         q = self._q()
         if q is None:
             return
-        now = time.monotonic() - self.t0
+        self.cycles += 1
+        now = self.cycles / self.params.control_hz
         if self.executor is None or (self.executor.phase.value == "failed" and self.attempts < self.params.attempts):
             if self.grasps is None or self.object_pose is None or self.attempts >= self.params.attempts:
                 return
@@ -192,8 +194,8 @@ class MotionNode(Node):
             level = Level.ERROR if tr.target.value in ("failed", "aborted") else Level.INFO
             self.io.report(level, f"grasp_{tr.target.value}", f"{tr.source.value} -> {tr.target.value}: {tr.reason}")
         self.reported = len(self.executor.transitions)
-        if self.executor.phase in TERMINAL and self.executor.trajectory.state.finished:
-            return  # holding: the drivers keep the last target
+        # in a terminal phase the trajectory rests at its last target, which keeps streaming: the drivers'
+        # watchdogs see a live controller, and a hand keeps squeezing what it lifted
         # stamps on the trajectory's clock: one control period apart, whatever the scheduling jitter
         stamp = self.stamp0 + round(self.cycle * 1e9 / self.params.control_hz)
         try:
@@ -209,4 +211,4 @@ class MotionNode(Node):
 
     def on_safe_stop(self, reason: str) -> None:
         if self.executor is not None:
-            self.executor.update(time.monotonic() - self.t0, self._q(), None, fault=f"safe stop: {reason}")
+            self.executor.update(self.cycles / self.params.control_hz, self._q(), None, fault=f"safe stop: {reason}")

@@ -6,7 +6,7 @@ import numpy as np
 
 from deploy.messages import JointState, JointTargets
 from drivers.interfaces import JointDriver
-from drivers.safety import CommandGuard, SafetyConfig
+from drivers.safety import CommandGuard, SafetyConfig, palm_workspace_check
 from planner.robots.config import RobotConfig
 from planner.robots.limits import JointLimits
 from sim_twin.scene import TwinScene
@@ -20,8 +20,11 @@ class SimJointDriver(JointDriver):
         self.config = part
         self.joint_names = tuple(part.joint_names)
         self.guard = CommandGuard(JointLimits.from_joints(part.joints), safety)
+        if part.kind == "arm":  # the arm's commands move the palm: keep it inside the workspace box
+            self.guard.workspace = palm_workspace_check(scene.assembly, safety.workspace)
         self._idx = np.array([scene.joint_names.index(n) for n in self.joint_names])
         self._connected = False
+        self._commanded = False
 
     def connect(self) -> None:
         self.scene.set_drive_enabled(self.joint_names, True)
@@ -40,11 +43,17 @@ class SimJointDriver(JointDriver):
             raise RuntimeError(f"{self.config.name}: command before connect()")
         sent = self.guard.check(targets, self.scene.time)
         self.scene.set_targets(sent.position, sent.names)
+        self._commanded = True
         return sent
 
     def hold(self) -> None:
-        q = self.scene.qpos()[self._idx]
-        self.scene.set_targets(q, self.joint_names)
+        """The arm stops where it is; a hand keeps its last targets, so what it holds stays squeezed (holding
+        the measured position would take the grip force away and drop the object)."""
+        if self.config.kind == "hand" and self._commanded:
+            q = self.scene.targets()[self._idx]
+        else:
+            q = self.scene.qpos()[self._idx]
+            self.scene.set_targets(q, self.joint_names)
         self.guard.reset(self.joint_names, q, self.scene.time)
 
     def enforce_watchdog(self) -> bool:

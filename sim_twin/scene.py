@@ -151,6 +151,10 @@ class TwinScene:
             k, d = (self._stiffness[i], self._damping[i]) if enabled else (0.0, 0.0)
             self._joints[i].set_drive_property(k, d, force_limit=self._effort[i])
 
+    def targets(self) -> np.ndarray:
+        """The drives' current targets, config order."""
+        return self._targets.copy()
+
     def qpos(self) -> np.ndarray:
         return self.robot.get_qpos()[self._from_sapien]
 

@@ -4,6 +4,7 @@ ranked, planned, executed and verified; the run log holds the whole story."""
 from __future__ import annotations
 
 import threading
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -23,7 +24,8 @@ def test_twin_graph_grasps_and_lifts(tmp_path):
     graph = replace(graph, nodes={"recorder": recorder_spec(graph, path), **graph.nodes})
     launcher = ProcessLauncher(graph)
     done = lambda: any(e.event in ("grasp_done", "grasp_failed", "grasp_aborted") for e in launcher.supervisor.events)  # noqa: E731
-    stopper = threading.Thread(target=lambda: wait_for(done, 240.0) and launcher.request_stop())
+    # stop 2 s after the verdict: the object must still be up there, held
+    stopper = threading.Thread(target=lambda: wait_for(done, 240.0) and not time.sleep(2.0) and launcher.request_stop())
     stopper.start()
     result = launcher.run(duration_s=240.0)
     stopper.join()

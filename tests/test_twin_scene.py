@@ -51,8 +51,11 @@ def test_home_is_held_and_targets_are_reached(assembly):
 
 def test_commands_are_clamped_and_bad_ones_refused(assembly):
     scene, arm, hand = _drivers(assembly)
-    sent = arm.command(JointTargets(0, "base", ("joint4", "joint2"), np.array([9.0, -9.0])))
-    assert sent.position.tolist() == [3.927, -2.059]
+    sent = arm.command(JointTargets(0, "base", ("joint7",), np.array([9.0])))
+    assert sent.position.tolist() == [6.283185]
+    with pytest.raises(CommandError, match="outside the workspace box"):  # folded back: the palm leaves the box
+        arm.command(JointTargets(0, "base", ("joint4", "joint2"), np.array([9.0, -9.0])))
+    assert arm.guard.rejections == {"workspace": 1}
     sent = hand.command(JointTargets(0, "base", ("15",), np.array([5.0])))
     assert sent.position.tolist() == [1.88]
     with pytest.raises(CommandError, match="unknown joints"):
@@ -72,14 +75,22 @@ def test_hand_drive_is_capped_at_the_effort_limit(assembly):
     assert np.allclose(effort[proximal], 0.95)
 
 
-def test_disable_makes_joints_limp_and_hold_freezes(assembly):
+def test_hold_freezes_the_arm_keeps_the_grip_and_disable_goes_limp(assembly):
     scene, arm, hand = _drivers(assembly)
-    hand.command(JointTargets(0, "base", ("1",), np.array([1.5])))
-    scene.step(24)
+    arm.command(JointTargets(0, "base", ("joint1",), np.array([0.0])))
+    for k in range(1, 25):  # joint1 moving at ~1 rad/s
+        arm.command(JointTargets(0, "base", ("joint1",), np.array([k / 240.0])))
+        scene.step(1)
+    for k in range(1, 11):  # the index finger closing towards 1.5 rad
+        hand.command(JointTargets(0, "base", ("1",), np.array([0.15 * k])))
+        scene.step(12)
+    arm.hold()
     hand.hold()
-    held = hand.read_state().position.copy()
+    held = arm.read_state().position.copy()
     scene.step(120)
-    assert np.abs(hand.read_state().position - held).max() < 2e-3
+    assert np.abs(arm.read_state().position - held).max() < 2e-3  # the arm stopped where it was
+    index = hand.joint_names.index("1")
+    assert hand.read_state().position[index] == pytest.approx(1.5, abs=0.02)  # the hand still closes on its target
     with pytest.raises(RuntimeError, match="before connect"):
         hand.disable()
         hand.command(JointTargets(0, "base", ("1",), np.array([0.0])))

@@ -135,7 +135,7 @@ class ExecutionConfig:
     """rad: a motion phase ends when the trajectory is done and the arm is this close."""
     close_seconds: float = 1.0
     """Time for the fingers to close and the squeeze to build up."""
-    settle_seconds: float = 0.3
+    settle_seconds: float = 0.5
     phase_timeout: float = 15.0
     min_rise_fraction: float = 0.5
     """The object must rise by this fraction of the lift height (or the grasp is lost)."""
