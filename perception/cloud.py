@@ -160,12 +160,12 @@ def segment_object(depth_mm: np.ndarray, intrinsics: CameraIntrinsics, base_from
     if len(points) == 0:
         return Segmentation(None, "empty_depth")
     points = crop(points, config.workspace)
-    if not_robot is not None and len(points):
-        points = points[not_robot(points)]
     if len(points) < config.cluster_min_points:
         return Segmentation(None, "nothing_in_workspace")
     points = voxel_downsample(points, config.voxel)
     above, _ = remove_table(points, config.table_distance)
+    if not_robot is not None and len(above):  # last, on the few points left: the filter costs per point
+        above = above[not_robot(above)]
     groups = clusters(above, config.cluster_eps, config.cluster_min_points)
     mode = "nearest" if near is not None else config.target
     target = select_target(groups, mode, near)

@@ -51,7 +51,7 @@ class PerceptionNode(Node):
         self.info: CameraInfo | None = None
         self.extrinsics: dict[str, np.ndarray] = {}
         self.joints: dict[str, np.ndarray] = {}
-        self.last_frame = time.monotonic()
+        self.last_frame: float | None = None  # silence counts from the first tick (the graph is up by then)
         self.silent = False
 
     def on_message(self, port: str, message) -> None:
@@ -108,6 +108,8 @@ class PerceptionNode(Node):
                                   result.fitness, result.inlier_rmse, time.time_ns()))
 
     def tick(self, now_ns: int) -> None:
+        if self.last_frame is None:
+            self.last_frame = time.monotonic()
         silence = time.monotonic() - self.last_frame
         if silence > self.params.camera_timeout_s and not self.silent:
             self.silent = True

@@ -103,9 +103,10 @@ class TwinNode(Node):
         self.io.publish("object_truth", Transforms(stamp, truth))
         if self.ticks % self.ticks_per_frame == 0:
             frame = self.camera.read_frame()
-            self.io.publish("depth", DepthImage(stamp, frame.frame_id, frame.depth_mm))
-            self.io.publish("camera_info", CameraInfo(stamp, frame.frame_id, frame.intrinsics))
+            # calibration and extrinsics first: a consumer can use the depth frame the moment it arrives
             self.io.publish("transforms", self._static_transforms(stamp))
+            self.io.publish("camera_info", CameraInfo(stamp, frame.frame_id, frame.intrinsics))
+            self.io.publish("depth", DepthImage(stamp, frame.frame_id, frame.depth_mm))
         self.ticks += 1
 
     def on_safe_stop(self, reason: str) -> None:

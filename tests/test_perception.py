@@ -172,6 +172,7 @@ def test_perception_node_states():
     assert io.out[-1][1].state == "no_object" and io.out[-1][1].detail == "empty_depth"
     node.on_message("depth", DepthImage(3, frame.frame_id, np.zeros((10, 10), np.uint16)))  # a corrupt frame
     assert io.out[-1][1].state == "error" and "intrinsics" in io.out[-1][1].detail
+    node.tick(time.time_ns())
     time.sleep(0.1)
     node.tick(time.time_ns())  # the camera went silent
     assert io.out[-1][1].state == "no_input" and "silent" in io.out[-1][1].detail

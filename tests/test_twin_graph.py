@@ -38,9 +38,12 @@ def test_twin_graph_grasps_and_lifts(tmp_path):
     assert log.complete and not log.errors
     topics = {s.topic: s for s in summarise(log)}
     for topic in ("/arm/state", "/hand/state", "/arm/targets", "/hand/targets", "/camera/depth", "/tf",
-                  "/grasp/candidates", "/twin/object_truth", "/status"):
+                  "/grasp/candidates", "/twin/object_truth", "/status", "/object/track", "/object/pose"):
         assert topics[topic].count > 0, topic
     assert topics["/camera/depth"].schema == "foxglove.RawImage" and topics["/tf"].schema == "foxglove.FrameTransforms"
+    tracks = [t for t in (log.decode(m) for m in log.topic("/object/track")) if t.state != "no_input"]
+    assert tracks and tracks[0].state == "initialised" and tracks[0].points.shape == (512, 3)
+    assert sum(t.state == "tracking" for t in tracks) > len(tracks) // 2
     heights = [log.decode(m).transforms[0].matrix[2, 3] for m in log.topic("/twin/object_truth")]
     assert heights[-1] - heights[0] > 0.09  # lifted and still held when the run ended
     static = log.decode(log.topic("/tf")[0])

@@ -1,7 +1,9 @@
-# The twin executes a hand-made grasp: no perception, no grasp model. The
-# object's pose comes from the twin's ground truth; everything downstream
-# (IK ranking, planning, execution, Ruckig, command guards, logging) is the
-# same code the full pipeline runs.
+# The twin executes a hand-made grasp. The motion node takes the object's pose
+# from the twin's ground truth (a scripted grasp is defined around the true
+# object centre); perception runs alongside on the twin's depth frames and
+# publishes its track, so the log shows both. Everything downstream (IK
+# ranking, planning, execution, Ruckig, command guards, logging) is the code
+# the full pipeline runs; the T(R,O) node replaces `grasps` once trained.
 #   deploy run --graph configs/graphs/twin_scripted_grasp.yaml --duration 20
 name: twin_scripted_grasp
 heartbeat_timeout_s: 3.0
@@ -14,6 +16,17 @@ nodes:
     subscribes: {arm_targets: /arm/targets, hand_targets: /hand/targets}
     publishes: {arm_state: /arm/state, hand_state: /hand/state, depth: /camera/depth,
                 camera_info: /camera/camera_info, transforms: /tf, object_truth: /twin/object_truth}
+  perception:
+    class: perception.nodes.PerceptionNode
+    rate_hz: 2   # only watches for a silent camera; frames are processed as they arrive
+    params: {robot: xarm7, hand: leap}
+    subscribes:
+      depth: /camera/depth
+      camera_info: /camera/camera_info
+      tf: /tf
+      arm_state: /arm/state
+      hand_state: /hand/state
+    publishes: {track: /object/track, object_pose: /object/pose, object_cloud: /object/cloud}
   grasps:
     class: planner.nodes.ScriptedGraspNode
     rate_hz: 1
