@@ -327,6 +327,35 @@ def cmd_replay(args) -> int:
     return 0
 
 
+def cmd_drivers_check(args) -> int:
+    from planner.robots.config import load_robot_config
+
+    if args.hand != "leap":
+        print(f"deploy: error: no hardware driver for hand {args.hand!r} yet (leap only)", file=sys.stderr)
+        return 2
+    from drivers.leap_hand import LATENCY_ADVICE, LeapDriverConfig, LeapHandDriver
+
+    try:
+        report = LeapHandDriver(load_robot_config(args.hand, "hand"), LeapDriverConfig(port=args.port)).probe()
+    except Exception as exc:  # a missing port, a bus that does not answer: say so, move nothing
+        print(f"deploy: error: {args.port}: {exc}", file=sys.stderr)
+        return 2
+    motors = report["motors"]
+    print(f"{'joint':>5} {'id':>3} {'answers':>7} {'model':>6} {'mode':>4} {'torque':>6} {'joint rad':>9} "
+          f"{'current mA':>10}  errors")
+    for name, m in motors.items():
+        print(f"{name:>5} {m['id']:>3} {str(m['answers']):>7} {m['model']:>6} {m['operating_mode']:>4} "
+              f"{'on' if m['torque'] else 'off':>6} {m['joint_rad']:>9.3f} {m['current_ma']:>10.0f}  "
+              f"{', '.join(m['hardware_errors']) or '-'}")
+    answering = sum(m["answers"] for m in motors.values())
+    torque = "torque on" if any(m["torque"] for m in motors.values()) else "torque off"
+    print(f"{report['port']}: {answering}/{len(motors)} motors answer, {torque}; nothing was written")
+    latency = report["latency_timer_ms"]
+    if latency is not None and latency > 1:
+        print(LATENCY_ADVICE.format(ms=latency))
+    return 0 if answering == len(motors) else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="deploy", description="Dexterous grasping deployment stack (xArm7 + LEAP/Allegro).")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -417,6 +446,13 @@ def build_parser() -> argparse.ArgumentParser:
     log_export.add_argument("--topic", required=True)
     log_export.add_argument("-o", "--output", type=Path, required=True, help="*.csv or *.npz")
     log_export.set_defaults(func=cmd_log_export)
+
+    drivers = sub.add_parser("drivers", help="hardware drivers")
+    drivers_sub = drivers.add_subparsers(dest="drivers_command", required=True)
+    check = drivers_sub.add_parser("check", help="connect, print the device state, move nothing")
+    check.add_argument("--hand", default="leap")
+    check.add_argument("--port", default="/dev/ttyUSB0", help="the hand's USB serial port")
+    check.set_defaults(func=cmd_drivers_check)
 
     replay = sub.add_parser("replay", help="re-run chosen nodes on a log's recorded inputs and diff their outputs")
     replay.add_argument("file", type=Path)

@@ -1,0 +1,136 @@
+"""The LEAP hand driver through dynamixel-sdk against a fake Protocol 2.0 bus on a pseudo-terminal."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from deploy.messages import JointTargets
+from drivers import dynamixel_protocol as dx
+from drivers.fake_dynamixel import FakeDynamixelBus
+from drivers.leap_hand import LeapDriverConfig, LeapHandDriver, latency_timer_ms
+from drivers.safety import CommandError
+from planner.robots.config import load_robot_config
+
+
+@pytest.fixture()
+def hand():
+    with FakeDynamixelBus() as bus:
+        driver = LeapHandDriver(load_robot_config("leap", "hand"), LeapDriverConfig(port=bus.port))
+        driver.connect()
+        yield driver, bus
+        driver.close()
+
+
+def settle(driver, cycles=40):
+    for _ in range(cycles):
+        state = driver.read_state()
+        time.sleep(0.003)
+    return state
+
+
+def test_protocol_framing():
+    assert dx.crc16(b"\xff\xff\xfd\x00\x01\x03\x00\x01") == 0x4E19  # the PING example of the Protocol 2.0 manual
+    body = b"\x03\xff\xff\xfd\x10"
+    assert dx.unstuff(dx.stuff(body)) == body and dx.stuff(body) == b"\x03\xff\xff\xfd\xfd\x10"
+    parser = dx.Parser()
+    wire = dx.packet(7, dx.WRITE, b"\x74\x00\xff\xff\xfd\x00")
+    assert parser.feed(wire[:5]) == [] and parser.feed(wire[5:]) == [(7, dx.WRITE, b"\x74\x00\xff\xff\xfd\x00")]
+    bad = bytearray(wire)
+    bad[-1] ^= 1
+    assert parser.feed(bytes(bad)) == ["crc_error"]
+
+
+def test_connect_configures_current_based_position_control(hand):
+    driver, _ = hand
+    read1 = lambda motor, field: driver.packets.read1ByteTxRx(driver.port, motor, field[0])[0]  # noqa: E731
+    read2 = lambda motor, field: driver.packets.read2ByteTxRx(driver.port, motor, field[0])[0]  # noqa: E731
+    for motor in range(16):
+        assert read1(motor, dx.OPERATING_MODE) == dx.CURRENT_BASED_POSITION
+        assert read1(motor, dx.TORQUE_ENABLE) == 1
+        assert read2(motor, dx.GOAL_CURRENT) == 350
+    assert read2(0, dx.POSITION_P_GAIN) == 450 and read2(1, dx.POSITION_P_GAIN) == 600  # side joints x 0.75
+    assert read2(4, dx.POSITION_D_GAIN) == 150 and read2(5, dx.POSITION_D_GAIN) == 200
+    assert latency_timer_ms(driver.config.port) is None  # a pty has no FTDI latency timer
+
+
+def test_joint_mapping(hand):
+    driver, bus = hand
+    assert driver.to_ticks(np.zeros(16)).tolist() == [2048] * 16  # flat hand = 180 deg on every motor
+    assert np.allclose(driver.from_ticks(driver.to_ticks(np.full(16, 0.3))), 0.3, atol=2e-3)
+    bus.inject("goal", (3, 3072))  # motor 3 turned 90 deg past flat
+    state = settle(driver, 5)
+    assert state.position[state.names.index("3")] == pytest.approx(math.pi / 2, abs=2e-3)
+
+
+def test_commands_move_the_motors(hand):
+    driver, _ = hand
+    for k in range(1, 101):  # joint "1" to 0.5 rad at 2.5 rad/s, a command per cycle
+        driver.command(JointTargets(0, "base", ("1", "5"), np.array([0.5, 0.3]) * min(1.0, k / 60)))
+        state = driver.read_state()
+        time.sleep(0.002)
+    state = settle(driver)
+    assert state.position[1] == pytest.approx(0.5, abs=2e-3) and state.position[5] == pytest.approx(0.3, abs=2e-3)
+    assert not state.faults
+    with pytest.raises(CommandError, match="rad/s"):
+        driver.command(JointTargets(0, "base", ("1",), np.array([-0.3])))  # a 0.8 rad jump
+    assert driver.guard.rejections == {"velocity": 1}
+
+
+def test_corrupted_reply_is_retried_not_served_stale(hand):
+    driver, bus = hand
+    bus.inject("crc")
+    state = driver.read_state()
+    assert not state.faults  # the motor whose reply was corrupt was re-read on its own
+    assert not driver.faults
+
+
+def test_silent_motor_is_flagged_then_faulted(hand):
+    driver, bus = hand
+    bus.inject("silent", 5)
+    time.sleep(0.05)
+    first = driver.read_state()
+    assert "stale:5" in first.faults and "not_responding:5" not in first.faults
+    state = settle(driver, 4)
+    assert "not_responding:5" in state.faults and "stale:5" in state.faults
+    assert "stale:4" not in state.faults  # the other motors are still read
+    with pytest.raises(CommandError, match="faulted"):
+        driver.command(JointTargets(0, "base", ("1",), np.array([0.01])))
+
+
+def test_overload_is_reported_and_reboot_restores(hand):
+    driver, bus = hand
+    bus.inject("overload", 9)
+    time.sleep(0.05)
+    state = settle(driver, driver.config.hardware_error_every + 1)
+    assert "overload:9" in state.faults
+    driver.reboot("9")
+    assert "overload:9" not in driver.faults
+    assert driver.packets.read1ByteTxRx(driver.port, 9, dx.TORQUE_ENABLE[0])[0] == 1
+    assert driver.packets.read1ByteTxRx(driver.port, 9, dx.HARDWARE_ERROR[0])[0] == 0
+
+
+def test_disconnect_mid_stream_is_a_fault_not_an_exception(hand):
+    driver, bus = hand
+    for _ in range(5):
+        driver.read_state()
+    bus.inject("disconnect")
+    time.sleep(0.1)
+    state = driver.read_state()
+    assert "port_lost" in state.faults and all(f"stale:{n}" in state.faults for n in state.names)
+    with pytest.raises(CommandError, match="port_lost"):
+        driver.command(JointTargets(0, "base", ("1",), np.array([0.0])))
+    driver.close()  # no exception either
+
+
+def test_drivers_check_cli_moves_nothing(capsys):
+    from deploy.cli import main as deploy
+
+    with FakeDynamixelBus() as bus:
+        assert deploy(["drivers", "check", "--hand", "leap", "--port", bus.port]) == 0
+        out = capsys.readouterr().out
+        assert "16/16 motors answer" in out and "torque off" in out
+    assert deploy(["drivers", "check", "--hand", "leap", "--port", "/dev/does-not-exist"]) == 2
