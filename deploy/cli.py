@@ -327,9 +327,46 @@ def cmd_replay(args) -> int:
     return 0
 
 
+def cmd_robot_recover(args) -> int:
+    from drivers.xarm7 import XArm7Driver, XArmDriverConfig
+    from planner.robots.config import load_robot_config
+
+    if not args.yes:
+        answer = input(f"Clear the errors of the xArm at {args.ip} and re-enable its motors? The arm may hold or move "
+                       "to its last target. Type yes: ")
+        if answer.strip().lower() != "yes":
+            print("not recovered")
+            return 1
+    driver = XArm7Driver(load_robot_config(args.robot, "arm"), XArmDriverConfig(ip=args.ip))
+    try:
+        driver.connect()  # clear -> enable -> mode -> state, then the controller's safety settings
+        print(f"xArm at {args.ip} recovered: mode {driver.api.mode}, state {driver.api.state}")
+        return 0
+    except Exception as exc:
+        print(f"deploy: error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        driver.close()
+
+
 def cmd_drivers_check(args) -> int:
     from planner.robots.config import load_robot_config
 
+    if args.arm is not None:
+        from drivers.xarm7 import XArm7Driver, XArmDriverConfig
+
+        if args.ip is None:
+            print("deploy: error: --arm needs --ip", file=sys.stderr)
+            return 2
+        try:
+            report = XArm7Driver(load_robot_config(args.arm, "arm"), XArmDriverConfig(ip=args.ip)).probe()
+        except Exception as exc:
+            print(f"deploy: error: {args.ip}: {exc}", file=sys.stderr)
+            return 2
+        print(f"xArm at {report['ip']}: firmware {report['version']}, mode {report['mode']}, state {report['state']}, "
+              f"error {report['error'] or 'none'}, warning {report['warning'] or 'none'}; nothing was written")
+        print("  " + "  ".join(f"{n} {v:+.3f}" for n, v in report["joints"].items()))
+        return 0 if not report["error"] else 1
     if args.hand != "leap":
         print(f"deploy: error: no hardware driver for hand {args.hand!r} yet (leap only)", file=sys.stderr)
         return 2
@@ -370,6 +407,11 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("-o", "--output", type=Path, required=True)
     export.add_argument("--no-visuals", action="store_true", help="collision-only copy (SAPIEN without a renderer)")
     export.set_defaults(func=cmd_robot_export)
+    recover = robot_sub.add_parser("recover", help="clear an xArm fault: clear -> enable -> mode -> state (asks first)")
+    recover.add_argument("--robot", default="xarm7")
+    recover.add_argument("--ip", required=True)
+    recover.add_argument("--yes", action="store_true", help="do not ask")
+    recover.set_defaults(func=cmd_robot_recover)
 
     twin = sub.add_parser("twin", help="build the digital twin, move the arm home and back, write a depth frame")
     _add_robot_args(twin)
@@ -452,6 +494,8 @@ def build_parser() -> argparse.ArgumentParser:
     check = drivers_sub.add_parser("check", help="connect, print the device state, move nothing")
     check.add_argument("--hand", default="leap")
     check.add_argument("--port", default="/dev/ttyUSB0", help="the hand's USB serial port")
+    check.add_argument("--arm", default=None, help="check the arm instead (xarm7)")
+    check.add_argument("--ip", default=None, help="the arm controller's address")
     check.set_defaults(func=cmd_drivers_check)
 
     replay = sub.add_parser("replay", help="re-run chosen nodes on a log's recorded inputs and diff their outputs")
