@@ -43,7 +43,9 @@ def test_twin_graph_grasps_and_lifts(tmp_path):
     assert topics["/camera/depth"].schema == "foxglove.RawImage" and topics["/tf"].schema == "foxglove.FrameTransforms"
     tracks = [t for t in (log.decode(m) for m in log.topic("/object/track")) if t.state != "no_input"]
     assert tracks and tracks[0].state == "initialised" and tracks[0].points.shape == (512, 3)
-    assert sum(t.state == "tracking" for t in tracks) > len(tracks) // 2
+    closing = next(e.stamp_ns for e in result.events if e.event == "grasp_close")
+    before = [t.state for t in tracks[1:] if t.stamp_ns < closing]  # the object stands still until the hand closes
+    assert before and all(state == "tracking" for state in before), before
     heights = [log.decode(m).transforms[0].matrix[2, 3] for m in log.topic("/twin/object_truth")]
     assert heights[-1] - heights[0] > 0.09  # lifted and still held when the run ended
     static = log.decode(log.topic("/tf")[0])
