@@ -247,8 +247,8 @@ def cmd_run(args) -> int:
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     if args.graph is None and not args.twin:
-        print("deploy: error: the hardware graph needs the xArm7 and hand drivers, which this version does not "
-              "have yet; run on the twin (--twin) or give a graph (--graph)", file=sys.stderr)
+        print("deploy: error: no hardware graph yet: the arm and hand driver nodes exist (drivers/nodes.py), the "
+              "RealSense camera source does not; run on the twin (--twin) or give a graph (--graph)", file=sys.stderr)
         return 2
     with tempfile.TemporaryDirectory(prefix="tro-run-") as tmp:
         try:

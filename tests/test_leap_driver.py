@@ -134,3 +134,26 @@ def test_drivers_check_cli_moves_nothing(capsys):
         out = capsys.readouterr().out
         assert "16/16 motors answer" in out and "torque off" in out
     assert deploy(["drivers", "check", "--hand", "leap", "--port", "/dev/does-not-exist"]) == 2
+
+
+def test_hand_node_publishes_reports_and_safe_stops():
+    from drivers.nodes import LeapHandNode, LeapNodeParams
+    from tests.test_perception import Collector
+
+    with FakeDynamixelBus() as bus:
+        io = Collector()
+        node = LeapHandNode(LeapNodeParams(port=bus.port), io)
+        node.start()
+        node.tick(time.time_ns())
+        assert io.out[-1][0] == "state" and io.out[-1][1].names == node.driver.joint_names
+        node.on_message("targets", JointTargets(0, "base", ("1",), np.array([2.0])))  # a jump: refused, reported
+        assert io.events[-1][1] == "command_rejected:velocity"
+        bus.inject("overload", 3)
+        time.sleep(0.05)
+        for _ in range(node.driver.config.hardware_error_every):
+            node.tick(time.time_ns())
+        assert ("fault" in [e[1] for e in io.events]) and any("overload:3" in e[2] for e in io.events)
+        node.on_safe_stop("test")
+        torque = [node.driver.packets.read1ByteTxRx(node.driver.port, m, dx.TORQUE_ENABLE[0])[0] for m in range(16)]
+        assert torque == [0] * 16  # held, then disabled
+        node.close()
