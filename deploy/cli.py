@@ -219,7 +219,8 @@ def _default_log_path() -> Path:
     return Path("runs/logs") / time.strftime("run_%Y%m%d_%H%M%S.mcap")
 
 
-TWIN_GRAPH = Path(__file__).resolve().parents[1] / "configs" / "graphs" / "twin_scripted_grasp.yaml"
+GRAPHS = Path(__file__).resolve().parents[1] / "configs" / "graphs"
+TWIN_GRAPH = GRAPHS / "twin_scripted_grasp.yaml"
 
 
 def _with_robot(graph, robot: str | None, hand: str | None):
@@ -247,9 +248,12 @@ def cmd_run(args) -> int:
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     if args.graph is None and not args.twin:
-        print("deploy: error: no hardware graph yet: the arm and hand driver nodes exist (drivers/nodes.py), the "
-              "RealSense camera source does not; run on the twin (--twin) or give a graph (--graph)", file=sys.stderr)
-        return 2
+        hardware = GRAPHS / f"grasp_{args.robot or 'xarm7'}_{args.hand or 'leap'}.yaml"
+        if not hardware.is_file():
+            print(f"deploy: error: no hardware graph for {args.robot or 'xarm7'} + {args.hand or 'leap'} "
+                  f"({hardware.name}); run on the twin (--twin) or give a graph (--graph)", file=sys.stderr)
+            return 2
+        args.graph = hardware
     with tempfile.TemporaryDirectory(prefix="tro-run-") as tmp:
         try:
             source = args.graph or TWIN_GRAPH

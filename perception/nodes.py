@@ -14,7 +14,9 @@ from typing import Literal
 
 import numpy as np
 
-from deploy.messages import CameraInfo, DepthImage, JointState, Level, ObjectTrack, PointCloud, Transform, Transforms
+from deploy.messages import (
+    CameraInfo, ColorImage, DepthImage, JointState, Level, ObjectTrack, PointCloud, Transform, Transforms,
+)
 from deploy.node import Node
 
 
@@ -117,3 +119,69 @@ class PerceptionNode(Node):
             self.io.publish("track", ObjectTrack(now_ns, self.assembly.root_link, "no_input",
                                                  f"camera silent for {silence:.1f} s", self.tracker.pose, None,
                                                  publish_ns=now_ns))
+
+
+@dataclass(frozen=True)
+class RealSenseParams:
+    serial: str = ""
+    width: int = 640
+    height: int = 480
+    fps: int = 30
+    """Also the node's rate_hz."""
+    base_frame: str = "link_base"
+    extrinsic_xyz: tuple[float, float, float] = (0.95, 0.0, 0.65)
+    """Camera optical frame in the base frame (m): measure it, or estimate it with a ChArUco board."""
+    extrinsic_rpy: tuple[float, float, float] = (-2.27, 0.0, 1.5708)
+    reconnect_s: float = 1.0
+
+
+class RealSenseNode(Node):
+    """Publishes what the twin camera publishes (depth, colour, camera info, base -> camera), from a D4xx."""
+
+    Params = RealSenseParams
+    outputs = {"depth": DepthImage, "color": ColorImage, "camera_info": CameraInfo, "tf": Transforms}
+    rs = None
+    """The pyrealsense2 module (tests give a stand-in)."""
+
+    def start(self) -> None:
+        from scipy.spatial.transform import Rotation
+
+        from perception.realsense import RealSenseCamera, RealSenseConfig
+
+        p = self.params
+        self.camera = RealSenseCamera(RealSenseConfig(p.serial, p.width, p.height, p.fps), rs=self.rs)
+        self.camera.connect()
+        pose = np.eye(4)
+        pose[:3, :3] = Rotation.from_euler("xyz", p.extrinsic_rpy).as_matrix()
+        pose[:3, 3] = p.extrinsic_xyz
+        self.extrinsic = pose
+        self.lost_since: float | None = None
+        self.last_try = 0.0
+
+    def tick(self, now_ns: int) -> None:
+        from perception.realsense import CameraError
+
+        if self.lost_since is not None:
+            if time.monotonic() - self.last_try < self.params.reconnect_s:
+                return
+            self.last_try = time.monotonic()
+            if not self.camera.reconnect():
+                return
+            self.io.report(Level.INFO, "camera_back", f"RealSense {self.camera.serial} reconnected")
+            self.lost_since = None
+        try:
+            frame = self.camera.read_frame()
+        except CameraError as exc:
+            self.lost_since = self.last_try = time.monotonic()
+            self.io.report(Level.ERROR, "camera_lost", str(exc))
+            return
+        stamp = frame.stamp_ns
+        self.io.publish("tf", Transforms(stamp, (Transform(self.params.base_frame, frame.frame_id, self.extrinsic),)))
+        self.io.publish("camera_info", CameraInfo(stamp, frame.frame_id, frame.intrinsics))
+        self.io.publish("depth", DepthImage(stamp, frame.frame_id, frame.depth_mm))
+        if frame.color is not None:
+            self.io.publish("color", ColorImage(stamp, frame.frame_id, frame.color))
+
+    def close(self) -> None:
+        if hasattr(self, "camera"):
+            self.camera.close()

@@ -53,8 +53,13 @@ def test_twin_graph_grasps_and_lifts(tmp_path):
     assert any(e.event == "grasp_ranking" for e in status_events(log))
 
 
-def test_run_needs_twin_or_graph(capsys):
-    assert deploy(["run", "--no-log"]) == 2
-    assert "--twin" in capsys.readouterr().err
+def test_hardware_graph_is_wired(capsys):
+    from deploy.cli import GRAPHS
+
+    graph = load_graph(GRAPHS / "grasp_xarm7_leap.yaml")  # classes, ports, topics and types check out
+    assert {graph.nodes[n].cls for n in ("arm", "hand", "camera")} == {
+        "drivers.nodes.XArmNode", "drivers.nodes.LeapHandNode", "perception.nodes.RealSenseNode"}
+    assert deploy(["run", "--hand", "allegro", "--no-log"]) == 2
+    assert "no hardware graph for xarm7 + allegro" in capsys.readouterr().err
     assert deploy(["run", "--twin", "--hand", "nope", "--no-log", "--duration", "1"]) == 2
     assert "unknown hand 'nope'" in capsys.readouterr().err
