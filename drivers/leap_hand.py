@@ -196,15 +196,20 @@ class LeapHandDriver(JointDriver):
             self.port.closePort()
             self.port = None
 
-    def _read_block(self) -> np.ndarray:
-        """One sync read of current, velocity and position; returns which motors answered this cycle."""
-        sdk = dx_sdk()
-        address, length = dx.STATE_BLOCK
-        group = sdk.GroupSyncRead(self.port, self.packets, address, length)
+    def _sync_read(self, field_: tuple[int, int]):
+        """One sync read of `field_` from every responding motor; the SDK group holds the answers."""
+        group = dx_sdk().GroupSyncRead(self.port, self.packets, *field_)
         for motor_id, ok in zip(self.ids, self._responding):
             if ok:
                 group.addParam(motor_id)
         group.txRxPacket()
+        return group
+
+    def _read_block(self) -> np.ndarray:
+        """One sync read of current, velocity and position; returns which motors answered this cycle."""
+        sdk = dx_sdk()
+        address, length = dx.STATE_BLOCK
+        group = self._sync_read(dx.STATE_BLOCK)
         fresh = np.zeros(len(self.ids), dtype=bool)
         for k, motor_id in enumerate(self.ids):
             data = None
@@ -228,13 +233,8 @@ class LeapHandDriver(JointDriver):
         return fresh
 
     def _hardware_errors(self) -> None:
-        sdk = dx_sdk()
         address, length = dx.HARDWARE_ERROR
-        group = sdk.GroupSyncRead(self.port, self.packets, address, length)
-        for motor_id, ok in zip(self.ids, self._responding):
-            if ok:
-                group.addParam(motor_id)
-        group.txRxPacket()
+        group = self._sync_read(dx.HARDWARE_ERROR)
         for name, motor_id, ok in zip(self.joint_names, self.ids, self._responding):
             if ok and group.isAvailable(motor_id, address, length):
                 bits = group.getData(motor_id, address, length)
