@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from deploy.messages import GraspCandidates, JointState, JointTargets, Level, Transforms
+from deploy.messages import GraspCandidates, JointState, JointTargets, Level, ObjectTrack, Transforms
 from deploy.node import Node
 
 
@@ -212,3 +212,53 @@ class MotionNode(Node):
     def on_safe_stop(self, reason: str) -> None:
         if self.executor is not None:
             self.executor.update(self.cycles / self.params.control_hz, self._q(), None, fault=f"safe stop: {reason}")
+
+
+@dataclass(frozen=True)
+class GraspModelParams:
+    hand: str = "leap"
+    checkpoint: str = ""
+    """Default: the shipped model (planner.grasp_models.DEFAULT_CHECKPOINT)."""
+    count: int = 16
+    closed_loop: bool = True
+    """Condition each update on the previous best grasp (T(R,O) Sec. III-C): the closed-loop step."""
+    threads: int = 1
+
+
+class GraspModelNode(Node):
+    """The T(R,O) generator on the tracked object: object points (object frame) in, K ranked grasps out."""
+
+    Params = GraspModelParams
+    inputs = {"track": ObjectTrack}
+    outputs = {"grasps": GraspCandidates}
+
+    def start(self) -> None:
+        from pathlib import Path
+
+        import torch
+
+        from planner.grasp_models import DEFAULT_CHECKPOINT
+        from planner.grasp_models.inference import GraspGenerator
+
+        if self.params.threads:
+            torch.set_num_threads(self.params.threads)
+        self.generator = GraspGenerator.from_checkpoint(Path(self.params.checkpoint or DEFAULT_CHECKPOINT))
+        self.previous: np.ndarray | None = None
+        self.updates = 0
+
+    def on_message(self, port: str, track: ObjectTrack) -> None:
+        if track.state not in ("initialised", "tracking", "redetected") or track.points is None:
+            return
+        condition = self.previous if self.params.closed_loop else None
+        try:
+            grasps = self.generator.generate(track.points, self.params.hand, self.params.count, seed=self.updates,
+                                             condition=condition)
+        except (ValueError, RuntimeError) as exc:  # a degenerate cloud, NaN model outputs: skip this frame
+            self.io.report(Level.ERROR, "grasp_model_error", str(exc))
+            return
+        self.updates += 1
+        order = np.argsort(grasps.ik_error)  # most kinematically consistent first
+        self.previous = grasps.link_poses[order[0]]
+        self.io.publish("grasps", GraspCandidates(
+            track.stamp_ns, "object", grasps.hand, tuple(grasps.joint_names), tuple(grasps.link_names),
+            grasps.joints[order], grasps.wrist_pose[order], grasps.link_poses[order], -grasps.ik_error[order]))

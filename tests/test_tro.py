@@ -149,3 +149,31 @@ def test_sampling_shapes_and_palm_guidance(leap_model):
         return torch.acos(((r.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1, 1))
 
     assert palm_error(guided).mean() < palm_error(free).mean()
+
+
+def test_grasp_model_node_closes_the_loop(tmp_path):
+    """Wiring: a (tiny, untrained) checkpoint behind the node; object points in, ranked candidates out,
+    each update conditioned on the previous best; bad input is a status event, not a crash."""
+    from deploy.messages import ObjectTrack
+    from planner.grasp_models.train import build_model, save_checkpoint
+    from planner.nodes import GraspModelNode, GraspModelParams
+    from tests.test_perception import Collector
+
+    model, _ = build_model("tiny", ["leap"])
+    path = save_checkpoint(model.denoiser, tmp_path / "tiny.safetensors", {"preset": "tiny", "hands": ["leap"]})
+    io = Collector()
+    node = GraspModelNode(GraspModelParams(checkpoint=str(path), count=4), io)
+    node.start()
+    points = np.random.default_rng(0).normal(0, 0.03, (512, 3))
+    node.on_message("track", ObjectTrack(7, "link_base", "tracking", "", np.eye(4), points))
+    (port, grasps), = io.out
+    assert port == "grasps" and grasps.joints.shape == (4, 16) and grasps.link_poses.shape[:2] == (4, len(grasps.link_names))
+    assert grasps.stamp_ns == 7 and grasps.frame_id == "object" and np.all(np.diff(grasps.scores) <= 0)
+    assert node.previous is not None
+    node.on_message("track", ObjectTrack(8, "link_base", "tracking", "", np.eye(4), points))  # conditioned update
+    assert len(io.out) == 2 and node.updates == 2
+    node.on_message("track", ObjectTrack(9, "link_base", "lost", "", np.eye(4), None))  # nothing to do
+    bad = points.copy()
+    bad[0] = np.nan
+    node.on_message("track", ObjectTrack(10, "link_base", "tracking", "", np.eye(4), bad))
+    assert len(io.out) == 2 and io.events[-1][1] == "grasp_model_error"

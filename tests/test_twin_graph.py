@@ -56,6 +56,9 @@ def test_twin_graph_grasps_and_lifts(tmp_path):
 def test_hardware_graph_is_wired(capsys):
     from deploy.cli import GRAPHS
 
+    tro = load_graph(GRAPHS / "twin_tro_grasp.yaml")  # the full twin pipeline, waiting for a shipped model
+    assert tro.nodes["grasps"].cls == "planner.nodes.GraspModelNode"
+    assert tro.nodes["motion"].subscribes["object_pose"].topic == "/object/pose"
     graph = load_graph(GRAPHS / "grasp_xarm7_leap.yaml")  # classes, ports, topics and types check out
     assert {graph.nodes[n].cls for n in ("arm", "hand", "camera")} == {
         "drivers.nodes.XArmNode", "drivers.nodes.LeapHandNode", "perception.nodes.RealSenseNode"}

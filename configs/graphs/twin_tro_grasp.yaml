@@ -1,0 +1,44 @@
+# The full pipeline on the twin: depth -> perception (tracked object, its points
+# in the object frame) -> T(R,O) grasp model (closed loop: each update
+# conditioned on the previous best grasp) -> motion -> twin. Needs a trained
+# checkpoint (the default path, or params.checkpoint of `grasps`).
+#   deploy run --graph configs/graphs/twin_tro_grasp.yaml --duration 40
+#   deploy run --graph configs/graphs/twin_scripted_grasp.yaml --duration 20
+name: twin_tro_grasp
+heartbeat_timeout_s: 3.0
+nodes:
+  twin:
+    class: sim_twin.nodes.TwinNode
+    rate_hz: 120
+    params: {robot: xarm7, hand: leap, tick_hz: 120, camera_hz: 5,
+             objects: [{name: cylinder, x: 0.5, y: 0.0}]}
+    subscribes: {arm_targets: /arm/targets, hand_targets: /hand/targets}
+    publishes: {arm_state: /arm/state, hand_state: /hand/state, depth: /camera/depth,
+                camera_info: /camera/camera_info, transforms: /tf, object_truth: /twin/object_truth}
+  perception:
+    class: perception.nodes.PerceptionNode
+    rate_hz: 2   # only watches for a silent camera; frames are processed as they arrive
+    params: {robot: xarm7, hand: leap}
+    subscribes:
+      depth: /camera/depth
+      camera_info: /camera/camera_info
+      tf: /tf
+      arm_state: /arm/state
+      hand_state: /hand/state
+    publishes: {track: /object/track, object_pose: /object/pose, object_cloud: /object/cloud}
+  grasps:
+    class: planner.nodes.GraspModelNode
+    heartbeat_timeout_s: 30.0   # a sampling run on a CPU takes seconds
+    params: {hand: leap, count: 16, closed_loop: true}
+    subscribes: {track: /object/track}
+    publishes: {grasps: /grasp/candidates}
+  motion:
+    class: planner.nodes.MotionNode   # clocked by /arm/state (120 Hz from the twin)
+    heartbeat_timeout_s: 10.0   # ranking solves IK for every candidate in one callback
+    params: {robot: xarm7, hand: leap, control_hz: 120, object_frame: object, attempts: 3}
+    subscribes:
+      arm_state: {topic: /arm/state, queue: fifo, depth: 10}   # every state is a control cycle
+      hand_state: /hand/state
+      grasps: /grasp/candidates
+      object_pose: /object/pose
+    publishes: {arm_targets: /arm/targets, hand_targets: /hand/targets}
