@@ -331,6 +331,55 @@ def cmd_replay(args) -> int:
     return 0
 
 
+def cmd_calibrate_camera(args) -> int:
+    import cv2
+    import numpy as np
+    import yaml
+    from scipy.spatial.transform import Rotation
+
+    from deploy.messages import CameraIntrinsics
+    from perception.calibration import CalibrationError, CharucoBoardSpec, camera_extrinsics
+
+    spec = CharucoBoardSpec(args.squares[0], args.squares[1], args.square, args.marker, args.dictionary)
+    board = np.eye(4)
+    board[:3, :3] = Rotation.from_euler("xyz", args.board_pose[3:]).as_matrix()
+    board[:3, 3] = args.board_pose[:3]
+    try:
+        if args.images is not None:
+            files = sorted(p for p in args.images.iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
+            if not files:
+                raise CalibrationError(f"no PNG/JPEG images in {args.images}")
+            images = [cv2.cvtColor(cv2.imread(str(f)), cv2.COLOR_BGR2RGB) for f in files]
+            if args.intrinsics is None:
+                raise CalibrationError("--images needs --intrinsics FX FY CX CY (the camera's, at the images' size)")
+            h, w = images[0].shape[:2]
+            intrinsics = CameraIntrinsics(w, h, *args.intrinsics)
+        else:
+            from perception.realsense import RealSenseCamera, RealSenseConfig
+
+            camera = RealSenseCamera(RealSenseConfig(serial=args.serial))
+            camera.connect()
+            try:
+                frames = [camera.read_frame() for _ in range(args.live)]
+            finally:
+                camera.close()
+            images, intrinsics = [f.color for f in frames], frames[0].intrinsics
+        result = camera_extrinsics(images, intrinsics, board, spec)
+    except Exception as exc:  # no images, no board found, no camera: a message, not a traceback
+        print(f"deploy: error: {exc}", file=sys.stderr)
+        return 2
+    xyz, rpy = result.xyz_rpy()
+    print(f"base <- camera from {result.images} image(s): xyz {np.round(xyz, 4).tolist()} m, "
+          f"rpy {np.round(rpy, 4).tolist()} rad; reprojection {result.reprojection_px:.2f} px RMS, "
+          f"spread {result.spread_mm:.1f} mm")
+    args.out.write_text(yaml.safe_dump({"extrinsic_xyz": [round(v, 5) for v in xyz],
+                                        "extrinsic_rpy": [round(v, 5) for v in rpy],
+                                        "reprojection_px": round(result.reprojection_px, 3),
+                                        "images": result.images}, sort_keys=False))
+    print(f"wrote {args.out}: put extrinsic_xyz and extrinsic_rpy into the camera node's params")
+    return 0
+
+
 def cmd_robot_recover(args) -> int:
     from drivers.xarm7 import XArm7Driver, XArmDriverConfig
     from planner.robots.config import load_robot_config
@@ -492,6 +541,23 @@ def build_parser() -> argparse.ArgumentParser:
     log_export.add_argument("--topic", required=True)
     log_export.add_argument("-o", "--output", type=Path, required=True, help="*.csv or *.npz")
     log_export.set_defaults(func=cmd_log_export)
+
+    calibrate = sub.add_parser("calibrate", help="calibration")
+    calibrate_sub = calibrate.add_subparsers(dest="calibrate_command", required=True)
+    cam = calibrate_sub.add_parser("camera", help="camera extrinsics from a ChArUco board of known pose")
+    source = cam.add_mutually_exclusive_group(required=True)
+    source.add_argument("--images", type=Path, help="folder of colour images of the board")
+    source.add_argument("--live", type=int, help="grab this many frames from the RealSense")
+    cam.add_argument("--serial", default="", help="RealSense serial (--live)")
+    cam.add_argument("--intrinsics", type=float, nargs=4, metavar=("FX", "FY", "CX", "CY"), help="with --images")
+    cam.add_argument("--board-pose", type=float, nargs=6, required=True, metavar=("X", "Y", "Z", "R", "P", "YAW"),
+                     help="the board frame (OpenCV's: top-left corner, x along the rows, y down the page) in base, m/rad")
+    cam.add_argument("--squares", type=int, nargs=2, default=[7, 5], metavar=("X", "Y"))
+    cam.add_argument("--square", type=float, default=0.04, help="square side, m")
+    cam.add_argument("--marker", type=float, default=0.03, help="marker side, m")
+    cam.add_argument("--dictionary", default="DICT_5X5_100")
+    cam.add_argument("--out", type=Path, default=Path("camera_extrinsic.yaml"))
+    cam.set_defaults(func=cmd_calibrate_camera)
 
     drivers = sub.add_parser("drivers", help="hardware drivers")
     drivers_sub = drivers.add_subparsers(dest="drivers_command", required=True)
