@@ -102,7 +102,7 @@ class PerceptionNode(Node):
         except ValueError as exc:  # a frame that does not fit its intrinsics, a degenerate cloud
             self._publish(self._status(frame, "error", str(exc)))
             return
-        detail = "" if seg.status == "ok" else seg.status
+        detail = result.detail if seg.status == "ok" else seg.status
         points = None
         if result.object_points is not None and len(result.object_points):
             points = farthest_point_sample(result.object_points, self.params.points)

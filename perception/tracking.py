@@ -56,6 +56,8 @@ class TrackResult:
     inlier_rmse: float
     object_points: np.ndarray | None
     """The frame's object points in the object frame."""
+    detail: str = ""
+    """e.g. "touching_objects": the segmented cluster was larger than the object; only points near it were used."""
 
 
 def _so3_angle_deg(r: np.ndarray) -> float:
@@ -125,6 +127,18 @@ class ObjectTracker:
         rmse = float(np.sqrt(np.mean(distance[inliers] ** 2))) if inliers.any() else float("inf")
         return float(inliers.mean()), rmse
 
+    def _near_prediction(self, points: np.ndarray) -> tuple[np.ndarray, str]:
+        """A cluster much larger than the object (another object touching it, merged by the clustering) is cut
+        down to the points within the object's radius (+2 cm) of where the object is predicted to be."""
+        radius = float(np.linalg.norm(self.model - self.model.mean(axis=0), axis=1).max())
+        extent = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
+        if extent <= 2.0 * radius * 1.5:
+            return points, ""
+        predicted = self._velocity @ self.pose
+        centre = self.model.mean(axis=0) @ predicted[:3, :3].T + predicted[:3, 3]
+        near = points[np.linalg.norm(points - centre, axis=1) <= radius + 0.02]
+        return (near, "touching_objects") if len(near) >= 10 else (points, "touching_objects")
+
     def update(self, points: np.ndarray | None) -> TrackResult:
         """One frame's segmented object points (base frame), or None when no object was found."""
         if points is None or len(points) < 10:
@@ -136,6 +150,9 @@ class ObjectTracker:
             self.pose[:3, 3] = centre
             self.model = voxel_downsample(points - centre, self.config.model_voxel)
             return TrackResult("initialised", self.pose.copy(), 1.0, 0.0, self.model.copy())
+        detail = ""
+        if not self.lost:
+            points, detail = self._near_prediction(points)
         if self.lost:  # re-detect: the last orientation, moved to the new detection's centroid
             initial = self.pose.copy()
             model_centre = self.model.mean(axis=0) @ initial[:3, :3].T + initial[:3, 3]
@@ -160,4 +177,4 @@ class ObjectTracker:
             if len(self.model) > self.config.max_model_points:
                 keep = np.random.default_rng(0).choice(len(self.model), self.config.max_model_points, replace=False)
                 self.model = self.model[keep]
-        return TrackResult(state, pose.copy(), fitness, rmse, object_points)
+        return TrackResult(state, pose.copy(), fitness, rmse, object_points, detail)

@@ -180,3 +180,19 @@ def test_perception_node_states():
     node.on_message("depth", frame)  # and came back
     tracks = [m for p, m in io.out if p == "track"]
     assert io.events[-1][1] == "camera_back" and tracks[-1].state in ("tracking", "redetected")
+
+
+def test_touching_objects_are_flagged_and_tracking_holds():
+    mesh = box_mesh((0.05, 0.07, 0.09))
+    tracker = ObjectTracker()
+    pose = box_at((0.5, 0.0, 0.045))
+    first = tracker.update(segment_object(render([(mesh, pose)]), D435_640x480, CAMERA).points)
+    offset = np.linalg.inv(pose) @ first.pose
+    for _ in range(3):
+        tracker.update(segment_object(render([(mesh, pose)]), D435_640x480, CAMERA).points)
+    neighbour = box_at((0.5, 0.085, 0.04))  # a second box pushed against it: one cluster now
+    seg = segment_object(render([(mesh, pose), (box_mesh((0.06, 0.10, 0.08)), neighbour)]), D435_640x480, CAMERA)
+    assert seg.status == "ok" and seg.clusters == 1
+    result = tracker.update(seg.points)
+    assert result.state == "tracking" and result.detail == "touching_objects"
+    assert np.linalg.norm(result.pose[:3, 3] - (pose @ offset)[:3, 3]) < 0.005
