@@ -177,3 +177,31 @@ def test_grasp_model_node_closes_the_loop(tmp_path):
     bad[0] = np.nan
     node.on_message("track", ObjectTrack(10, "link_base", "tracking", "", np.eye(4), bad))
     assert len(io.out) == 2 and io.events[-1][1] == "grasp_model_error"
+
+
+@pytest.mark.slow
+def test_sampler_reproduces_an_overfit_grasp():
+    """The sampler, not only the loss: a tiny model trained on one grasp samples it back (~4 mm mean link
+    error after 1,500 steps, ~4 min on one core). Tells under-training apart from a broken sampler."""
+    from planner.robots.hand_ik import HandIK
+
+    hand = HandModel(load_assembly("leap"))
+    spec = HandGraphSpec.from_hand_model("leap", hand, 25)
+    torch.manual_seed(0)
+    model = TROGraspModel(TROConfig(denoiser=DenoiserConfig.preset("tiny"), patches=8, neighbours=16),
+                          {"leap": spec}, {"leap": hand.link_names.index("palm_lower")})
+    cloud, poses = _grasps(hand, 1, 4)
+    nodes = model.object_nodes(cloud.expand(16, -1, -1))
+    optimiser = torch.optim.Adam(model.parameters(), lr=2e-3)
+    g = torch.Generator().manual_seed(0)
+    for _ in range(1500):
+        loss = model.loss(nodes, poses.expand(16, -1, -1, -1), "leap", g)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+    model.eval()
+    with torch.no_grad():
+        out = model.sample(model.object_nodes(cloud.expand(4, -1, -1)), "leap", torch.Generator().manual_seed(1))
+    error = (out[..., :3, 3] - poses[..., :3, 3]).norm(dim=-1)
+    assert error.mean() < 0.01 and error.max() < 0.03
+    assert HandIK(hand).solve(out).position_error.max() < 0.03
