@@ -159,6 +159,20 @@ class FakeXArmAPI:
         self.state = xc.IN_MOTION
         return 0
 
+    def set_servo_angle(self, servo_id=None, angle=None, speed=None, mvacc=None, mvtime=None, relative=False,
+                        is_radian=None, wait=False, timeout=None, radius=None, **kwargs):
+        """Mode 6 (online trajectory): the target is re-planned at once; here the joints jump there, speed-capped."""
+        if not self.connected:
+            return xc.NOT_CONNECTED
+        if self.error_code:
+            return xc.HAS_ERROR
+        if self.mode != xc.ONLINE_TRAJECTORY_MODE or self.state not in xc.READY_STATES:
+            return xc.STATE_NOT_READY
+        self.settings["last_speed"], self.settings["last_mvacc"] = speed, mvacc
+        self.angles = [float(a) for a in angle][:7]
+        self.state = xc.IN_MOTION
+        return 0
+
     def get_joint_states(self, is_radian=None, num=3):
         if not self.connected:
             return xc.NOT_CONNECTED, [[0.0] * 7, [0.0] * 7, [0.0] * 7]

@@ -3,8 +3,8 @@
 Connect: version, clear warnings and errors, enable motion, write the
 controller-side safety (collision sensitivity, reduced TCP boundary and joint
 ranges from config, reduced and fence mode on: defence in depth with our own
-limits), then mode (1: servo, streamed `set_servo_angle_j` in radians) and
-state 0. A controller error (C22 self-collision, C23 joint limit, C24 speed,
+limits), then mode (1: servo, streamed `set_servo_angle_j` in radians; or 6:
+the controller's online trajectory planning, `set_servo_angle`) and state 0. A controller error (C22 self-collision, C23 joint limit, C24 speed,
 C31 collision current, C35 safety boundary, ...) becomes a named fault:
 streaming stops (commands are refused), the arm holds, and `recover()` runs
 clear -> enable -> mode -> state again (`deploy robot recover` asks first).
@@ -17,6 +17,7 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -33,6 +34,9 @@ log = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class XArmDriverConfig:
     ip: str = "192.168.1.208"
+    mode: Literal["servo", "online_trajectory"] = "servo"
+    """servo (mode 1): targets streamed at the control rate and followed at once; online_trajectory (mode 6):
+    each target re-plans the controller's own trajectory within the config's speed and acceleration."""
     collision_sensitivity: int = 3
     """0 (off) .. 5 (most sensitive)."""
     tcp_boundary_mm: tuple[float, float, float, float, float, float] = (850.0, 150.0, 600.0, -600.0, 800.0, 5.0)
@@ -61,6 +65,7 @@ class XArm7Driver(JointDriver):
             self.guard.workspace = palm_workspace_check(assembly, config.safety.workspace)
         self.faults: dict[str, str] = {}
         self.api = None
+        self._mode = xc.SERVO_MODE if config.mode == "servo" else xc.ONLINE_TRAJECTORY_MODE
         self._position = np.asarray(robot.home_vector(), dtype=float)
         self._velocity = np.zeros(len(self.joint_names))
         self._effort = np.zeros(len(self.joint_names))
@@ -105,7 +110,7 @@ class XArm7Driver(JointDriver):
         if self.api.error_code:
             raise ConnectionError(f"xArm error that does not clear: {xc.error_name(self.api.error_code)}")
         self._check("motion_enable", self.api.motion_enable(enable=True))
-        self._check("set_mode", self.api.set_mode(xc.SERVO_MODE))
+        self._check("set_mode", self.api.set_mode(self._mode))
         self._check("set_state", self.api.set_state(0))
 
     def _apply_safety(self) -> None:
@@ -154,7 +159,11 @@ class XArm7Driver(JointDriver):
         goal = self._position.copy()
         goal[[self.joint_names.index(n) for n in sent.names]] = sent.position
         try:
-            code = self.api.set_servo_angle_j(goal.tolist(), is_radian=True)
+            if self._mode == xc.SERVO_MODE:
+                code = self.api.set_servo_angle_j(goal.tolist(), is_radian=True)
+            else:
+                code = self.api.set_servo_angle(angle=goal.tolist(), speed=float(self.limits.velocity.min()),
+                                                mvacc=float(self.limits.acceleration.min()), is_radian=True, wait=False)
         except Exception as exc:
             self._fault("disconnected", f"{type(exc).__name__}: {exc}")
             raise CommandError("fault", f"xArm: {exc}") from None

@@ -112,3 +112,14 @@ def test_probe_reads_without_writing():
     report = XArm7Driver(load_robot_config("xarm7", "arm"), XArmDriverConfig(ip="10.0.0.7"), lambda ip: api).probe()
     assert report["error"] == "C22 self-collision" and report["joints"]["joint4"] == pytest.approx(0.9)
     assert api.calls == ["connect", "disconnect"] and api.error_code == 22  # nothing cleared, enabled or set
+
+
+def test_online_trajectory_mode():
+    api = FakeXArmAPI("10.0.0.7", do_not_open=True)
+    driver = XArm7Driver(load_robot_config("xarm7", "arm"), XArmDriverConfig(ip="10.0.0.7", mode="online_trajectory"),
+                         lambda ip: api)
+    driver.connect()
+    assert api.mode == 6 and "set_mode(6)" in api.calls
+    stream(driver, "joint1", 0.2, seconds=0.3)
+    assert api.angles[0] == pytest.approx(0.2) and api.settings["last_speed"] == pytest.approx(1.5)
+    driver.close()
