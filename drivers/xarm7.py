@@ -4,8 +4,9 @@ Connect: version, clear warnings and errors, enable motion, write the
 controller-side safety (collision sensitivity, reduced TCP boundary and joint
 ranges from config, reduced and fence mode on: defence in depth with our own
 limits), then mode (1: servo, streamed `set_servo_angle_j` in radians; or 6:
-the controller's online trajectory planning, `set_servo_angle`) and state 0. A controller error (C22 self-collision, C23 joint limit, C24 speed,
-C31 collision current, C35 safety boundary, ...) becomes a named fault:
+the controller's online trajectory planning, `set_servo_angle`) and state 0.
+A controller error (C22 self-collision, C23 joint limit, C24 speed, C31
+collision current, C35 safety boundary, ...) becomes a named fault:
 streaming stops (commands are refused), the arm holds, and `recover()` runs
 clear -> enable -> mode -> state again (`deploy robot recover` asks first).
 No exception escapes `read_state` or `command`.
