@@ -380,6 +380,41 @@ def cmd_calibrate_camera(args) -> int:
     return 0
 
 
+def cmd_estop(args) -> int:
+    import time
+
+    from deploy.codec import codec_for
+    from deploy.graph import SAFE_STOP_TOPIC, load_graph
+    from deploy.messages import SafeStop
+    from deploy.transport import ZenohBus
+
+    try:
+        graph = load_graph(args.graph)
+    except ConfigError as exc:
+        print(f"deploy: error: {exc}", file=sys.stderr)
+        return 2
+    endpoints = [e for e in graph.hosts[args.host].listen if not e.endswith(":0")]
+    if not endpoints:
+        print(f"deploy: error: {args.graph}: host {args.host!r} listens on an ephemeral port; give it a fixed "
+              "listen endpoint (hosts: {name: {listen: [tcp/127.0.0.1:7447]}}) to reach it from outside", file=sys.stderr)
+        return 2
+    bus = ZenohBus(graph.name, "client", [], endpoints)
+    publisher = bus.publisher(SAFE_STOP_TOPIC)
+    deadline = time.monotonic() + 2.0
+    while not publisher.matched() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    if not publisher.matched():
+        bus.close()
+        print(f"deploy: error: no graph {graph.name} answers at {endpoints}", file=sys.stderr)
+        return 1
+    for _ in range(3):  # best effort against a lost packet; the drivers act on the first
+        publisher.put(codec_for(SafeStop).encode(SafeStop(time.time_ns(), args.reason)))
+        time.sleep(0.05)
+    bus.close()
+    print(f"e-stop sent to {graph.name}: every driver holds, then disables; the graph stops")
+    return 0
+
+
 def cmd_robot_recover(args) -> int:
     from drivers.xarm7 import XArm7Driver, XArmDriverConfig
     from planner.robots.config import load_robot_config
@@ -541,6 +576,12 @@ def build_parser() -> argparse.ArgumentParser:
     log_export.add_argument("--topic", required=True)
     log_export.add_argument("-o", "--output", type=Path, required=True, help="*.csv or *.npz")
     log_export.set_defaults(func=cmd_log_export)
+
+    estop = sub.add_parser("estop", help="safe-stop a running graph: every driver holds, then disables")
+    estop.add_argument("--graph", type=Path, default=GRAPHS / "grasp_xarm7_leap.yaml")
+    estop.add_argument("--host", default="local")
+    estop.add_argument("--reason", default="e-stop from the command line")
+    estop.set_defaults(func=cmd_estop)
 
     calibrate = sub.add_parser("calibrate", help="calibration")
     calibrate_sub = calibrate.add_subparsers(dest="calibrate_command", required=True)

@@ -94,6 +94,9 @@ class Supervisor:
         beat, status = codec_for(Heartbeat), codec_for(Status)
         bus.subscribe(HEARTBEAT_TOPIC, lambda env: self._on_beat(beat.decode(env.payload)))
         bus.subscribe(STATUS_TOPIC, lambda env: self._on_status(status.decode(env.payload)))
+        safe_stop = codec_for(SafeStop)
+        bus.subscribe(SAFE_STOP_TOPIC, lambda env: self._on_safe_stop(safe_stop.decode(env.payload)))
+        self._stopping = False
 
     def _on_beat(self, beat: Heartbeat) -> None:
         if beat.node in self.graph.nodes:
@@ -104,9 +107,15 @@ class Supervisor:
         with self._lock:
             self.events.append(status)
             if status.event == "node_failed" and status.node in self.nodes:
-                self.failures.append(status)
+                self.failures.append(("node_failed", status.node, status.message))
             if status.event == END_OF_INPUT:  # a finite source (a replay) is done
                 self._stop_requested.set()
+
+    def _on_safe_stop(self, stop: SafeStop) -> None:
+        """A safe stop not of our making is an e-stop (`deploy estop`, a button node, another host)."""
+        with self._lock:
+            if not self._stopping:
+                self.failures.append(("estop", "estop", stop.reason))
 
     def request_stop(self) -> None:
         self._stop_requested.set()
@@ -130,8 +139,7 @@ class Supervisor:
         """(event, node, message) for the first failure seen, else None."""
         with self._lock:
             if self.failures:
-                f = self.failures[0]
-                return "node_failed", f.node, f.message
+                return self.failures[0]
             beats = dict(self.last_beat)
         for w in workers:
             if not w.alive():
@@ -167,6 +175,8 @@ class Supervisor:
             self.stop(workers)
             return GraphResult("requested", self.events)
         event, node, message = failure
+        with self._lock:
+            self._stopping = True  # our own safe stop below is not another e-stop
         self._publish_status(Level.ERROR, event, node, message)
         self._publish_status(Level.ERROR, "safe_stop", f"{SUPERVISOR_PREFIX}:{self.host}", f"{event}: {node}")
         self._safe_stop.put(codec_for(SafeStop).encode(SafeStop(time.time_ns(), f"{event}: {node}: {message}")))
@@ -281,6 +291,12 @@ class ProcessLauncher:
                 self.supervisor.stop(workers)  # also on an exception here: never leave children behind
                 self.bus.close()
 
+    def _on_safe_stop(self, stop: SafeStop) -> None:
+        """A safe stop not of our making is an e-stop (`deploy estop`, a button node, another host)."""
+        with self._lock:
+            if not self._stopping:
+                self.failures.append(("estop", "estop", stop.reason))
+
     def request_stop(self) -> None:
         self.supervisor.request_stop()
 
@@ -303,6 +319,12 @@ class ThreadLauncher:
         finally:
             self.supervisor.stop(workers)
             self.bus.close()
+
+    def _on_safe_stop(self, stop: SafeStop) -> None:
+        """A safe stop not of our making is an e-stop (`deploy estop`, a button node, another host)."""
+        with self._lock:
+            if not self._stopping:
+                self.failures.append(("estop", "estop", stop.reason))
 
     def request_stop(self) -> None:
         self.supervisor.request_stop()

@@ -216,3 +216,27 @@ def test_grouped_nodes_share_a_process(tmp_path):
     graph = graph_from_dict(data)
     assert graph.processes() == {"src": ["src"], "work": ["dbl", "sink"]}
     assert replace(graph, nodes={}).processes() == {}
+
+
+def test_estop_from_the_command_line_stops_the_graph(tmp_path):
+    from deploy.cli import main as deploy
+    from deploy.transport import free_loopback_endpoint
+
+    sink = tmp_path / "sink.txt"
+    data = chain(sink, count=100_000, rate=50.0)
+    data["hosts"] = {"local": {"listen": [free_loopback_endpoint()]}}
+    graph_file = tmp_path / "graph.yaml"
+    graph_file.write_text(yaml.safe_dump(data))
+    launcher = ProcessLauncher(graph_from_dict(data))
+    results = {}
+    runner = threading.Thread(target=lambda: results.update(result=launcher.run(duration_s=90.0)))
+    runner.start()
+    assert wait_for(lambda: len(values(sink)) >= 5, 60.0)
+    assert deploy(["estop", "--graph", str(graph_file), "--reason", "operator"]) == 0
+    runner.join(30)
+    result = results["result"]
+    assert result.reason == "estop" and any(e.event == "estop" and e.message == "operator" for e in result.events)
+    assert any(line == "safe_stop operator" for line in values(sink))  # the drivers were told directly
+    data["hosts"] = {"local": {"listen": ["tcp/127.0.0.1:0"]}}
+    graph_file.write_text(yaml.safe_dump(data))
+    assert deploy(["estop", "--graph", str(graph_file)]) == 2  # an ephemeral port cannot be reached

@@ -5,6 +5,8 @@
 # replaces `grasps` once the model is shipped.
 name: grasp_xarm7_leap
 heartbeat_timeout_s: 2.0
+hosts:
+  local: {listen: ["tcp/127.0.0.1:7447"]}   # a fixed loopback port: `deploy estop` finds the graph here
 nodes:
   arm:
     class: drivers.nodes.XArmNode
