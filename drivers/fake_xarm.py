@@ -10,6 +10,7 @@ servo commands. The driver is tested against it exactly as it calls the SDK.
 from __future__ import annotations
 
 import math
+import threading
 import time
 
 from drivers import xarm_codes as xc
@@ -32,6 +33,9 @@ class FakeXArmAPI:
         self.calls: list[str] = []
         self._last_servo = None
         self.estop_pressed = False
+        self._report_callbacks: list = []
+        self.polls = 0
+        self._reporter: threading.Thread | None = None
         if not do_not_open:
             self.connect()
 
@@ -43,6 +47,27 @@ class FakeXArmAPI:
     def disconnect(self):
         self.calls.append("disconnect")
         self.connected = False
+        if self._reporter is not None:
+            self._reporter.join(1.0)
+            self._reporter = None
+
+    def register_report_callback(self, callback=None, report_cartesian=True, report_joints=True, report_state=True,
+                                 report_error_code=True, report_warn_code=True, report_mtable=True,
+                                 report_mtbrake=True, report_cmd_num=True):
+        """The controller's real-time report: 200 Hz while connected, as the report socket pushes it."""
+        self._report_callbacks.append(callback)
+        if self._reporter is None:
+            self._reporter = threading.Thread(target=self._report, daemon=True)
+            self._reporter.start()
+        return 0
+
+    def _report(self) -> None:
+        while self.connected:
+            data = {"joints": list(self.angles), "error_code": self.error_code, "warn_code": self.warn_code,
+                    "state": self.state}
+            for callback in list(self._report_callbacks):
+                callback(data)
+            time.sleep(0.005)
 
     def get_version(self):
         return (0, self.version) if self.connected else (xc.NOT_CONNECTED, "")
@@ -174,6 +199,7 @@ class FakeXArmAPI:
         return 0
 
     def get_joint_states(self, is_radian=None, num=3):
+        self.polls += 1
         if not self.connected:
             return xc.NOT_CONNECTED, [[0.0] * 7, [0.0] * 7, [0.0] * 7]
         effort = [0.5 * v for v in self.velocities]

@@ -9,7 +9,8 @@ A controller error (C22 self-collision, C23 joint limit, C24 speed, C31
 collision current, C35 safety boundary, ...) becomes a named fault:
 streaming stops (commands are refused), the arm holds, and `recover()` runs
 clear -> enable -> mode -> state again (`deploy robot recover` asks first).
-No exception escapes `read_state` or `command`.
+Joint state comes from the controller's 200 Hz real-time report (polled only
+when no report is fresh). No exception escapes `read_state` or `command`.
 """
 
 from __future__ import annotations
@@ -70,6 +71,8 @@ class XArm7Driver(JointDriver):
         self._position = np.asarray(robot.home_vector(), dtype=float)
         self._velocity = np.zeros(len(self.joint_names))
         self._effort = np.zeros(len(self.joint_names))
+        self._report: tuple | None = None
+        """(time, joints, velocities, error code) of the last real-time report"""
 
     def _check(self, step: str, code: int) -> None:
         if code != 0:
@@ -83,6 +86,9 @@ class XArm7Driver(JointDriver):
             raise ConnectionError(f"no xArm answers at {self.config.ip}")
         code, version = self.api.get_version()
         log.info("xArm %s firmware %s", self.config.ip, version)
+        self.api.register_report_callback(self._on_report, report_cartesian=False, report_joints=True,
+                                          report_state=True, report_error_code=True, report_warn_code=True,
+                                          report_mtable=False, report_mtbrake=False, report_cmd_num=False)
         self._start_sequence()
         self._apply_safety()
         self.read_state()
@@ -136,8 +142,23 @@ class XArm7Driver(JointDriver):
         elif self.api.error_code:
             self._fault(xc.error_name(self.api.error_code), f"controller error {self.api.error_code}")
 
+    def _on_report(self, data: dict) -> None:
+        """The controller's 200 Hz real-time report (the SDK's report thread)."""
+        now = time.monotonic()
+        joints = np.asarray(data.get("joints", [])[:7], dtype=float)
+        if len(joints) == 7:
+            previous = self._report
+            velocity = (joints - previous[1]) / (now - previous[0]) if previous and now > previous[0] else np.zeros(7)
+            self._report = (now, joints, velocity, int(data.get("error_code", 0)))
+
     def read_state(self) -> JointState:
-        if self.api is not None:
+        report = self._report
+        if self.api is not None and report is not None and time.monotonic() - report[0] < 0.05:
+            _, self._position, self._velocity, error = report  # fresh from the real-time report: no request
+            if error:
+                self._fault(xc.error_name(error), f"controller error {error}")
+            self._note_controller()
+        elif self.api is not None:
             try:
                 code, (position, velocity, effort) = self.api.get_joint_states(is_radian=True)
                 if code == 0:

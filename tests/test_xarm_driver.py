@@ -54,6 +54,7 @@ def test_connect_runs_the_documented_sequence_and_sets_controller_safety(arm):
 def test_streaming_moves_the_arm(arm):
     driver, api = arm
     stream(driver, "joint1", 0.3)
+    time.sleep(0.02)  # the next real-time report carries the last command
     state = driver.read_state()
     assert state.position[0] == pytest.approx(0.3, abs=1e-6) and api.angles[0] == pytest.approx(0.3)
     assert not state.faults
@@ -123,3 +124,17 @@ def test_online_trajectory_mode():
     stream(driver, "joint1", 0.2, seconds=0.3)
     assert api.angles[0] == pytest.approx(0.2) and api.settings["last_speed"] == pytest.approx(1.5)
     driver.close()
+
+
+def test_state_comes_from_the_real_time_report(arm):
+    driver, api = arm
+    time.sleep(0.05)
+    polls = api.polls
+    for _ in range(10):
+        state = driver.read_state()
+        time.sleep(0.005)
+    assert api.polls == polls  # no request per read: the 200 Hz report carried the joints
+    assert state.position[3] == pytest.approx(0.9)
+    api.inject_error(35)
+    time.sleep(0.03)
+    assert "C35 safety boundary limit" in driver.read_state().faults
