@@ -24,6 +24,9 @@ bench: setup
 	$(PY) bench/kinematics.py
 	$(PY) bench/twin.py
 	$(PY) bench/bus.py
+	$(PY) bench/motion.py
+	$(PY) bench/perception.py
+	$(PY) bench/drivers.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
