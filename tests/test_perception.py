@@ -196,3 +196,45 @@ def test_touching_objects_are_flagged_and_tracking_holds():
     result = tracker.update(seg.points)
     assert result.state == "tracking" and result.detail == "touching_objects"
     assert np.linalg.norm(result.pose[:3, 3] - (pose @ offset)[:3, 3]) < 0.005
+
+
+def test_hand_occluding_the_object_in_the_twin():
+    """The hand in front of the box (camera side): without the self-filter the hand is the target; with it,
+    the box is found from what stays visible and the track holds."""
+    from perception.self_filter import RobotSelfFilter
+    from planner.motion.grasp_execution import hand_target
+    from planner.motion.whole_body_ik import WholeBodyIK
+    from planner.objects import named_object
+    from planner.robots.description import load_assembly
+    from sim_twin.camera import TwinCamera, TwinCameraConfig
+    from sim_twin.scene import TwinScene
+
+    assembly = load_assembly("leap", "xarm7")
+    robot = RobotSelfFilter(assembly)
+    scene = TwinScene(assembly)
+    scene.add_object(named_object("box"), (0.5, 0.0))
+    camera = TwinCamera(scene, TwinCameraConfig())
+    camera.connect()
+
+    def frame():
+        scene.step(1)
+        f = camera.read_frame()
+        return f, (lambda p: robot.keep(p, scene.qpos()))
+
+    tracker = ObjectTracker()
+    f, not_robot = frame()
+    first = tracker.update(segment_object(f.depth_mm, f.intrinsics, camera.pose, not_robot=not_robot).points)
+    ik = WholeBodyIK(assembly)
+    palm = np.eye(4)
+    palm[:3, :3] = np.array([[0, 0, -1], [-1, 0, 0], [0, 1, 0]], dtype=float)
+    palm[:3, 3] = [0.60, 0.06, 0.12]  # between the camera and the box
+    solved = ik.solve(hand_target(ik, palm, np.zeros(16)), ik.home)
+    assert solved.converged
+    scene.reset(solved.joints)
+    f, not_robot = frame()
+    blind = segment_object(f.depth_mm, f.intrinsics, camera.pose)
+    assert np.linalg.norm(blind.points.mean(axis=0)[:2] - [0.5, 0.0]) > 0.05  # the hand, not the box
+    seg = segment_object(f.depth_mm, f.intrinsics, camera.pose, not_robot=not_robot)
+    result = tracker.update(seg.points)
+    assert result.state == "tracking"
+    assert np.linalg.norm(result.pose[:3, 3] - first.pose[:3, 3]) < 0.005  # the box did not move
