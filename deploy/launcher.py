@@ -291,12 +291,6 @@ class ProcessLauncher:
                 self.supervisor.stop(workers)  # also on an exception here: never leave children behind
                 self.bus.close()
 
-    def _on_safe_stop(self, stop: SafeStop) -> None:
-        """A safe stop not of our making is an e-stop (`deploy estop`, a button node, another host)."""
-        with self._lock:
-            if not self._stopping:
-                self.failures.append(("estop", "estop", stop.reason))
-
     def request_stop(self) -> None:
         self.supervisor.request_stop()
 
@@ -319,12 +313,6 @@ class ThreadLauncher:
         finally:
             self.supervisor.stop(workers)
             self.bus.close()
-
-    def _on_safe_stop(self, stop: SafeStop) -> None:
-        """A safe stop not of our making is an e-stop (`deploy estop`, a button node, another host)."""
-        with self._lock:
-            if not self._stopping:
-                self.failures.append(("estop", "estop", stop.reason))
 
     def request_stop(self) -> None:
         self.supervisor.request_stop()
