@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 import placo
 
-from planner.robots.description import Assembly, DescriptionError
+from planner.robots.description import Assembly
+from planner.robots.geometry import Primitive, bounding_box, collision_primitives, origin_matrix
 from planner.robots.workcell import Table
 
 TABLE_LINK = "table"
@@ -95,71 +96,23 @@ class IKResult:
 def _boxes_for_meshes(robot: ET.Element) -> None:
     """Replace each mesh collision by its oriented bounding box: conservative, and
     PlaCo's distance queries on boxes take ~0.1 ms against ~10 ms on the xArm meshes."""
-    import open3d as o3d
     from scipy.spatial.transform import Rotation
 
-    for collision in robot.iter("collision"):
-        geometry = collision.find("geometry")
-        mesh = geometry.find("mesh") if geometry is not None else None
-        if mesh is None:
-            continue
-        tri = o3d.io.read_triangle_mesh(mesh.get("filename"))
-        scale = np.array([float(v) for v in mesh.get("scale", "1 1 1").split()])
-        points = np.asarray(tri.vertices) * scale
-        if len(points) < 4:
-            raise ValueError(f"collision mesh {mesh.get('filename')} has {len(points)} vertices")
-        obb = o3d.geometry.OrientedBoundingBox.create_from_points(o3d.utility.Vector3dVector(points))
-        origin = collision.find("origin")
-        xyz = np.array([float(v) for v in (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()])
-        rpy = np.array([float(v) for v in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split()])
-        r0 = Rotation.from_euler("xyz", rpy)
-        centre = xyz + r0.apply(np.array(obb.center))
-        rotation = r0 * Rotation.from_matrix(np.asarray(obb.R).copy())
-        if origin is None:
-            origin = ET.SubElement(collision, "origin")
-        origin.set("xyz", " ".join(f"{v:.6g}" for v in centre))
-        origin.set("rpy", " ".join(f"{v:.6g}" for v in rotation.as_euler("xyz")))
-        geometry.remove(mesh)
-        ET.SubElement(geometry, "box", size=" ".join(f"{v:.6g}" for v in np.asarray(obb.extent)))
-
-
-@dataclass(frozen=True)
-class CollisionPrimitive:
-    link: str
-    origin: np.ndarray
-    """(4, 4) in the link frame"""
-    kind: str
-    """box | sphere | cylinder (along z)"""
-    size: tuple[float, ...]
-    """box: full extents; sphere: (radius,); cylinder: (radius, length)"""
-
-
-def collision_primitives(assembly: Assembly) -> list[CollisionPrimitive]:
-    """Every collision shape of the assembly as a primitive (meshes as their oriented bounding boxes):
-    the geometry PlaCo plans with, and what perception cuts the robot out of the camera's cloud with."""
-    from scipy.spatial.transform import Rotation
-
-    robot = ET.fromstring(assembly.urdf(visuals=False).split("?>", 1)[-1])
-    _boxes_for_meshes(robot)
-    out = []
     for link in robot.iter("link"):
         for collision in link.findall("collision"):
+            geometry = collision.find("geometry")
+            mesh = geometry.find("mesh") if geometry is not None else None
+            if mesh is None:
+                continue
+            box = bounding_box(Primitive(link.get("name"), "mesh", origin_matrix(collision.find("origin")),
+                                         mesh=mesh.get("filename")))
+            if collision.find("origin") is None:
+                ET.SubElement(collision, "origin")
             origin = collision.find("origin")
-            pose = np.eye(4)
-            if origin is not None:
-                pose[:3, :3] = Rotation.from_euler("xyz", [float(v) for v in origin.get("rpy", "0 0 0").split()]).as_matrix()
-                pose[:3, 3] = [float(v) for v in origin.get("xyz", "0 0 0").split()]
-            shape = collision.find("geometry")[0]
-            if shape.tag == "box":
-                size = tuple(float(v) for v in shape.get("size").split())
-            elif shape.tag == "sphere":
-                size = (float(shape.get("radius")),)
-            elif shape.tag == "cylinder":
-                size = (float(shape.get("radius")), float(shape.get("length")))
-            else:
-                raise DescriptionError(f"{assembly.name}: link {link.get('name')}: unsupported collision {shape.tag}")
-            out.append(CollisionPrimitive(link.get("name"), pose, shape.tag, size))
-    return out
+            origin.set("xyz", " ".join(f"{v:.6g}" for v in box.origin[:3, 3]))
+            origin.set("rpy", " ".join(f"{v:.6g}" for v in Rotation.from_matrix(box.origin[:3, :3]).as_euler("xyz")))
+            geometry.remove(mesh)
+            ET.SubElement(geometry, "box", size=" ".join(f"{v:.6g}" for v in box.size))
 
 
 def _planning_urdf(urdf: str, table: Table, root_link: str) -> str:
@@ -180,7 +133,8 @@ def collision_pairs(assembly: Assembly) -> list[tuple[str, str]]:
     """The pruned pair list: the table against the hand and the forearm, and the
     palm and fingertips against the upper arm. Neighbouring links and the
     fingers among themselves are left out (the hand's parts nest at its joints)."""
-    hand_links = [l for l in assembly.hand.link_names if _has_collision(assembly, l)]
+    shaped = collision_primitives(assembly)
+    hand_links = [l for l in assembly.hand.link_names if l in shaped]
     arm = assembly.arm.config.joint_names if assembly.arm else []
     arm_links = [c for j in arm[-3:] for c in [_child(assembly, j)]]
     upper_arm = [_child(assembly, j) for j in arm[2:4]]
@@ -204,14 +158,6 @@ def _parent_link(assembly: Assembly, link: str) -> str:
             if elem.find("child").get("link") == link:
                 return elem.find("parent").get("link")
     return ""
-
-
-def _has_collision(assembly: Assembly, link: str) -> bool:
-    for part in assembly.parts:
-        for elem in part.elements():
-            if elem.tag == "link" and elem.get("name") == link:
-                return elem.find("collision") is not None
-    return False
 
 
 class WholeBodyIK:

@@ -40,7 +40,8 @@ class Primitive:
         return float(0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum())
 
 
-def _origin_matrix(elem: ET.Element | None) -> np.ndarray:
+def origin_matrix(elem: ET.Element | None) -> np.ndarray:
+    """A URDF <origin> (xyz, rpy) as a 4x4 pose; identity when absent."""
     out = np.eye(4)
     if elem is not None:
         out[:3, 3] = [float(v) for v in elem.get("xyz", "0 0 0").split()]
@@ -59,7 +60,7 @@ def collision_primitives(assembly: Assembly) -> dict[str, list[Primitive]]:
             shape = geom[0] if geom is not None and len(geom) else None
             if shape is None:
                 continue
-            origin = _origin_matrix(col.find("origin"))
+            origin = origin_matrix(col.find("origin"))
             name = link.get("name")
             if shape.tag == "box":
                 prims.append(Primitive(name, "box", origin, tuple(float(v) for v in shape.get("size").split())))
@@ -77,6 +78,21 @@ def collision_primitives(assembly: Assembly) -> dict[str, list[Primitive]]:
         if prims:
             out[link.get("name")] = prims
     return out
+
+
+def bounding_box(prim: Primitive) -> Primitive:
+    """A mesh primitive as its oriented bounding box (conservative; analytic SDF and cheap distance queries);
+    other primitives unchanged."""
+    if prim.kind != "mesh":
+        return prim
+    import open3d as o3d
+
+    vertices, _ = _mesh_arrays(prim.mesh)
+    obb = o3d.geometry.OrientedBoundingBox.create_from_points(o3d.utility.Vector3dVector(vertices))
+    local = np.eye(4)
+    local[:3, :3] = np.asarray(obb.R)
+    local[:3, 3] = np.asarray(obb.center)
+    return Primitive(prim.link, "box", prim.origin @ local, tuple(float(v) for v in obb.extent))
 
 
 # --- signed distance (primitive frame), torch ---------------------------------
