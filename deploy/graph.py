@@ -51,6 +51,11 @@ class NodeSpec:
     heartbeat_timeout_s: float = 0.0
     """This node's silence limit (0 = the graph's); raise it for a node whose callbacks run long
     (a grasp model sampling on a CPU)."""
+    realtime_priority: int = 0
+    """SCHED_FIFO priority (1-98) of this node's thread; 0 = normal scheduling. Needs root or an
+    rtprio limit (/etc/security/limits.conf); without one the node warns and runs unprioritised."""
+    cpus: list[int] = field(default_factory=list)
+    """CPU cores this node's thread may run on (empty = any): keep a control loop off the model's core."""
 
 
 @dataclass(frozen=True)
@@ -170,6 +175,10 @@ def validate(graph: GraphConfig, source: str | Path) -> None:
             raise ConfigError(source, f"{where}.host", f"unknown host {spec.host!r} (hosts: {sorted(graph.hosts)})")
         if spec.rate_hz < 0:
             raise ConfigError(source, f"{where}.rate_hz", "must be >= 0")
+        if not 0 <= spec.realtime_priority <= 98:
+            raise ConfigError(source, f"{where}.realtime_priority", f"must be 0 (off) or 1-98, got {spec.realtime_priority}")
+        if any(c < 0 for c in spec.cpus):
+            raise ConfigError(source, f"{where}.cpus", f"CPU indices are >= 0, got {spec.cpus}")
         for port, topic in spec.publishes.items():
             if port not in cls.outputs:
                 raise ConfigError(source, f"{where}.publishes.{port}", f"{spec.cls} has no output {port!r} (outputs: {sorted(cls.outputs)})")

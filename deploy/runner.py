@@ -118,6 +118,7 @@ class NodeRunner:
 
     def _run(self) -> None:
         try:
+            self._apply_scheduling()
             self.node.start()
             self._subscribe()
             self._loop()
@@ -133,6 +134,18 @@ class NodeRunner:
                 self.node.close()
             except Exception:
                 log.exception("node %s: close() failed", self.name)
+
+    def _apply_scheduling(self) -> None:
+        """Priority and affinity of this node's thread (Linux applies both per thread)."""
+        spec = self.spec
+        try:
+            if spec.cpus:
+                os.sched_setaffinity(0, spec.cpus)
+            if spec.realtime_priority:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(spec.realtime_priority))
+        except (OSError, AttributeError) as exc:  # a lab PC without rtprio still runs, slower to wake
+            self.report(Level.WARNING, "scheduling", f"could not set priority {spec.realtime_priority} / "
+                        f"cpus {spec.cpus}: {exc}; running with normal scheduling")
 
     def _loop(self) -> None:
         beat_period = self.graph.heartbeat_period_s

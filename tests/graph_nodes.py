@@ -67,3 +67,19 @@ class FileSink(Node):
     def on_safe_stop(self, reason: str) -> None:
         with Path(self.params.path).open("a") as f:
             f.write(f"safe_stop {reason}\n")
+
+
+@dataclass(frozen=True)
+class SchedulingProbeParams:
+    path: str
+
+
+class SchedulingProbe(Node):
+    """Writes its thread's CPU affinity and scheduling policy, as the runner left them."""
+
+    Params = SchedulingProbeParams
+
+    def start(self) -> None:
+        import os
+
+        Path(self.params.path).write_text(f"{sorted(os.sched_getaffinity(0))} {os.sched_getscheduler(0)}")

@@ -57,6 +57,8 @@ def test_config_errors_name_the_field(tmp_path):
         (lambda g: g["nodes"]["sink"]["subscribes"]["in"].update({"queue": "lifo"}), "nodes.sink.subscribes.in.queue"),
         (lambda g: g["nodes"]["src"].update({"host": "elsewhere"}), "unknown host"),
         (lambda g: g["nodes"]["sink"]["subscribes"].update({"in": "/_graph/heartbeat"}), "carries Heartbeat"),
+        (lambda g: g["nodes"]["src"].update({"realtime_priority": 99}), "nodes.src.realtime_priority"),
+        (lambda g: g["nodes"]["src"].update({"cpus": [-1]}), "nodes.src.cpus"),
     ]
     for mutate, expected in cases:
         data = yaml.safe_load(yaml.safe_dump(good))
@@ -163,6 +165,23 @@ def test_node_exception_is_reported_and_stops_the_graph(tmp_path):
     assert result.reason == "node_failed"
     failed = [e for e in result.events if e.event == "node_failed"]
     assert failed and failed[0].node == "src" and "crashed on purpose" in failed[0].message
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="Linux scheduling calls")
+def test_node_thread_gets_its_priority_and_cores_or_a_warning(tmp_path):
+    out = tmp_path / "sched.txt"
+    graph = graph_from_dict({"name": f"t{os.getpid()}", "nodes": {"control": {
+        "class": "tests.graph_nodes.SchedulingProbe", "params": {"path": str(out)}, "rate_hz": 10.0,
+        "realtime_priority": 20, "cpus": [0]}}})
+    result = ThreadLauncher(graph).run(duration_s=0.5)
+    cpus, policy = out.read_text().split(" ", 1)
+    warned = [e for e in result.events if e.event == "scheduling"]
+    if warned:  # no rtprio here (not root, no limits.conf entry): the node says so and runs on
+        assert "could not set priority 20" in warned[0].message
+    else:
+        assert int(policy) == os.SCHED_FIFO
+    assert cpus == "[0]"
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER  # only the node's own thread changed
 
 
 def _descendants(pid: int) -> list[int]:
