@@ -437,6 +437,29 @@ def cmd_robot_recover(args) -> int:
         driver.close()
 
 
+def _check_allegro(args) -> int:
+    from drivers.allegro_hand import AllegroDriverConfig, AllegroHandDriver
+    from planner.robots.config import load_robot_config
+
+    config = AllegroDriverConfig(interface=args.interface, channel=args.channel)
+    try:
+        report = AllegroHandDriver(load_robot_config("allegro", "hand"), config).probe()
+    except Exception as exc:  # no interface, nobody answering: say so, switch nothing on
+        print(f"deploy: error: {args.interface}:{args.channel}: {exc}", file=sys.stderr)
+        return 2
+    side = "left" if report["left"] else "right"
+    print(f"Allegro ({side}) on {report['bus']}: hardware {report['hardware']}, firmware {report['firmware']}, "
+          f"palm {report['palm_temperature']} C, motors {'on' if report['motor_on'] else 'off'}, "
+          f"faults {', '.join(report['faults']) or 'none'}")
+    for finger, f in report["fingers"].items():
+        joints = "  ".join(f"{n} {v:+.3f}" for n, v in f["joints"].items())
+        temps = "/".join(map(str, f["temperatures_c"])) if f["temperatures_c"] else "?"
+        print(f"  finger {finger}: {'answers' if f['answers'] else 'SILENT'}  {joints}  temperatures {temps} C")
+    print("nothing was switched on")
+    silent = [k for k, f in report["fingers"].items() if not f["answers"]]
+    return 1 if silent or report["faults"] else 0
+
+
 def cmd_drivers_check(args) -> int:
     from planner.robots.config import load_robot_config
 
@@ -455,8 +478,10 @@ def cmd_drivers_check(args) -> int:
               f"error {report['error'] or 'none'}, warning {report['warning'] or 'none'}; nothing was written")
         print("  " + "  ".join(f"{n} {v:+.3f}" for n, v in report["joints"].items()))
         return 0 if not report["error"] else 1
+    if args.hand == "allegro":
+        return _check_allegro(args)
     if args.hand != "leap":
-        print(f"deploy: error: no hardware driver for hand {args.hand!r} yet (leap only)", file=sys.stderr)
+        print(f"deploy: error: no hardware driver for hand {args.hand!r} (leap, allegro)", file=sys.stderr)
         return 2
     from drivers.leap_hand import LATENCY_ADVICE, LeapDriverConfig, LeapHandDriver
 
@@ -604,7 +629,9 @@ def build_parser() -> argparse.ArgumentParser:
     drivers_sub = drivers.add_subparsers(dest="drivers_command", required=True)
     check = drivers_sub.add_parser("check", help="connect, print the device state, move nothing")
     check.add_argument("--hand", default="leap")
-    check.add_argument("--port", default="/dev/ttyUSB0", help="the hand's USB serial port")
+    check.add_argument("--port", default="/dev/ttyUSB0", help="the LEAP hand's USB serial port")
+    check.add_argument("--interface", default="socketcan", help="the Allegro hand's python-can interface")
+    check.add_argument("--channel", default="can0", help="the Allegro hand's CAN channel")
     check.add_argument("--arm", default=None, help="check the arm instead (xarm7)")
     check.add_argument("--ip", default=None, help="the arm controller's address")
     check.set_defaults(func=cmd_drivers_check)

@@ -93,6 +93,30 @@ class AllegroHandDriver(JointDriver):
         self._thread = threading.Thread(target=self._loop, name="allegro-pd", daemon=True)
         self._thread.start()
 
+    def probe(self) -> dict:
+        """Open the bus, read the hand's info and every finger's joints and temperatures without switching the
+        motors on or sending a torque (`deploy drivers check`)."""
+        import can
+
+        kwargs = {"bitrate": self.config.bitrate} if self.config.interface in ("socketcan", "pcan") else {}
+        self.bus = can.Bus(interface=self.config.interface, channel=self.config.channel, **kwargs)
+        try:
+            info = self._request(ap.HAND_INFO, timeout=0.1)
+            if info is None:
+                raise ConnectionError(f"no Allegro hand answers on {self.config.interface}:{self.config.channel}")
+            report = {"bus": f"{self.config.interface}:{self.config.channel}", **ap.decode_info(info), "fingers": {}}
+            for finger in range(4):
+                answers = self._read_finger(finger, timeout=0.1)
+                temperatures = self._request(ap.TEMPERATURE, finger, timeout=0.1)
+                names = self.joint_names[4 * finger:4 * finger + 4]
+                report["fingers"][finger] = dict(
+                    answers=answers, joints=dict(zip(names, map(float, self._position[4 * finger:4 * finger + 4]))),
+                    temperatures_c=list(temperatures[:4]) if temperatures is not None else None)
+            return report
+        finally:
+            self.bus.shutdown()
+            self.bus = None
+
     # --- bus ---
     def _send(self, command: int, data: bytes = b"", finger: int = 0, remote: bool = False) -> None:
         import can

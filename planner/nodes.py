@@ -33,15 +33,12 @@ def _pose(xyz, rpy) -> np.ndarray:
 @dataclass(frozen=True)
 class ScriptedGraspParams:
     hand: str = "leap"
-    palm_xyz: tuple[float, float, float] = (-0.065, 0.0, 0.05)
-    """Palm link position in the object frame (m)."""
-    palm_rpy: tuple[float, float, float] = (1.5707963267948966, 0.0, -1.5707963267948966)
-    """Palm link orientation in the object frame (roll, pitch, yaw; rad). The default is a side power grasp of a
-    standing 6 cm cylinder: palm facing +x from the robot's side, fingers along -y, thumb up."""
-    joints: dict[str, float] = field(default_factory=lambda: {
-        "1": 0.6, "2": 0.9, "3": 0.6, "5": 0.6, "6": 0.9, "7": 0.6, "9": 0.6, "10": 0.9, "11": 0.6,
-        "12": 0.8, "14": 0.4, "15": 0.4})
-    """Hand joints of the grasp by name; the rest at the hand's home."""
+    palm_xyz: tuple[float, float, float] | None = None
+    """Palm link position in the object frame (m); default: the hand config's bringup_grasp."""
+    palm_rpy: tuple[float, float, float] | None = None
+    """Palm link orientation in the object frame (roll, pitch, yaw; rad); default: the bringup_grasp's."""
+    joints: dict[str, float] | None = None
+    """Hand joints of the grasp by name, the rest at the hand's home; default: the bringup_grasp's."""
     frame_id: str = "object"
 
 
@@ -57,14 +54,21 @@ class ScriptedGraspNode(Node):
 
         hand = HandModel(load_assembly(self.params.hand))
         config = hand.kinematics.assembly.hand.config
-        unknown = sorted(set(self.params.joints) - set(config.joint_names))
+        p, default = self.params, config.bringup_grasp
+        if default is None and None in (p.palm_xyz, p.palm_rpy, p.joints):
+            raise ValueError(f"scripted grasp: {config.name}'s config has no bringup_grasp; give palm_xyz, "
+                             "palm_rpy and joints in the node's params")
+        joints = p.joints if p.joints is not None else default.joints
+        palm_xyz = p.palm_xyz if p.palm_xyz is not None else default.palm_xyz
+        palm_rpy = p.palm_rpy if p.palm_rpy is not None else default.palm_rpy
+        unknown = sorted(set(joints) - set(config.joint_names))
         if unknown:
             raise ValueError(f"scripted grasp: {config.name} has no joints {unknown}")
-        q = np.array([self.params.joints.get(n, h) for n, h in zip(config.joint_names, config.home_vector())])
+        q = np.array([joints.get(n, h) for n, h in zip(config.joint_names, config.home_vector())])
         with torch.no_grad():
             links = hand.kinematics.forward(torch.as_tensor(q, dtype=torch.float32)[None])[0].double().numpy()
         names = hand.kinematics.link_names  # links with geometry, then the fingertip frames
-        wrist = _pose(self.params.palm_xyz, self.params.palm_rpy) @ np.linalg.inv(links[names.index(config.tip_link)])
+        wrist = _pose(palm_xyz, palm_rpy) @ np.linalg.inv(links[names.index(config.tip_link)])
         self.message = lambda stamp: GraspCandidates(
             stamp, self.params.frame_id, config.name, tuple(config.joint_names), tuple(names), q[None],
             wrist[None], (wrist @ links)[None], np.zeros(1))

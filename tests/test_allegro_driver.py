@@ -82,3 +82,19 @@ def test_no_hand_no_connect():
                                AllegroDriverConfig(interface="virtual", channel="nobody-here"))
     with pytest.raises(ConnectionError, match="no Allegro hand answers"):
         driver.connect()
+
+
+def test_drivers_check_reads_the_hand_and_switches_nothing_on(capsys, request):
+    from deploy.cli import main as deploy
+
+    channel = f"allegro-{request.node.name}"
+    robot = load_robot_config("allegro", "hand")
+    positions = list(np.linspace(0.0, 0.5, 16))
+    with FakeAllegro(channel=channel, positions=positions) as fake:
+        fake.status_faults = ap.STATUS_TEMP_THROTTLE
+        code = deploy(["drivers", "check", "--hand", "allegro", "--interface", "virtual", "--channel", channel])
+        assert not fake.motor_on and fake.torque_frames == 0
+    out = capsys.readouterr().out
+    assert code == 1 and "temperature_throttle" in out  # a fault reported by the hand fails the check
+    assert f"{robot.joint_names[15]} +0.500" in out and out.count("answers") == 4
+    assert deploy(["drivers", "check", "--hand", "allegro", "--interface", "virtual", "--channel", "nobody-here"]) == 2

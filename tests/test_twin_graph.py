@@ -62,7 +62,11 @@ def test_hardware_graph_is_wired(capsys):
     graph = load_graph(GRAPHS / "grasp_xarm7_leap.yaml")  # classes, ports, topics and types check out
     assert {graph.nodes[n].cls for n in ("arm", "hand", "camera")} == {
         "drivers.nodes.XArmNode", "drivers.nodes.LeapHandNode", "perception.nodes.RealSenseNode"}
-    assert deploy(["run", "--hand", "allegro", "--no-log"]) == 2
-    assert "no hardware graph for xarm7 + allegro" in capsys.readouterr().err
+    allegro = load_graph(GRAPHS / "grasp_xarm7_allegro.yaml")
+    assert allegro.nodes["hand"].cls == "drivers.nodes.AllegroHandNode"
+    assert {s.params["hand"] for s in allegro.nodes.values() if "hand" in s.params} == {"allegro"}
+    assert allegro.hosts["local"].listen == graph.hosts["local"].listen  # `deploy estop` finds either
+    assert deploy(["run", "--hand", "shadow", "--no-log"]) == 2
+    assert "no hardware graph for xarm7 + shadow" in capsys.readouterr().err
     assert deploy(["run", "--twin", "--hand", "nope", "--no-log", "--duration", "1"]) == 2
     assert "unknown hand 'nope'" in capsys.readouterr().err

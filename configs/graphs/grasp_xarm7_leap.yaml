@@ -1,8 +1,8 @@
 # Lab hardware: xArm7 + LEAP hand + RealSense D4xx.
 #   deploy run --robot xarm7 --hand leap          (this graph; edit ip, port, serial, extrinsic first)
 #   deploy drivers check --arm xarm7 --ip ...  /  --hand leap --port ...   (read the devices, move nothing)
-# Bring-up grasp: a hand-made grasp in the tracked object's frame (ScriptedGraspNode); the T(R,O) node
-# replaces `grasps` once the model is shipped.
+# Bring-up grasp: the LEAP config's bringup_grasp in the tracked object's frame (ScriptedGraspNode);
+# the T(R,O) node replaces `grasps` once the model is shipped.
 name: grasp_xarm7_leap
 heartbeat_timeout_s: 2.0
 hosts:

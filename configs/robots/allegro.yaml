@@ -58,3 +58,14 @@ contact:
 driver:
   # CAN joint indices 0-15 in joint-name order.
   device_ids: {joint_0.0: 0, joint_1.0: 1, joint_2.0: 2, joint_3.0: 3, joint_4.0: 4, joint_5.0: 5, joint_6.0: 6, joint_7.0: 7, joint_8.0: 8, joint_9.0: 9, joint_10.0: 10, joint_11.0: 11, joint_12.0: 12, joint_13.0: 13, joint_14.0: 14, joint_15.0: 15}
+bringup_grasp:
+  # Side power grasp of the standing 6 cm cylinder: palm (+x of palm_link)
+  # facing +x from the robot's side, fingers along -y, thumb up. Found by
+  # closing the open hand onto the cylinder in the success harness
+  # (GraspHarness.close_on_object) at palm offsets 4.5-6.5 cm; this one passed
+  # every push direction with < 0.1 mm displacement and 0.5 mm penetration.
+  palm_xyz: [-0.055, 0.0, 0.01]
+  palm_rpy: [1.5707963267948966, 0.0, 0.0]
+  joints: {joint_0.0: 0.27, joint_1.0: 0.94, joint_2.0: 1.0, joint_3.0: 1.16, joint_4.0: -0.25, joint_5.0: 1.0,
+           joint_6.0: 0.53, joint_7.0: 1.25, joint_8.0: 0.25, joint_9.0: 1.02, joint_10.0: 0.51, joint_11.0: 1.27,
+           joint_12.0: 1.38, joint_13.0: -0.03, joint_14.0: 0.59, joint_15.0: 0.6}

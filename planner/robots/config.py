@@ -68,6 +68,19 @@ class ContactConfig:
 
 
 @dataclass(frozen=True)
+class BringupGrasp:
+    """A hand-made grasp of the named 6 cm cylinder standing on the table, checked by the twin's success
+    harness: what `ScriptedGraspNode` sends while the grasp model is not in the loop (bring-up, tests)."""
+
+    palm_xyz: tuple[float, float, float]
+    """Palm link (the hand's tip_link) position in the object frame (m)."""
+    palm_rpy: tuple[float, float, float]
+    """Palm link orientation in the object frame (roll, pitch, yaw; rad)."""
+    joints: dict[str, float]
+    """Hand joints by name; the rest at the hand's home."""
+
+
+@dataclass(frozen=True)
 class RobotConfig:
     name: str
     kind: Literal["arm", "hand"]
@@ -82,6 +95,7 @@ class RobotConfig:
     mounts: dict[str, MountConfig] = field(default_factory=dict)
     fingertip_links: list[str] = field(default_factory=list)
     contact: ContactConfig | None = None
+    bringup_grasp: BringupGrasp | None = None
     source: str = ""
 
     @property
@@ -178,7 +192,14 @@ def validate_robot_config(cfg: RobotConfig) -> None:
     for name, d in cfg.driver.directions.items():
         if d not in (-1, 1):
             raise ConfigError(src, f"driver.directions.{name}", f"must be +1 or -1, got {d}")
-    if cfg.kind == "arm" and (cfg.mounts or cfg.fingertip_links or cfg.contact):
-        raise ConfigError(src, "mounts", "only hands have mounts, fingertip_links and contact")
+    if cfg.kind == "arm" and (cfg.mounts or cfg.fingertip_links or cfg.contact or cfg.bringup_grasp):
+        raise ConfigError(src, "mounts", "only hands have mounts, fingertip_links, contact and bringup_grasp")
+    if cfg.bringup_grasp is not None:
+        for name, value in cfg.bringup_grasp.joints.items():
+            if name not in seen:
+                raise ConfigError(src, f"bringup_grasp.joints.{name}", f"unknown joint {name!r}")
+            j = cfg.joint(name)
+            if not j.lower <= value <= j.upper:
+                raise ConfigError(src, f"bringup_grasp.joints.{name}", f"{value} outside limits [{j.lower}, {j.upper}]")
     if cfg.kind == "hand" and not cfg.mounts:
         raise ConfigError(src, "mounts", "a hand needs at least one mount (arm name -> transform)")

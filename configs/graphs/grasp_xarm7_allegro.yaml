@@ -1,0 +1,55 @@
+# Lab hardware: xArm7 + Allegro hand V4 (CAN) + RealSense D4xx.
+#   deploy run --robot xarm7 --hand allegro       (this graph; edit ip, CAN channel, serial, extrinsic first)
+#   deploy drivers check --arm xarm7 --ip ...  /  --hand allegro --channel can0   (read the devices, move nothing)
+# The CAN interface must be up first: sudo ip link set can0 up type can bitrate 1000000
+# Bring-up grasp: the Allegro config's bringup_grasp in the tracked object's frame (ScriptedGraspNode);
+# the T(R,O) node replaces `grasps` once a model is trained for this hand.
+name: grasp_xarm7_allegro
+heartbeat_timeout_s: 2.0
+hosts:
+  local: {listen: ["tcp/127.0.0.1:7447"]}   # a fixed loopback port: `deploy estop` finds the graph here
+nodes:
+  arm:
+    class: drivers.nodes.XArmNode
+    rate_hz: 100
+    params: {robot: xarm7, hand: allegro, ip: 192.168.1.208, collision_sensitivity: 3}
+    subscribes: {targets: /arm/targets}
+    publishes: {state: /arm/state}
+  hand:
+    class: drivers.nodes.AllegroHandNode   # its PD loop runs at 333 Hz in the driver; the node relays at 100 Hz
+    rate_hz: 100
+    params: {hand: allegro, interface: socketcan, channel: can0}
+    subscribes: {targets: /hand/targets}
+    publishes: {state: /hand/state}
+  camera:
+    class: perception.nodes.RealSenseNode
+    rate_hz: 30
+    params: {serial: "", width: 640, height: 480, fps: 30, base_frame: link_base,
+             extrinsic_xyz: [0.95, 0.0, 0.65], extrinsic_rpy: [-2.27, 0.0, 1.5708]}
+    publishes: {depth: /camera/depth, color: /camera/color, camera_info: /camera/camera_info, tf: /tf}
+  perception:
+    class: perception.nodes.PerceptionNode
+    rate_hz: 2
+    params: {robot: xarm7, hand: allegro}
+    subscribes:
+      depth: /camera/depth
+      camera_info: /camera/camera_info
+      tf: /tf
+      arm_state: /arm/state
+      hand_state: /hand/state
+    publishes: {track: /object/track, object_pose: /object/pose, object_cloud: /object/cloud}
+  grasps:
+    class: planner.nodes.ScriptedGraspNode
+    rate_hz: 1
+    params: {hand: allegro}
+    publishes: {grasps: /grasp/candidates}
+  motion:
+    class: planner.nodes.MotionNode
+    heartbeat_timeout_s: 10.0
+    params: {robot: xarm7, hand: allegro, control_hz: 100, object_frame: object}
+    subscribes:
+      arm_state: {topic: /arm/state, queue: fifo, depth: 10}
+      hand_state: /hand/state
+      grasps: /grasp/candidates
+      object_pose: /object/pose
+    publishes: {arm_targets: /arm/targets, hand_targets: /hand/targets}
