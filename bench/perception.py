@@ -21,6 +21,8 @@ from pathlib import Path
 
 # run as a script, this file's folder comes first on sys.path and its name would hide the perception package
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+# as the graphs run the perception node (configs/graphs: env OMP_NUM_THREADS=1); set before open3d loads
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
@@ -78,14 +80,16 @@ def run_sequence(object_name: str, kind: str, backend: str, width: int, seed: in
     robot = RobotSelfFilter(scene.assembly)
     stride = 2 if width >= 640 else 1
     truths = truth_sequence(kind, start)
-    estimates, states, latency = [], [], []
+    frames = []  # rendered first: the ray caster's worker threads would otherwise compete with perception
     for truth in truths:
         scene.move_object(shape.name, truth)
         scene.step(1)
-        frame = camera.read_frame()
+        frames.append((camera.read_frame(), scene.qpos()))
+    estimates, states, latency = [], [], []
+    for frame, joints in frames:
         t0 = time.perf_counter()
         seg = segment_object(frame.depth_mm, frame.intrinsics, camera.pose, SegmentationConfig(pixel_stride=stride),
-                             not_robot=lambda p: robot.keep(p, scene.qpos()))
+                             not_robot=lambda p: robot.keep(p, joints))
         result = tracker.update(seg.points)
         latency.append(time.perf_counter() - t0)
         states.append(result.state)
@@ -119,6 +123,7 @@ def main() -> None:
               f"{r['r_err_deg_p95']:>7.2f} {r['latency_ms_median']:>7.1f} {r['latency_ms_p95']:>7.1f}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"machine": f"{platform.machine()}, {os.cpu_count()} cores",
+                                    "omp_num_threads": os.environ["OMP_NUM_THREADS"],
                                     "date": time.strftime("%Y-%m-%d"), "rows": rows}, indent=1))
     print(f"wrote {args.out}")
 

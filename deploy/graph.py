@@ -56,6 +56,9 @@ class NodeSpec:
     rtprio limit (/etc/security/limits.conf); without one the node warns and runs unprioritised."""
     cpus: list[int] = field(default_factory=list)
     """CPU cores this node's thread may run on (empty = any): keep a control loop off the model's core."""
+    env: dict[str, str] = field(default_factory=dict)
+    """Environment variables of the node's OS process (nodes sharing a process must agree), e.g.
+    OMP_NUM_THREADS, read by native libraries when they load. Not applied by the in-process ThreadLauncher."""
 
 
 @dataclass(frozen=True)
@@ -95,6 +98,10 @@ class GraphConfig:
             if host is None or spec.host == host:
                 groups.setdefault(self.process_of(name), []).append(name)
         return groups
+
+    def process_env(self, process: str) -> dict[str, str]:
+        """The environment variables a process group's nodes set."""
+        return {k: v for name, spec in self.nodes.items() if self.process_of(name) == process for k, v in spec.env.items()}
 
     def topic_types(self) -> dict[str, str]:
         """topic -> message type name, for every topic in the graph (system topics included)."""
@@ -194,6 +201,14 @@ def validate(graph: GraphConfig, source: str | Path) -> None:
             if sub.depth < 1:
                 raise ConfigError(source, f"{where}.subscribes.{port}.depth", "must be >= 1")
         cls.make_params(spec.params, source, f"{where}.params")
+    env_of: dict[str, dict[str, tuple[str, str]]] = {}  # process -> variable -> (value, node)
+    for name, spec in graph.nodes.items():
+        for key, value in spec.env.items():
+            seen = env_of.setdefault(graph.process_of(name), {})
+            if key in seen and seen[key][0] != value:
+                raise ConfigError(source, f"nodes.{name}.env.{key}", f"{value!r} conflicts with {seen[key][0]!r} from "
+                                  f"node {seen[key][1]} in the same process {graph.process_of(name)!r}")
+            seen[key] = (value, name)
     system = {HEARTBEAT_TOPIC: "Heartbeat", STATUS_TOPIC: "Status", SAFE_STOP_TOPIC: "SafeStop"}
     for name, spec in graph.nodes.items():
         cls = node_class(spec.cls)

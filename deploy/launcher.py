@@ -195,12 +195,13 @@ class Supervisor:
 
 
 class ProcessWorker:
-    def __init__(self, name: str, nodes: list[str], graph_file: Path, host: str, endpoint: str):
+    def __init__(self, name: str, nodes: list[str], graph_file: Path, host: str, endpoint: str,
+                 env: dict[str, str] | None = None):
         self.name, self.nodes = name, nodes
         cmd = [sys.executable, "-m", "deploy.node_process", "--graph", str(graph_file), "--process", name,
                "--host", host, "--connect", endpoint, "--parent", str(os.getpid())]
         # own session: a terminal's Ctrl-C reaches the supervisor only, which stops nodes in order
-        self.popen = subprocess.Popen(cmd, start_new_session=True)
+        self.popen = subprocess.Popen(cmd, start_new_session=True, env={**os.environ, **(env or {})})
 
     def alive(self) -> bool:
         return self.popen.poll() is None
@@ -285,7 +286,8 @@ class ProcessLauncher:
             workers = self.workers
             try:
                 for name in start_order(self.graph, groups):
-                    workers.append(ProcessWorker(name, groups[name], graph_file, self.host, self.endpoint))
+                    workers.append(ProcessWorker(name, groups[name], graph_file, self.host, self.endpoint,
+                                                 self.graph.process_env(name)))
                 return self.supervisor.supervise(workers, duration_s)
             finally:
                 self.supervisor.stop(workers)  # also on an exception here: never leave children behind

@@ -1,7 +1,7 @@
 """Depth image -> object point cloud, each step a plain function:
 
-    depth_to_points -> crop -> remove_table -> clusters -> select_target
-        -> remove_outliers -> voxel_downsample -> farthest_point_sample
+    depth_to_points -> crop -> remove_table -> voxel_downsample -> (robot self-filter)
+        -> clusters -> select_target -> remove_outliers -> farthest_point_sample
 
 Points are (N, 3) float64 metres; the base frame is REP-103 (x forward, z up),
 the camera's optical frame z forward, x right, y down.
@@ -25,11 +25,13 @@ def depth_to_points(depth_mm: np.ndarray, intrinsics: CameraIntrinsics, base_fro
     if depth.shape != (intrinsics.height, intrinsics.width):
         raise ValueError(f"depth image is {depth.shape[::-1]}, intrinsics say {intrinsics.width}x{intrinsics.height}")
     z = depth[::stride, ::stride].astype(np.float64) / 1000.0
-    v, u = np.nonzero(np.isfinite(z) & (z >= min_depth) & (z <= max_depth))
-    z = z[v, u]
-    u, v = u * stride, v * stride
-    camera = np.stack([(u - intrinsics.cx) * z / intrinsics.fx, (v - intrinsics.cy) * z / intrinsics.fy, z], axis=1)
-    return camera @ base_from_camera[:3, :3].T + base_from_camera[:3, 3]
+    valid = np.isfinite(z) & (z >= min_depth) & (z <= max_depth)
+    z = z[valid]
+    # the ray through each kept pixel, from the pixel grid's 1-D axes (no per-pixel index arrays)
+    x = ((np.arange(0, intrinsics.width, stride) - intrinsics.cx) / intrinsics.fx)[None, :].repeat(len(valid), 0)[valid] * z
+    y = ((np.arange(0, intrinsics.height, stride) - intrinsics.cy) / intrinsics.fy)[:, None].repeat(valid.shape[1], 1)[valid] * z
+    rotation, origin = base_from_camera[:3, :3], base_from_camera[:3, 3]
+    return np.stack([rotation[k, 0] * x + rotation[k, 1] * y + rotation[k, 2] * z + origin[k] for k in range(3)], axis=1)
 
 
 @dataclass(frozen=True)
@@ -41,27 +43,40 @@ class Workspace:
 
 
 def crop(points: np.ndarray, box: Workspace) -> np.ndarray:
-    inside = np.all((points >= box.lower) & (points <= box.upper), axis=1)
+    x, y, z = points.T  # per axis: numpy's all(axis=1) over a 3-wide axis is several times slower
+    inside = ((x >= box.lower[0]) & (x <= box.upper[0]) & (y >= box.lower[1]) & (y <= box.upper[1])
+              & (z >= box.lower[2]) & (z <= box.upper[2]))
     return points[inside]
 
 
 def remove_table(points: np.ndarray, distance: float = 0.006, iterations: int = 200, seed: int = 0,
-                 max_tilt_deg: float = 15.0) -> tuple[np.ndarray, np.ndarray | None]:
+                 max_tilt_deg: float = 15.0, fit_points: int = 3000) -> tuple[np.ndarray, np.ndarray | None]:
     """Points off the dominant roughly-horizontal plane (RANSAC), and the plane (a, b, c, d) or None.
 
-    A plane tilted more than `max_tilt_deg` is not the table (it may be a box face): nothing is removed."""
+    The plane is fitted to a random `fit_points` of the cloud (the table dominates it; RANSAC's cost
+    grows with the points) and then applied to all of them. A plane tilted more than `max_tilt_deg` is
+    not the table (it may be a box face): nothing is removed."""
     import open3d as o3d
 
     if len(points) < 50:
         return points, None
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    rng = np.random.default_rng(seed)
+    sample = points[rng.choice(len(points), fit_points, replace=False)] if len(points) > fit_points else points
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(sample))
     o3d.utility.random.seed(seed)
     plane, inliers = cloud.segment_plane(distance, 3, iterations)
     normal = np.asarray(plane[:3]) / np.linalg.norm(plane[:3])
     if abs(normal[2]) < np.cos(np.radians(max_tilt_deg)):
         return points, None
-    plane = np.asarray(plane) * (1 if normal[2] > 0 else -1)  # normal up: points above have a positive distance
-    above = (points @ plane[:3] + plane[3]) / np.linalg.norm(plane[:3]) > distance
+    plane = np.asarray(plane) / np.linalg.norm(plane[:3]) * (1 if normal[2] > 0 else -1)  # normal up: above > 0
+    # RANSAC's plane is its best 3-point guess: refit it to all the cloud's inliers (least squares)
+    inliers = points[np.abs(points @ plane[:3] + plane[3]) <= distance]
+    if len(inliers) >= 3:
+        centre = inliers.mean(axis=0)
+        normal = np.linalg.svd(inliers - centre, full_matrices=False)[2][2]
+        normal = normal if normal[2] > 0 else -normal
+        plane = np.append(normal, -normal @ centre)
+    above = points @ plane[:3] + plane[3] > distance
     return points[above], plane
 
 
@@ -162,8 +177,8 @@ def segment_object(depth_mm: np.ndarray, intrinsics: CameraIntrinsics, base_from
     points = crop(points, config.workspace)
     if len(points) < config.cluster_min_points:
         return Segmentation(None, "nothing_in_workspace")
-    points = voxel_downsample(points, config.voxel)
     above, _ = remove_table(points, config.table_distance)
+    above = voxel_downsample(above, config.voxel)  # after the table is gone: most of the frame is table
     if not_robot is not None and len(above):  # last, on the few points left: the filter costs per point
         above = above[not_robot(above)]
     groups = clusters(above, config.cluster_eps, config.cluster_min_points)

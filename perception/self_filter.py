@@ -17,27 +17,42 @@ class RobotSelfFilter:
         from planner.robots.placo_model import WholeBodyModel
 
         self.model = WholeBodyModel(assembly)
-        self.primitives = {link: [bounding_box(p) for p in prims] for link, prims in collision_primitives(assembly).items()}
         self.margin = margin
+        # one array per primitive kind, so a frame is a few broadcast tests instead of one per primitive
+        self.kinds: dict[str, tuple[list[str], np.ndarray, np.ndarray]] = {}
+        grouped: dict[str, list[Primitive]] = {}
+        for prims in collision_primitives(assembly).values():
+            for prim in (bounding_box(p) for p in prims):
+                grouped.setdefault(prim.kind, []).append(prim)
+        for kind, prims in grouped.items():
+            self.kinds[kind] = ([p.link for p in prims], np.stack([p.origin for p in prims]),
+                                np.array([self._bounds(p) for p in prims]))
+
+    def _bounds(self, prim: Primitive) -> np.ndarray:
+        """Inflated half-extents along the primitive's axes (box), or (radius, half length) (sphere, cylinder)."""
+        if prim.kind == "box":
+            return np.asarray(prim.size) / 2 + self.margin
+        if prim.kind == "sphere":
+            return np.array([prim.size[0] + self.margin, 0.0])
+        return np.array([prim.size[0] + self.margin, prim.size[1] / 2 + self.margin])
 
     def keep(self, points: np.ndarray, joints: np.ndarray) -> np.ndarray:
         """Boolean mask of the points that are not on the robot at configuration `joints`."""
         self.model.set_joints(joints)
-        keep = np.ones(len(points), dtype=bool)
-        for link, prims in self.primitives.items():
-            pose = self.model.frame_pose(link)
-            for prim in prims:
-                keep &= ~self._inside(points, pose @ prim.origin, prim)
-        return keep
-
-    def _inside(self, points: np.ndarray, world_from_prim: np.ndarray, prim: Primitive) -> np.ndarray:
-        """Points within `margin` of the primitive, by axis-aligned inflation in its frame (numpy: this runs on
-        every camera frame; the torch SDFs of planner.robots.geometry cost ~70x more here)."""
-        local = (points - world_from_prim[:3, 3]) @ world_from_prim[:3, :3]
-        if prim.kind == "box":
-            return np.all(np.abs(local) <= np.asarray(prim.size) / 2 + self.margin, axis=1)
-        if prim.kind == "sphere":
-            return np.linalg.norm(local, axis=1) <= prim.size[0] + self.margin
-        radius, length = prim.size
-        return (np.linalg.norm(local[:, :2], axis=1) <= radius + self.margin) & (
-            np.abs(local[:, 2]) <= length / 2 + self.margin)
+        poses = {}
+        inside = np.zeros(len(points), dtype=bool)
+        for kind, (links, origins, bounds) in self.kinds.items():
+            world = np.stack([poses.setdefault(link, self.model.frame_pose(link)) for link in links]) @ origins
+            rotations, origins_in_world = world[:, :3, :3], world[:, :3, 3]
+            # (N, K, 3): every point in every primitive's frame, as one (N, 3) x (3, 3K) product
+            local = (points @ rotations.transpose(1, 0, 2).reshape(3, -1)).reshape(len(points), len(links), 3)
+            local -= np.einsum("ki,kij->kj", origins_in_world, rotations)
+            x, y, z = local[..., 0], local[..., 1], local[..., 2]  # per axis: numpy reduces over a 3-axis slowly
+            if kind == "box":
+                hit = (np.abs(x) <= bounds[:, 0]) & (np.abs(y) <= bounds[:, 1]) & (np.abs(z) <= bounds[:, 2])
+            elif kind == "sphere":
+                hit = x * x + y * y + z * z <= bounds[:, 0] ** 2
+            else:
+                hit = (x * x + y * y <= bounds[:, 0] ** 2) & (np.abs(z) <= bounds[:, 1])
+            inside |= hit.any(axis=1)
+        return ~inside

@@ -83,3 +83,20 @@ class SchedulingProbe(Node):
         import os
 
         Path(self.params.path).write_text(f"{sorted(os.sched_getaffinity(0))} {os.sched_getscheduler(0)}")
+
+
+@dataclass(frozen=True)
+class EnvProbeParams:
+    path: str
+    variable: str
+
+
+class EnvProbe(Node):
+    """Writes the value of one environment variable of its process."""
+
+    Params = EnvProbeParams
+
+    def start(self) -> None:
+        import os
+
+        Path(self.params.path).write_text(os.environ.get(self.params.variable, "<unset>"))

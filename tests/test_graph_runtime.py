@@ -184,6 +184,19 @@ def test_node_thread_gets_its_priority_and_cores_or_a_warning(tmp_path):
     assert os.sched_getscheduler(0) == os.SCHED_OTHER  # only the node's own thread changed
 
 
+def test_node_process_gets_its_environment(tmp_path):
+    def probe(path, env, process=""):
+        return {"class": "tests.graph_nodes.EnvProbe", "params": {"path": str(path), "variable": "TRO_TEST_VALUE"},
+                "env": env, "process": process}
+
+    nodes = {"a": probe(tmp_path / "a.txt", {"TRO_TEST_VALUE": "1"}), "b": probe(tmp_path / "b.txt", {})}
+    result = ProcessLauncher(graph_from_dict({"name": f"t{os.getpid()}", "nodes": nodes})).run(duration_s=1.0)
+    assert result.ok and (tmp_path / "a.txt").read_text() == "1" and (tmp_path / "b.txt").read_text() == "<unset>"
+    clash = {"a": probe(tmp_path / "a.txt", {"TRO_TEST_VALUE": "1"}, "p"), "b": probe(tmp_path / "b.txt", {"TRO_TEST_VALUE": "2"}, "p")}
+    with pytest.raises(ConfigError, match=r"nodes\.b\.env\.TRO_TEST_VALUE.*conflicts with '1' from node a"):
+        graph_from_dict({"name": "t", "nodes": clash})
+
+
 def _descendants(pid: int) -> list[int]:
     out = []
     for entry in Path("/proc").iterdir():

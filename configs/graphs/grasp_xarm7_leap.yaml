@@ -28,6 +28,7 @@ nodes:
     publishes: {depth: /camera/depth, color: /camera/color, camera_info: /camera/camera_info, tf: /tf}
   perception:
     class: perception.nodes.PerceptionNode
+    env: {OMP_NUM_THREADS: "1"}   # open3d on a few hundred points: one thread 26 ms/frame, two 49 (bench/perception.py)
     rate_hz: 2
     params: {robot: xarm7, hand: leap}
     subscribes:

@@ -17,6 +17,7 @@ nodes:
                 camera_info: /camera/camera_info, transforms: /tf, object_truth: /twin/object_truth}
   perception:
     class: perception.nodes.PerceptionNode
+    env: {OMP_NUM_THREADS: "1"}   # open3d on a few hundred points: one thread 26 ms/frame, two 49 (bench/perception.py)
     rate_hz: 2   # only watches for a silent camera; frames are processed as they arrive
     params: {robot: xarm7, hand: leap}
     subscribes:
