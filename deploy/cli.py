@@ -188,7 +188,9 @@ def cmd_grasp(args) -> int:
     from planner.objects import ObjectError, named_object, surface_points
 
     try:
-        generator = GraspGenerator.from_checkpoint(args.checkpoint)
+        from planner.grasp_models.refine import ABTTAConfig
+
+        generator = GraspGenerator.from_checkpoint(args.checkpoint, refine=None if args.no_refine else ABTTAConfig())
         shape = named_object(args.object)
         cloud = surface_points(shape, 4096, seed=args.seed)[0]
         if args.partial:
@@ -207,7 +209,8 @@ def cmd_grasp(args) -> int:
     np.savez_compressed(args.out / "grasps.npz", wrist_pose=grasps.wrist_pose, joints=grasps.joints,
                         link_poses=grasps.link_poses, ik_error=grasps.ik_error, object_points=cloud)
     png = plot_grasps(args.out / "grasps.png", cloud, grasps, generator.hands[args.hand])
-    print(f"{args.n} {args.hand} grasps for {args.object} in {grasps.seconds:.2f} s (including IK); "
+    print(f"{args.n} {args.hand} grasps for {args.object} in {grasps.seconds:.2f} s (including IK"
+          f"{'' if args.no_refine else ' and AB-TTA'}); "
           f"IK residual median {np.median(grasps.ik_error) * 1e3:.2f} mm, max {grasps.ik_error.max() * 1e3:.2f} mm")
     print(f"wrote {args.out / 'grasps.json'} (deploy eval grasps reads it), grasps.npz, {png}")
     return 0
@@ -576,6 +579,7 @@ def build_parser() -> argparse.ArgumentParser:
     grasp.add_argument("--condition", type=Path, help='JSON {"link_poses": {link: 4x4}}: initial hand status')
     grasp.add_argument("-n", type=int, default=16, help="grasps to generate")
     grasp.add_argument("--seed", type=int, default=0)
+    grasp.add_argument("--no-refine", action="store_true", help="the model's grasps without AB-TTA refinement")
     grasp.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
     grasp.add_argument("--out", type=Path, default=Path("runs/grasp"))
     grasp.set_defaults(func=cmd_grasp)

@@ -35,7 +35,7 @@ from scipy.spatial.transform import Rotation
 from planner.grasp_data.object_field import ObjectField
 from planner.objects import ObjectShape, surface_points, triangle_mesh
 from planner.pointcloud import farthest_point_indices
-from planner.robots.hand_model import HandModel
+from planner.robots.hand_model import HandModel, SelfPenetration
 
 REFERENCE_ITERATIONS = 6000  # DexGraspNet's schedule, which decay periods are relative to
 
@@ -94,41 +94,10 @@ class GraspSynthesizer:
         home = torch.tensor(kin.assembly.home(), dtype=self.dtype)
         self.home = home
         self.flexing = hand.flexing
-        # self-penetration keypoints: 4 spread points per link; pairs on the same or adjacent links excluded
-        keys, owner = [], []
-        for i in range(len(hand.link_names)):
-            pts = hand.link_points[i].numpy()
-            keys.append(pts[farthest_point_indices(pts, 4)])
-            owner += [i] * 4
-        self.keypoints = torch.as_tensor(np.concatenate(keys), dtype=self.dtype)
-        self.keypoint_link = torch.tensor(owner)
-        adjacent = self._adjacent_links()
-        # pairs on the same or adjacent links, or already within the margin at rest (structurally
-        # close, e.g. neighbouring MCP motors), are not self-penetration
-        rest = self.hand.link_poses(home[None], torch.eye(4, dtype=self.dtype)[None])[0]
-        rest_keys = torch.einsum("kij,kj->ki", rest[self.keypoint_link, :3, :3], self.keypoints) + rest[self.keypoint_link, :3, 3]
-        close_at_rest = torch.cdist(rest_keys, rest_keys) < config.self_penetration_margin
-        mask = torch.ones(len(owner), len(owner), dtype=torch.bool)
-        for a in range(len(owner)):
-            for b in range(len(owner)):
-                la, lb = owner[a], owner[b]
-                mask[a, b] = la != lb and (la, lb) not in adjacent
-        self.keypoint_pairs = torch.triu(mask & ~close_at_rest, diagonal=1)
+        self.self_penetration = SelfPenetration(hand, config.self_penetration_margin)
         self.palm_index = hand.link_names.index(kin.assembly.palm_link)
         palm_cfg = kin.assembly.hand.config.contact.links[kin.assembly.palm_link]
         self.palm_normal = torch.tensor(palm_cfg, dtype=self.dtype)  # palm link frame
-
-    def _adjacent_links(self) -> set[tuple[int, int]]:
-        names = self.hand.link_names
-        out = set()
-        for part in self.hand.kinematics.assembly.parts:
-            for joint in part.joints.values():
-                parent, child = joint.find("parent").get("link"), joint.find("child").get("link")
-                if parent in names and child in names:
-                    a, b = names.index(parent), names.index(child)
-                    out |= {(a, b), (b, a)}
-        # links joined through a massless frame (e.g. the LEAP palm and its `base`) count as adjacent too
-        return out
 
     # --- initialisation ---------------------------------------------------------
 
@@ -202,9 +171,7 @@ class GraspSynthesizer:
         # hand surface inside the object beyond a contact tolerance (contacts touch; the harness gate is 5 mm)
         e_pen_hand = (-field.sdf(surface) - cfg.contact_tolerance).clamp(min=0).sum(-1)
         e_pen = e_pen_obj + e_pen_hand
-        keys = torch.einsum("bkij,kj->bki", poses[:, self.keypoint_link, :3, :3], self.keypoints) + poses[:, self.keypoint_link, :3, 3]
-        dist = torch.cdist(keys, keys)
-        e_spen = ((cfg.self_penetration_margin - dist).clamp(min=0) * self.keypoint_pairs).sum((-1, -2))
+        e_spen = self.self_penetration(poses)
         e_joints = ((q - self.upper).clamp(min=0) + (self.lower - q).clamp(min=0)).sum(-1)
         e_table = (table_z - surface[..., 2]).clamp(min=0).sum(-1)
         total = e_fc + cfg.w_dis * e_dis + cfg.w_pen * e_pen + cfg.w_spen * e_spen + cfg.w_joints * e_joints + cfg.w_table * e_table

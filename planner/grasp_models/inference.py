@@ -11,6 +11,7 @@ import numpy as np
 import torch
 
 from planner.grasp_models import DEFAULT_CHECKPOINT
+from planner.grasp_models.refine import ABTTA, ABTTAConfig
 from planner.grasp_models.train import load_checkpoint
 from planner.robots.hand_ik import HandIK
 
@@ -22,8 +23,8 @@ class GeneratedGrasps:
     link_names: list[str]
     wrist_pose: np.ndarray  # (K, 4, 4) object frame
     joints: np.ndarray  # (K, n)
-    link_poses: np.ndarray  # (K, L, 4, 4) as the model predicted them
-    ik_error: np.ndarray  # (K,) worst link-origin residual, m
+    link_poses: np.ndarray  # (K, L, 4, 4) of the returned hand (FK of wrist + joints)
+    ik_error: np.ndarray  # (K,) worst link-origin residual of the IK to the model's link poses, m
     seconds: float
 
     def to_grasp_file(self, object_name: str) -> dict:
@@ -34,18 +35,23 @@ class GeneratedGrasps:
 
 
 class GraspGenerator:
-    def __init__(self, model, hands: dict):
+    """T(R,O) sampling -> hand IK -> AB-TTA refinement against the object cloud (`refine=None`: the model's
+    grasps as they are, e.g. to measure the model alone)."""
+
+    def __init__(self, model, hands: dict, refine: ABTTAConfig | None = ABTTAConfig()):
         self.model, self.hands = model, hands
         self.ik = {h: HandIK(m) for h, m in hands.items()}
+        self.refiners = {h: ABTTA(m, refine) for h, m in hands.items()} if refine is not None else {}
 
     @classmethod
-    def from_checkpoint(cls, checkpoint: Path = DEFAULT_CHECKPOINT) -> "GraspGenerator":
+    def from_checkpoint(cls, checkpoint: Path = DEFAULT_CHECKPOINT,
+                        refine: ABTTAConfig | None = ABTTAConfig()) -> "GraspGenerator":
         if not Path(checkpoint).is_file():
             raise FileNotFoundError(
                 f"no grasp model at {checkpoint}; train one with `deploy train grasp --config "
                 "configs/models/tro_leap_cpu.yaml` and pass --checkpoint runs/.../last.safetensors")
         model, hands, _ = load_checkpoint(Path(checkpoint))
-        return cls(model, hands)
+        return cls(model, hands, refine)
 
     def generate(self, cloud: np.ndarray, hand: str, count: int, seed: int = 0,
                  condition: np.ndarray | None = None) -> GeneratedGrasps:
@@ -63,9 +69,14 @@ class GraspGenerator:
             raise RuntimeError("the grasp model produced NaN or inf link poses")
         solved = self.ik[hand].solve(poses)
         model = self.hands[hand]
+        wrist, joints = solved.wrist, solved.joints
+        if hand in self.refiners:
+            wrist, joints = self.refiners[hand].refine(wrist, joints, torch.as_tensor(cloud))
+        with torch.no_grad():
+            links = model.link_poses(joints.to(model.dtype), wrist.to(model.dtype))
         return GeneratedGrasps(
             hand=hand, joint_names=list(model.joint_names), link_names=list(model.link_names),
-            wrist_pose=solved.wrist.numpy(), joints=solved.joints.numpy(), link_poses=poses.numpy(),
+            wrist_pose=wrist.numpy(), joints=joints.numpy(), link_poses=links.numpy(),
             ik_error=solved.position_error.numpy(), seconds=time.perf_counter() - start,
         )
 

@@ -189,7 +189,7 @@ class Trainer:
         wrapped, self.model.denoiser = self.model.denoiser, self.denoiser  # sample without DDP hooks
         self.model.eval()
         try:
-            return self.validation(GraspGenerator(self.model, self.hand_models))
+            return self.validation(GraspGenerator(self.model, self.hand_models, refine=None))  # the model alone
         finally:
             self.model.train()
             self.model.denoiser = wrapped

@@ -148,3 +148,46 @@ class HandModel:
             d = d.amin(1)
             best = d if best is None else torch.minimum(best, d)
         return best
+
+
+class SelfPenetration:
+    """E_spen of DexGraspNet: keypoints (4 spread points per link) of different, non-adjacent links closer
+    than `margin`, summed per hand. Pairs on adjacent links, or within the margin already at the home
+    configuration (structurally close, e.g. neighbouring MCP motors), do not count."""
+
+    def __init__(self, hand: HandModel, margin: float = 0.02):
+        self.margin = margin
+        keys, owner = [], []
+        for i in range(len(hand.link_names)):
+            pts = hand.link_points[i].numpy()
+            keys.append(pts[farthest_point_indices(pts, 4)])
+            owner += [i] * 4
+        self.keypoints = torch.as_tensor(np.concatenate(keys), dtype=hand.dtype)
+        self.keypoint_link = torch.tensor(owner)
+        adjacent = self._adjacent_links(hand)
+        home = torch.tensor(hand.kinematics.assembly.home(), dtype=hand.dtype)
+        rest = self.keypoints_at(hand.link_poses(home[None], torch.eye(4, dtype=hand.dtype)[None]))[0]
+        close_at_rest = torch.cdist(rest, rest) < margin
+        mask = torch.tensor([[la != lb and (la, lb) not in adjacent for lb in owner] for la in owner])
+        self.pairs = torch.triu(mask & ~close_at_rest, diagonal=1)
+
+    @staticmethod
+    def _adjacent_links(hand: HandModel) -> set[tuple[int, int]]:
+        names = hand.link_names
+        out = set()
+        for part in hand.kinematics.assembly.parts:
+            for joint in part.joints.values():
+                parent, child = joint.find("parent").get("link"), joint.find("child").get("link")
+                if parent in names and child in names:
+                    a, b = names.index(parent), names.index(child)
+                    out |= {(a, b), (b, a)}
+        return out
+
+    def keypoints_at(self, poses: torch.Tensor) -> torch.Tensor:
+        """(B, K, 3) keypoints for link poses (B, L, 4, 4)."""
+        link = self.keypoint_link
+        return torch.einsum("bkij,kj->bki", poses[:, link, :3, :3], self.keypoints) + poses[:, link, :3, 3]
+
+    def __call__(self, poses: torch.Tensor) -> torch.Tensor:
+        keys = self.keypoints_at(poses)
+        return ((self.margin - torch.cdist(keys, keys)).clamp(min=0) * self.pairs).sum((-1, -2))

@@ -1,0 +1,89 @@
+"""AB-TTA, DGTR's adversarial-balanced test-time adaptation (Sec. 3.4): predicted
+grasps refined in the hand's parameter space by a pair of opposed losses - object
+points inside the hand push it out, palmar points that touched the object (in
+the prediction or now) pull it back - plus self-penetration. The wrist
+translation's gradient is scaled by beta_t (0 in DGTR: only the wrist rotation
+and the joints move), so the penetration loss cannot be "solved" by backing
+the hand away. It uses only the object's point cloud, no mesh.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from planner.grasp_models.se3 import so3_exp
+from planner.robots.hand_model import HandModel, SelfPenetration
+
+
+@dataclass(frozen=True)
+class ABTTAConfig:
+    """DGTR's alphas are (5, 3, 5) for its own loss scales; ours (sums over the 512-point cloud, in m) were
+    tuned on the validation objects with the LEAP T(R,O) model (harness success 10 % raw, 36 % with DGTR's
+    weights, 64 % with w_pen 20, 71 % with w_pen 50, 70 % with w_pen 50 and w_dist 10; freeing the
+    translation, beta_t = 1, did not help). w_dist 10 rather than 3: with 3, a grasp pushed 1 cm into a
+    cylinder came out by turning away and dropped it (tests/test_refine.py)."""
+
+    iterations: int = 40
+    step: float = 0.01
+    """Adam step (rad for the wrist rotation and the joints)."""
+    w_pen: float = 50.0  # alpha_1
+    w_dist: float = 10.0  # alpha_2
+    w_spen: float = 5.0  # alpha_3
+    translation_scale: float = 0.0
+    """beta_t: the wrist translation's gradient scale (DGTR: 0, translation fixed)."""
+    contact_threshold: float = 0.01
+    """tau (m): a palmar point this close to the object cloud is in contact."""
+    self_penetration_margin: float = 0.02
+
+
+class ABTTA:
+    def __init__(self, hand: HandModel, config: ABTTAConfig = ABTTAConfig()):
+        self.hand, self.config = hand, config
+        self.self_penetration = SelfPenetration(hand, config.self_penetration_margin)
+        self.lower, self.upper = hand.kinematics.lower, hand.kinematics.upper
+
+    def losses(self, wrist: torch.Tensor, joints: torch.Tensor, cloud: torch.Tensor,
+               touched: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Per-grasp total and terms; `touched` (B, C): palmar points in contact in the coarse grasp."""
+        cfg = self.config
+        poses = self.hand.link_poses(joints, wrist)
+        pen = (-self.hand.signed_distance(cloud, poses)).clamp(min=0).sum(-1)
+        distance = torch.cdist(self.hand.contact_candidates(poses), cloud).amin(-1)  # (B, C)
+        near = distance < cfg.contact_threshold
+        dist = (distance * (near | touched if touched is not None else near)).sum(-1)
+        spen = self.self_penetration(poses)
+        total = cfg.w_pen * pen + cfg.w_dist * dist + cfg.w_spen * spen
+        return total, {"pen": pen, "dist": dist, "spen": spen}
+
+    def refine(self, wrist: torch.Tensor, joints: torch.Tensor, cloud: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """wrist (B, 4, 4), joints (B, n), cloud (N, 3) or (B, N, 3) in the object frame -> refined wrist, joints."""
+        cfg, dtype = self.config, self.hand.dtype
+        wrist, joints = wrist.to(dtype), joints.to(dtype)
+        cloud = cloud.to(dtype)
+        cloud = cloud.expand(len(wrist), -1, -1) if cloud.ndim == 2 else cloud
+        with torch.no_grad():
+            coarse = self.hand.contact_candidates(self.hand.link_poses(joints, wrist))
+            touched = torch.cdist(coarse, cloud).amin(-1) < cfg.contact_threshold
+        turn = torch.zeros(len(wrist), 3, dtype=dtype, requires_grad=True)
+        shift = torch.zeros(len(wrist), 3, dtype=dtype, requires_grad=True)
+        q = joints.clone().requires_grad_(True)
+        optimiser = torch.optim.Adam([turn, shift, q], lr=cfg.step)
+
+        def posed() -> torch.Tensor:
+            out = wrist.clone()
+            out[:, :3, :3] = so3_exp(turn) @ wrist[:, :3, :3]
+            out[:, :3, 3] = wrist[:, :3, 3] + shift
+            return out
+
+        for _ in range(cfg.iterations):
+            optimiser.zero_grad()
+            total, _ = self.losses(posed(), q, cloud, touched)
+            total.sum().backward()
+            shift.grad *= cfg.translation_scale
+            optimiser.step()
+            with torch.no_grad():
+                q.copy_(torch.minimum(torch.maximum(q, self.lower), self.upper))
+        with torch.no_grad():
+            return posed(), q.detach().clone()

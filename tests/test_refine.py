@@ -1,0 +1,55 @@
+"""AB-TTA refinement: a grasp pushed into the object comes back out without letting go of it."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from scipy.spatial.transform import Rotation
+
+from planner.grasp_models.refine import ABTTA, ABTTAConfig
+from planner.metrics import max_penetration
+from planner.objects import named_object, surface_points
+from planner.robots.description import load_assembly
+from planner.robots.hand_model import HandModel
+from sim_twin.harness import Grasp, GraspHarness
+
+
+def bringup_grasp(hand: HandModel) -> tuple[torch.Tensor, torch.Tensor]:
+    """The LEAP config's hand-made cylinder grasp as (wrist pose, joints)."""
+    config = hand.kinematics.assembly.hand.config
+    grasp = config.bringup_grasp
+    q = torch.tensor([grasp.joints.get(n, h) for n, h in zip(config.joint_names, config.home_vector())])
+    palm = np.eye(4)
+    palm[:3, :3] = Rotation.from_euler("xyz", grasp.palm_rpy).as_matrix()
+    palm[:3, 3] = grasp.palm_xyz
+    links = hand.kinematics.forward(q[None])[0].double().numpy()
+    wrist = palm @ np.linalg.inv(links[hand.kinematics.link_names.index(config.tip_link)])
+    return torch.as_tensor(wrist, dtype=torch.float32)[None], q[None]
+
+
+def contacts(refiner: ABTTA, wrist, joints, cloud) -> int:
+    poses = refiner.hand.link_poses(joints, wrist)
+    return int((torch.cdist(refiner.hand.contact_candidates(poses), cloud[None]).amin(-1) < 0.01).sum())
+
+
+def test_abtta_pushes_a_penetrating_grasp_out_and_keeps_contact():
+    hand = HandModel(load_assembly("leap"))
+    shape = named_object("cylinder")
+    cloud = torch.as_tensor(surface_points(shape, 512, seed=0)[0], dtype=torch.float32)
+    judge = surface_points(shape, 2048, seed=1)[0]  # penetration measured on other points than the refiner's
+    wrist, joints = bringup_grasp(hand)
+    squeezed = joints + 0.15 * hand.flexing.float()  # fingers driven ~1 cm into the cylinder: nearly valid
+    squeezed = torch.minimum(torch.maximum(squeezed, hand.kinematics.lower), hand.kinematics.upper)
+    before = max_penetration(hand, squeezed[0].numpy(), wrist[0].numpy(), judge)
+    refiner = ABTTA(hand, ABTTAConfig())
+    new_wrist, new_joints = refiner.refine(wrist, squeezed, cloud)
+    after = max_penetration(hand, new_joints[0].numpy(), new_wrist[0].numpy(), judge)
+    assert before > 0.008 and after < 0.5 * before, (before, after)
+    assert torch.allclose(new_wrist[:, :3, 3], wrist[:, :3, 3])  # beta_t = 0: the wrist does not back away
+    assert contacts(refiner, new_wrist, new_joints, cloud) >= 0.8 * contacts(refiner, wrist, squeezed, cloud)
+    harness = GraspHarness(load_assembly("leap"))
+    as_grasp = lambda w, q: Grasp("cylinder", w[0].double().numpy(), dict(zip(hand.joint_names, map(float, q[0]))))  # noqa: E731
+    assert not harness.evaluate(as_grasp(wrist, squeezed)).success  # too deep before
+    assert harness.evaluate(as_grasp(new_wrist, new_joints)).success
+    lower, upper = hand.kinematics.lower, hand.kinematics.upper
+    assert bool(((new_joints >= lower - 1e-6) & (new_joints <= upper + 1e-6)).all())
