@@ -1,7 +1,8 @@
 """Grasp model benchmark on the object set's test objects (never trained on),
 judged by the twin's harness: success rate, Q1, penetration, diversity, time
-per grasp and throughput, for unconditioned and conditioned sampling, beside
-the grasp-synthesis optimiser's cost per validated grasp.
+per grasp and throughput, for unconditioned and conditioned sampling, for the
+model alone and with AB-TTA refinement, beside the grasp-synthesis
+optimiser's cost per validated grasp.
 
     python bench/grasp_models.py --checkpoint planner/grasp_models/checkpoints/tro_leap.safetensors
 """
@@ -22,6 +23,7 @@ import torch
 from planner.grasp_data.object_set import load_object_set
 from planner.grasp_models import DEFAULT_CHECKPOINT
 from planner.grasp_models.inference import GraspGenerator
+from planner.grasp_models.refine import ABTTAConfig
 from planner.metrics import evaluate_quality, joint_std, occupancy_deltas
 from planner.objects import named_object, surface_points
 from sim_twin.evaluate import evaluate_grasps
@@ -40,8 +42,9 @@ def _rotate_palm(poses: np.ndarray, degrees: float, rng: np.random.Generator) ->
     return centre @ turn @ np.linalg.inv(centre) @ poses
 
 
-def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, big_batch: int) -> dict:
-    generator = GraspGenerator.from_checkpoint(checkpoint)
+def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, big_batch: int,
+        refine: ABTTAConfig | None) -> dict:
+    generator = GraspGenerator.from_checkpoint(checkpoint, refine=refine)
     model = generator.hands[hand]
     ids = [r.id for r in load_object_set().recipes("test")][:objects]
     rng = np.random.default_rng(0)
@@ -56,7 +59,7 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
         timing["conditioned"] += [c.seconds for c in cond]
         rows["unconditioned"].append((object_id, shape, free))
         rows["conditioned"].append((object_id, shape, cond))
-    report = dict(hand=hand, objects=len(ids), grasps_per_object=grasps)
+    report = dict(hand=hand, objects=len(ids), grasps_per_object=grasps, refine=refine is not None)
     for mode, entries in rows.items():
         grasp_list, quality, successes = [], [], []
         for object_id, shape, gen in entries:
@@ -107,15 +110,20 @@ def main() -> None:
     parser.add_argument("--big-batch", type=int, default=128)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "grasp_models.json")
     args = parser.parse_args()
-    report = run(args.checkpoint, args.hand, args.objects, args.grasps, args.workers, args.big_batch)
-    for mode in ("unconditioned", "conditioned"):
-        r = report[mode]
-        print(f"{mode:<14} success {r['success_rate']:.1%}  Q1 {r['q1']:.3f}  pen {r['penetration_mm']:.2f} mm  "
-              f"joint std {r['joint_std']:.3f}  {r['seconds_per_call']:.3f} s/call")
-    for key in (k for k in report if k.startswith("batch_")):
-        print(f"{key:<14} {report[key]['grasps_per_second']:.1f} grasps/s")
-    if "optimiser_seconds_per_validated_grasp" in report:
-        print(f"optimiser: {report['optimiser_seconds_per_validated_grasp']:.2f} s per validated grasp")
+    report = {"model alone": run(args.checkpoint, args.hand, args.objects, args.grasps, args.workers, args.big_batch, None),
+              "model + AB-TTA": run(args.checkpoint, args.hand, args.objects, args.grasps, args.workers, args.big_batch,
+                                    ABTTAConfig())}
+    print(f"{'':<16} {'mode':<14} {'success':>8} {'Q1':>6} {'pen mm':>7} {'joint std':>9} {'s/call':>7}")
+    for name, part in report.items():
+        for mode in ("unconditioned", "conditioned"):
+            r = part[mode]
+            print(f"{name:<16} {mode:<14} {r['success_rate']:>8.1%} {r['q1']:>6.3f} {r['penetration_mm']:>7.2f} "
+                  f"{r['joint_std']:>9.3f} {r['seconds_per_call']:>7.3f}")
+        for key in (k for k in part if k.startswith("batch_")):
+            print(f"{name:<16} {key:<14} {part[key]['grasps_per_second']:.1f} grasps/s")
+    optimiser = report["model alone"].get("optimiser_seconds_per_validated_grasp")
+    if optimiser is not None:
+        print(f"optimiser: {optimiser:.2f} s per validated grasp")
     report["machine"] = dict(platform=platform.platform(), cpus=os.cpu_count(), torch=torch.__version__,
                              checkpoint=str(args.checkpoint))
     args.out.parent.mkdir(parents=True, exist_ok=True)

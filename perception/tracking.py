@@ -41,8 +41,8 @@ class TrackerConfig:
     """m per frame: a larger translation than this is a wrong match, not motion."""
     max_jump_deg: float = 45.0
     model_voxel: float = 0.003
-    max_model_points: int = 1500
-    """A random subset beyond this: GICP time grows with the model; 4000 was slower and less accurate."""
+    max_model_points: int = 1000
+    """A random subset beyond this: GICP time grows with the model (4000 was slower and less accurate)."""
     fuse: bool = True
     """Add each well-registered frame to the model (it grows to the object's unseen sides as it turns)."""
     iterations: int = 30
