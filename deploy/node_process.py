@@ -62,5 +62,15 @@ def main(argv: list[str] | None = None) -> int:
     return 1 if failed else 0
 
 
+def _exit_now(code: int) -> None:
+    """Exit without interpreter finalisation: it stops daemon threads still inside native libraries
+    (torch, zenoh, SAPIEN) by unwinding them, which aborts the process ("terminate called without an
+    active exception"). The nodes are closed by then; only the streams need flushing."""
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    _exit_now(main())
