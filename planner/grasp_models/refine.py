@@ -22,8 +22,9 @@ class ABTTAConfig:
     """DGTR's alphas are (5, 3, 5) for its own loss scales; ours (sums over the 512-point cloud, in m) were
     tuned on the validation objects with the LEAP T(R,O) model (harness success 10 % raw, 36 % with DGTR's
     weights, 64 % with w_pen 20, 71 % with w_pen 50, 70 % with w_pen 50 and w_dist 10; freeing the
-    translation, beta_t = 1, did not help). w_dist 10 rather than 3: with 3, a grasp pushed 1 cm into a
-    cylinder came out by turning away and dropped it (tests/test_refine.py)."""
+    translation, beta_t = 1, did not help; 64 % after this module's speed-ups, within the +-5 % noise of 80
+    grasps). w_dist 10 rather than 3: with 3, a grasp pushed 1 cm into a cylinder came out by turning away
+    and dropped it (tests/test_refine.py)."""
 
     iterations: int = 40
     step: float = 0.01
@@ -35,6 +36,10 @@ class ABTTAConfig:
     """beta_t: the wrist translation's gradient scale (DGTR: 0, translation fixed)."""
     contact_threshold: float = 0.01
     """tau (m): a palmar point this close to the object cloud is in contact."""
+    penetration_points: int = 128
+    """Per grasp, the object points nearest the hand (or deepest in it) at the start carry the penetration
+    loss: the far side of the object cannot be reached by a small refinement, and the hand's SDF backward
+    pass over all 512 points was ~90 % of the cost."""
     self_penetration_margin: float = 0.02
 
 
@@ -45,12 +50,17 @@ class ABTTA:
         self.lower, self.upper = hand.kinematics.lower, hand.kinematics.upper
 
     def losses(self, wrist: torch.Tensor, joints: torch.Tensor, cloud: torch.Tensor,
-               touched: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """Per-grasp total and terms; `touched` (B, C): palmar points in contact in the coarse grasp."""
+               touched: torch.Tensor | None = None, near_hand: torch.Tensor | None = None
+               ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Per-grasp total and terms for clouds (B, N, 3); `touched` (B, C): palmar points in contact in the
+        coarse grasp; `near_hand` (B, M, 3): the points the penetration term looks at (default: all)."""
         cfg = self.config
         poses = self.hand.link_poses(joints, wrist)
-        pen = (-self.hand.signed_distance(cloud, poses)).clamp(min=0).sum(-1)
-        distance = torch.cdist(self.hand.contact_candidates(poses), cloud).amin(-1)  # (B, C)
+        pen = (-self.hand.signed_distance(cloud if near_hand is None else near_hand, poses)).clamp(min=0).sum(-1)
+        candidates = self.hand.contact_candidates(poses)
+        with torch.no_grad():  # the nearest cloud point; the distance to it carries the gradient (cdist's is slow)
+            nearest = torch.cdist(candidates, cloud).argmin(-1)
+        distance = (candidates - torch.gather(cloud, 1, nearest[..., None].expand(-1, -1, 3))).norm(dim=-1)  # (B, C)
         near = distance < cfg.contact_threshold
         dist = (distance * (near | touched if touched is not None else near)).sum(-1)
         spen = self.self_penetration(poses)
@@ -64,8 +74,12 @@ class ABTTA:
         cloud = cloud.to(dtype)
         cloud = cloud.expand(len(wrist), -1, -1) if cloud.ndim == 2 else cloud
         with torch.no_grad():
-            coarse = self.hand.contact_candidates(self.hand.link_poses(joints, wrist))
+            coarse_poses = self.hand.link_poses(joints, wrist)
+            coarse = self.hand.contact_candidates(coarse_poses)
             touched = torch.cdist(coarse, cloud).amin(-1) < cfg.contact_threshold
+            sdf = self.hand.signed_distance(cloud, coarse_poses)
+            nearest = sdf.topk(min(cfg.penetration_points, cloud.shape[1]), dim=-1, largest=False).indices
+            near_hand = torch.gather(cloud, 1, nearest[..., None].expand(-1, -1, 3))
         turn = torch.zeros(len(wrist), 3, dtype=dtype, requires_grad=True)
         shift = torch.zeros(len(wrist), 3, dtype=dtype, requires_grad=True)
         q = joints.clone().requires_grad_(True)
@@ -79,7 +93,7 @@ class ABTTA:
 
         for _ in range(cfg.iterations):
             optimiser.zero_grad()
-            total, _ = self.losses(posed(), q, cloud, touched)
+            total, _ = self.losses(posed(), q, cloud, touched, near_hand)
             total.sum().backward()
             shift.grad *= cfg.translation_scale
             optimiser.step()
