@@ -205,3 +205,21 @@ def test_sampler_reproduces_an_overfit_grasp():
     error = (out[..., :3, 3] - poses[..., :3, 3]).norm(dim=-1)
     assert error.mean() < 0.01 and error.max() < 0.03
     assert HandIK(hand).solve(out).position_error.max() < 0.03
+
+
+def test_shipped_checkpoint_generates_grasps_for_a_procedural_object(tmp_path, capsys):
+    import json
+
+    from deploy.cli import main as deploy
+    from planner.grasp_data.object_set import load_object_set
+    from planner.grasp_models import DEFAULT_CHECKPOINT
+
+    assert DEFAULT_CHECKPOINT.is_file() and DEFAULT_CHECKPOINT.stat().st_size <= 50e6
+    object_id = load_object_set().recipes("test")[0].id  # never trained on
+    assert deploy(["grasp", "--hand", "leap", "--object", object_id, "-n", "4", "--out", str(tmp_path)]) == 0
+    assert "4 leap grasps for" in capsys.readouterr().out
+    grasps = json.loads((tmp_path / "grasps.json").read_text())["grasps"]
+    arrays = np.load(tmp_path / "grasps.npz")
+    assert len(grasps) == 4 and {g["object"] for g in grasps} == {object_id}
+    assert np.isfinite(arrays["link_poses"]).all() and np.median(arrays["ik_error"]) < 0.01
+    assert (tmp_path / "grasps.png").stat().st_size > 10_000

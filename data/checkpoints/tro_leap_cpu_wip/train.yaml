@@ -2,7 +2,7 @@
 dataset: data/grasps
 hands: [leap]
 preset: cpu
-epochs: 60
+epochs: 80
 batch_size: 32
 learning_rate: 0.001
 lr_decay: 0.5
