@@ -95,3 +95,17 @@ def test_config_and_description_layer_imports_no_heavy_libraries():
     code = "import sys, planner.robots.description, deploy.cli; print(sorted(m for m in ('torch', 'pinocchio', 'open3d', 'sapien') if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize("joints,field,message", [
+    ({"99": 0.1}, "bringup_grasp.joints.99", "unknown joint"),
+    ({"1": 9.0}, "bringup_grasp.joints.1", "outside limits"),
+])
+def test_bringup_grasp_joints_are_checked(tmp_path, joints, field, message):
+    data = yaml.safe_load((configs_dir() / "robots" / "leap.yaml").read_text())
+    data["bringup_grasp"]["joints"] = joints
+    path = tmp_path / "leap_bad.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError) as err:
+        load_robot_config(str(path), "hand")
+    assert err.value.field == field and message in str(err.value)

@@ -160,6 +160,15 @@ def load_robot_config(name_or_path: str | Path, kind: str) -> RobotConfig:
     return cfg
 
 
+def _check_joint_values(cfg: RobotConfig, src, section: str, values: dict[str, float]) -> None:
+    for name, value in values.items():
+        if name not in cfg.joint_names:
+            raise ConfigError(src, f"{section}.{name}", f"unknown joint {name!r} (joints: {cfg.joint_names})")
+        j = cfg.joint(name)
+        if not j.lower <= value <= j.upper:
+            raise ConfigError(src, f"{section}.{name}", f"{value} outside limits [{j.lower}, {j.upper}]")
+
+
 def validate_robot_config(cfg: RobotConfig) -> None:
     """Checks that need no URDF: limits, duplicates, home pose, mapping names."""
     src = cfg.source
@@ -179,12 +188,7 @@ def validate_robot_config(cfg: RobotConfig) -> None:
         for attr in ("velocity", "acceleration", "jerk", "effort"):
             if getattr(j, attr) <= 0:
                 raise ConfigError(src, f"{where}.{attr}", f"must be > 0 for joint {j.name!r}")
-    for name, value in cfg.home.items():
-        if name not in seen:
-            raise ConfigError(src, f"home.{name}", f"unknown joint {name!r} (joints: {cfg.joint_names})")
-        j = cfg.joint(name)
-        if not j.lower <= value <= j.upper:
-            raise ConfigError(src, f"home.{name}", f"{value} outside limits [{j.lower}, {j.upper}]")
+    _check_joint_values(cfg, src, "home", cfg.home)
     for section in ("device_ids", "offsets", "directions"):
         for name in getattr(cfg.driver, section):
             if name not in seen:
@@ -195,11 +199,6 @@ def validate_robot_config(cfg: RobotConfig) -> None:
     if cfg.kind == "arm" and (cfg.mounts or cfg.fingertip_links or cfg.contact or cfg.bringup_grasp):
         raise ConfigError(src, "mounts", "only hands have mounts, fingertip_links, contact and bringup_grasp")
     if cfg.bringup_grasp is not None:
-        for name, value in cfg.bringup_grasp.joints.items():
-            if name not in seen:
-                raise ConfigError(src, f"bringup_grasp.joints.{name}", f"unknown joint {name!r}")
-            j = cfg.joint(name)
-            if not j.lower <= value <= j.upper:
-                raise ConfigError(src, f"bringup_grasp.joints.{name}", f"{value} outside limits [{j.lower}, {j.upper}]")
+        _check_joint_values(cfg, src, "bringup_grasp.joints", cfg.bringup_grasp.joints)
     if cfg.kind == "hand" and not cfg.mounts:
         raise ConfigError(src, "mounts", "a hand needs at least one mount (arm name -> transform)")
