@@ -28,8 +28,9 @@ def depth_to_points(depth_mm: np.ndarray, intrinsics: CameraIntrinsics, base_fro
     valid = np.isfinite(z) & (z >= min_depth) & (z <= max_depth)
     z = z[valid]
     # the ray through each kept pixel, from the pixel grid's 1-D axes (no per-pixel index arrays)
-    x = ((np.arange(0, intrinsics.width, stride) - intrinsics.cx) / intrinsics.fx)[None, :].repeat(len(valid), 0)[valid] * z
-    y = ((np.arange(0, intrinsics.height, stride) - intrinsics.cy) / intrinsics.fy)[:, None].repeat(valid.shape[1], 1)[valid] * z
+    x = np.broadcast_to((np.arange(0, intrinsics.width, stride) - intrinsics.cx) / intrinsics.fx, valid.shape)[valid] * z
+    y = np.broadcast_to(((np.arange(0, intrinsics.height, stride) - intrinsics.cy) / intrinsics.fy)[:, None],
+                        valid.shape)[valid] * z
     rotation, origin = base_from_camera[:3, :3], base_from_camera[:3, 3]
     return np.stack([rotation[k, 0] * x + rotation[k, 1] * y + rotation[k, 2] * z + origin[k] for k in range(3)], axis=1)
 

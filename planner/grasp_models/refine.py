@@ -49,23 +49,19 @@ class ABTTA:
         self.self_penetration = SelfPenetration(hand, config.self_penetration_margin)
         self.lower, self.upper = hand.kinematics.lower, hand.kinematics.upper
 
-    def losses(self, wrist: torch.Tensor, joints: torch.Tensor, cloud: torch.Tensor,
-               touched: torch.Tensor | None = None, near_hand: torch.Tensor | None = None
-               ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """Per-grasp total and terms for clouds (B, N, 3); `touched` (B, C): palmar points in contact in the
-        coarse grasp; `near_hand` (B, M, 3): the points the penetration term looks at (default: all)."""
+    def _loss(self, wrist: torch.Tensor, joints: torch.Tensor, cloud: torch.Tensor, touched: torch.Tensor,
+              near_hand: torch.Tensor) -> torch.Tensor:
+        """Per-grasp loss for clouds (B, N, 3); `touched` (B, C): palmar points in contact in the coarse grasp;
+        `near_hand` (B, M, 3): the cloud points the penetration term looks at."""
         cfg = self.config
         poses = self.hand.link_poses(joints, wrist)
-        pen = (-self.hand.signed_distance(cloud if near_hand is None else near_hand, poses)).clamp(min=0).sum(-1)
+        pen = (-self.hand.signed_distance(near_hand, poses)).clamp(min=0).sum(-1)
         candidates = self.hand.contact_candidates(poses)
         with torch.no_grad():  # the nearest cloud point; the distance to it carries the gradient (cdist's is slow)
             nearest = torch.cdist(candidates, cloud).argmin(-1)
         distance = (candidates - torch.gather(cloud, 1, nearest[..., None].expand(-1, -1, 3))).norm(dim=-1)  # (B, C)
-        near = distance < cfg.contact_threshold
-        dist = (distance * (near | touched if touched is not None else near)).sum(-1)
-        spen = self.self_penetration(poses)
-        total = cfg.w_pen * pen + cfg.w_dist * dist + cfg.w_spen * spen
-        return total, {"pen": pen, "dist": dist, "spen": spen}
+        dist = (distance * ((distance < cfg.contact_threshold) | touched)).sum(-1)
+        return cfg.w_pen * pen + cfg.w_dist * dist + cfg.w_spen * self.self_penetration(poses)
 
     def refine(self, wrist: torch.Tensor, joints: torch.Tensor, cloud: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """wrist (B, 4, 4), joints (B, n), cloud (N, 3) or (B, N, 3) in the object frame -> refined wrist, joints."""
@@ -93,8 +89,7 @@ class ABTTA:
 
         for _ in range(cfg.iterations):
             optimiser.zero_grad()
-            total, _ = self.losses(posed(), q, cloud, touched, near_hand)
-            total.sum().backward()
+            self._loss(posed(), q, cloud, touched, near_hand).sum().backward()
             shift.grad *= cfg.translation_scale
             optimiser.step()
             with torch.no_grad():
