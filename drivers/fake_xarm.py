@@ -158,13 +158,19 @@ class FakeXArmAPI:
         return 0
 
     # --- motion ---
-    def set_servo_angle_j(self, angles, speed=None, mvacc=None, mvtime=None, is_radian=None, **kwargs):
+    def _refuse_motion(self, mode: int) -> int:
+        """The controller's answer to a motion command in `mode`: 0 to accept, else its return code."""
         if not self.connected:
             return xc.NOT_CONNECTED
         if self.error_code:
             return xc.HAS_ERROR
-        if self.mode != xc.SERVO_MODE or self.state not in xc.READY_STATES:
+        if self.mode != mode or self.state not in xc.READY_STATES:
             return xc.STATE_NOT_READY
+        return 0
+
+    def set_servo_angle_j(self, angles, speed=None, mvacc=None, mvtime=None, is_radian=None, **kwargs):
+        if refused := self._refuse_motion(xc.SERVO_MODE):
+            return refused
         angles = [float(a) for a in angles][:7]
         rng = self.settings.get("joint_range") if self.settings.get("reduced_mode") else None
         for i, a in enumerate(angles):
@@ -187,12 +193,8 @@ class FakeXArmAPI:
     def set_servo_angle(self, servo_id=None, angle=None, speed=None, mvacc=None, mvtime=None, relative=False,
                         is_radian=None, wait=False, timeout=None, radius=None, **kwargs):
         """Mode 6 (online trajectory): the target is re-planned at once; here the joints jump there, speed-capped."""
-        if not self.connected:
-            return xc.NOT_CONNECTED
-        if self.error_code:
-            return xc.HAS_ERROR
-        if self.mode != xc.ONLINE_TRAJECTORY_MODE or self.state not in xc.READY_STATES:
-            return xc.STATE_NOT_READY
+        if refused := self._refuse_motion(xc.ONLINE_TRAJECTORY_MODE):
+            return refused
         self.settings["last_speed"], self.settings["last_mvacc"] = speed, mvacc
         self.angles = [float(a) for a in angle][:7]
         self.state = xc.IN_MOTION
