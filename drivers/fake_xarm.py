@@ -36,6 +36,8 @@ class FakeXArmAPI:
         self._report_callbacks: list = []
         self.polls = 0
         self._reporter: threading.Thread | None = None
+        self.reports_held = threading.Event()
+        """Set: the report socket delivers nothing (a late or congested report stream)."""
         if not do_not_open:
             self.connect()
 
@@ -65,7 +67,7 @@ class FakeXArmAPI:
         while self.connected:
             data = {"joints": list(self.angles), "error_code": self.error_code, "warn_code": self.warn_code,
                     "state": self.state}
-            for callback in list(self._report_callbacks):
+            for callback in [] if self.reports_held.is_set() else list(self._report_callbacks):
                 callback(data)
             time.sleep(0.005)
 

@@ -216,6 +216,7 @@ class XArm7Driver(JointDriver):
         """clear -> enable -> mode -> state, after a fault; raises if the controller keeps its error."""
         self._start_sequence()
         self.faults.clear()
+        self._report = None  # a report from before clean_error may still carry the cleared error: ask the controller
         self.read_state()
         if self.faults:
             raise ConnectionError(f"xArm did not recover: {', '.join(sorted(self.faults))}")

@@ -169,6 +169,7 @@ class MotionNode(Node):
                 continue
             trajectory = OnlineTrajectory(self.limits, 1.0 / p.control_hz, q)
             self.executor = GraspExecutor(plan, trajectory, len(self.arm_names), p.lift_height)
+            self.reported = 0  # a retry's executor starts its own transition list: report its approach too
             self.executor.start(now, float(self.object_pose[2, 3]))
             self.stamp0, self.cycle = self.io.now_ns(), 0
             self.guard.reset(self.arm_names + self.hand_names, q, self.stamp0 / 1e9)

@@ -76,6 +76,17 @@ def test_controller_error_stops_streaming_and_recover_restores(arm):
     assert api.angles[0] == pytest.approx(0.0)
 
 
+def test_recover_does_not_trust_a_report_from_before_the_error_was_cleared(arm):
+    driver, api = arm
+    api.inject_error(31)
+    time.sleep(0.02)  # a real-time report carries the error
+    assert "C31 collision caused abnormal current" in driver.read_state().faults
+    api.reports_held.set()  # the next report is late: the last one received still says C31
+    driver.recover()
+    assert driver.read_state().faults == ()
+    api.reports_held.clear()
+
+
 def test_an_estop_that_stays_pressed_does_not_recover(arm):
     driver, api = arm
     api.inject_error(1)
