@@ -1,5 +1,6 @@
 """Point-set utilities shared by the robot model, grasp models and perception:
-farthest-point sampling and basis point set (BPS) encoding.
+farthest-point sampling, gathering points by index and basis point set
+(BPS) encoding.
 """
 
 from __future__ import annotations
@@ -19,6 +20,11 @@ def farthest_point_indices(points: np.ndarray, k: int, start: int = 0) -> np.nda
         chosen[i] = int(np.argmax(dist))
         dist = np.minimum(dist, np.linalg.norm(points - points[chosen[i]], axis=1))
     return chosen
+
+
+def gather_points(points: torch.Tensor, indices: torch.Tensor) -> torch.Tensor:
+    """points (B, N, 3), indices (B, K) -> the indexed points (B, K, 3)."""
+    return torch.gather(points, 1, indices[..., None].expand(-1, -1, points.shape[-1]))
 
 
 def basis_points(count: int, seed: int) -> np.ndarray:

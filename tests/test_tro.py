@@ -100,19 +100,32 @@ def _grasps(hand, n, seed):
 
 
 def test_padding_is_masked(leap_model):
+    """Links padded to max_links with a mask: junk in the padded slots changes nothing, and the model's
+    trimmed forward pass over the real links alone gives the same noise predictions."""
     hand, model = leap_model
     cloud, poses = _grasps(hand, 2, 3)
     spec = model.hands["leap"]
+    n = len(spec.link_names)
     nodes = model.object_nodes(cloud)
-    psi = spec.pad(normalise_poses(poses, nodes))
+    psi = normalise_poses(poses, nodes)
     t = torch.tensor([10, 500])
+
+    def padded_forward(padded):
+        mask = spec.mask.expand(2, -1)
+        return model.denoiser(padded, t, nodes.centres, nodes.patches, nodes.scale,
+                              spec.link_features.expand(2, -1, -1), mask,
+                              object_link_edges(padded, nodes.centres), link_link_edges(padded))
+
     with torch.no_grad():
-        eps = model._predict(psi, t, nodes, spec)
-        junk = psi.clone()
-        junk[:, len(spec.link_names):] = torch.randn_like(junk[:, len(spec.link_names):]) * 5
-        eps_junk = model._predict(junk, t, nodes, spec)
+        eps = padded_forward(spec.pad(psi))
+        junk = spec.pad(psi)
+        junk[:, n:] = torch.randn_like(junk[:, n:]) * 5
+        eps_junk = padded_forward(junk)
+        trimmed = model._predict(psi, t, nodes, spec)
+    assert spec.mask.sum() == n < len(spec.mask)
     assert torch.allclose(eps, eps_junk, atol=1e-5)  # padded slots change nothing
-    assert (eps[:, len(spec.link_names):] == 0).all()
+    assert (eps[:, n:] == 0).all()
+    assert torch.allclose(trimmed, eps[:, :n], atol=1e-5)
 
 
 def test_a_tiny_model_overfits_a_handful_of_grasps(leap_model):

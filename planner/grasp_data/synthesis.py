@@ -34,7 +34,7 @@ from scipy.spatial.transform import Rotation
 
 from planner.grasp_data.object_field import ObjectField
 from planner.objects import ObjectShape, surface_points, triangle_mesh
-from planner.pointcloud import farthest_point_indices
+from planner.pointcloud import farthest_point_indices, gather_points
 from planner.robots.hand_model import HandModel, SelfPenetration
 
 REFERENCE_ITERATIONS = 6000  # DexGraspNet's schedule, which decay periods are relative to
@@ -159,7 +159,7 @@ class GraspSynthesizer:
         wrist[:, 3, 3] = 1.0
         poses = self.hand.link_poses(q, wrist)
         candidates = self.hand.contact_candidates(poses)  # (B, C, 3)
-        x = torch.gather(candidates, 1, contacts[..., None].expand(-1, -1, 3))  # (B, K, 3)
+        x = gather_points(candidates, contacts)  # (B, K, 3)
         d = field.sdf(x)
         n = field.normals(x).detach()
         force = -n  # unit normal forces pushing into the object

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,7 +14,7 @@ import torch
 from planner.grasp_models import DEFAULT_CHECKPOINT
 from planner.grasp_models.refine import ABTTA, ABTTAConfig
 from planner.grasp_models.train import load_checkpoint
-from planner.robots.hand_ik import HandIK
+from planner.robots.hand_ik import HandIK, HandIKConfig
 
 
 @dataclass(frozen=True)
@@ -40,7 +41,9 @@ class GraspGenerator:
 
     def __init__(self, model, hands: dict, refine: ABTTAConfig | None = ABTTAConfig()):
         self.model, self.hands = model, hands
-        self.ik = {h: HandIK(m) for h, m in hands.items()}
+        # no restarts or Adam polish: they chase < 1 mm fits of FK-consistent targets, which sampled link
+        # poses never are; for them they cost 20x the plain least squares and fit no better
+        self.ik = {h: HandIK(m, HandIKConfig(restart_above=math.inf)) for h, m in hands.items()}
         self.refiners = {h: ABTTA(m, refine) for h, m in hands.items()} if refine is not None else {}
 
     @classmethod

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import torch
 
 from planner.grasp_models.se3 import so3_exp
+from planner.pointcloud import gather_points
 from planner.robots.hand_model import HandModel, SelfPenetration
 
 
@@ -26,8 +27,8 @@ class ABTTAConfig:
     grasps). w_dist 10 rather than 3: with 3, a grasp pushed 1 cm into a cylinder came out by turning away
     and dropped it (tests/test_refine.py)."""
 
-    iterations: int = 40
-    step: float = 0.01
+    iterations: int = 30
+    step: float = 0.015
     """Adam step (rad for the wrist rotation and the joints)."""
     w_pen: float = 50.0  # alpha_1
     w_dist: float = 10.0  # alpha_2
@@ -37,9 +38,12 @@ class ABTTAConfig:
     contact_threshold: float = 0.01
     """tau (m): a palmar point this close to the object cloud is in contact."""
     penetration_points: int = 128
-    """Per grasp, the object points nearest the hand (or deepest in it) at the start carry the penetration
-    loss: the far side of the object cannot be reached by a small refinement, and the hand's SDF backward
-    pass over all 512 points was ~90 % of the cost."""
+    """Per grasp, the object points nearest the hand (or deepest in it) carry the penetration loss: the far
+    side of the object cannot be reached by a small refinement, and the hand's SDF backward pass over all
+    512 points was ~90 % of the cost."""
+    repick_every: int = 10
+    """Steps between re-picks of those points: a set fixed at the start lets the moving hand sink into
+    points outside it."""
     self_penetration_margin: float = 0.02
 
 
@@ -59,7 +63,7 @@ class ABTTA:
         candidates = self.hand.contact_candidates(poses)
         with torch.no_grad():  # the nearest cloud point; the distance to it carries the gradient (cdist's is slow)
             nearest = torch.cdist(candidates, cloud).argmin(-1)
-        distance = (candidates - torch.gather(cloud, 1, nearest[..., None].expand(-1, -1, 3))).norm(dim=-1)  # (B, C)
+        distance = (candidates - gather_points(cloud, nearest)).norm(dim=-1)  # (B, C)
         dist = (distance * ((distance < cfg.contact_threshold) | touched)).sum(-1)
         return cfg.w_pen * pen + cfg.w_dist * dist + cfg.w_spen * self.self_penetration(poses)
 
@@ -70,12 +74,8 @@ class ABTTA:
         cloud = cloud.to(dtype)
         cloud = cloud.expand(len(wrist), -1, -1) if cloud.ndim == 2 else cloud
         with torch.no_grad():
-            coarse_poses = self.hand.link_poses(joints, wrist)
-            coarse = self.hand.contact_candidates(coarse_poses)
+            coarse = self.hand.contact_candidates(self.hand.link_poses(joints, wrist))
             touched = torch.cdist(coarse, cloud).amin(-1) < cfg.contact_threshold
-            sdf = self.hand.signed_distance(cloud, coarse_poses)
-            nearest = sdf.topk(min(cfg.penetration_points, cloud.shape[1]), dim=-1, largest=False).indices
-            near_hand = torch.gather(cloud, 1, nearest[..., None].expand(-1, -1, 3))
         turn = torch.zeros(len(wrist), 3, dtype=dtype, requires_grad=True)
         shift = torch.zeros(len(wrist), 3, dtype=dtype, requires_grad=True)
         q = joints.clone().requires_grad_(True)
@@ -87,7 +87,12 @@ class ABTTA:
             out[:, :3, 3] = wrist[:, :3, 3] + shift
             return out
 
-        for _ in range(cfg.iterations):
+        for step in range(cfg.iterations):
+            if step % cfg.repick_every == 0:
+                with torch.no_grad():
+                    sdf = self.hand.signed_distance(cloud, self.hand.link_poses(q, posed()))
+                    nearest = sdf.topk(min(cfg.penetration_points, cloud.shape[1]), dim=-1, largest=False).indices
+                    near_hand = gather_points(cloud, nearest)
             optimiser.zero_grad()
             self._loss(posed(), q, cloud, touched, near_hand).sum().backward()
             shift.grad *= cfg.translation_scale

@@ -134,7 +134,8 @@ class TRODenoiser(nn.Module):
 
     def forward(self, psi_t, t, centres, patches, scale, link_features, link_mask, e_or, e_rr):
         """psi_t (B, L, 6); t (B,); centres (B, P, 3); patches (B, P, k, 3); scale (B,);
-        link_features (B, L, F); link_mask (B, L); edges (B, L, P, 6), (B, L, L, 6)."""
+        link_features (B, L, F); link_mask (B, L) for links padded to a common count, or None when every
+        link is real; edges (B, L, P, 6), (B, L, L, 6)."""
         feats = self.patch_encoder(patches)
         obj = self.object_token(torch.cat([centres, scale[:, None, None].expand(-1, centres.shape[1], 1), feats], -1))
         links = self.link_token(torch.cat([psi_t, self.link_geometry(link_features)], -1))
@@ -145,4 +146,4 @@ class TRODenoiser(nn.Module):
             links, e_or, e_rr = layer(links, obj, e_or, e_rr, link_mask)
             outputs.append(links)
         eps = self.head(torch.cat(outputs, dim=-1))
-        return eps * link_mask[..., None]
+        return eps if link_mask is None else eps * link_mask[..., None]

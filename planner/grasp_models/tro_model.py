@@ -51,12 +51,14 @@ class TROGraspModel(nn.Module):
         return object_nodes(clouds, self.config.patches, self.config.neighbours)
 
     def _predict(self, psi_t: torch.Tensor, t: torch.Tensor, nodes: ObjectNodes, spec: HandGraphSpec) -> torch.Tensor:
-        b = psi_t.shape[0]
-        mask = spec.mask.to(psi_t.device).expand(b, -1)
-        psi_t = psi_t * mask[..., None]
+        """Noise on the hand's real links, psi_t (B, L_hand, 6). The graph pads links to `max_links` with a
+        mask, but a masked slot is only ever a masked attention source or a target nobody reads, so running
+        the denoiser on the real links alone gives the same outputs for a fraction of the edge tensors
+        (tests/test_tro.py::test_padding_is_masked checks the two agree)."""
+        b, n = psi_t.shape[:2]
         return self.denoiser(
             psi_t, t, nodes.centres, nodes.patches, nodes.scale,
-            spec.link_features.to(psi_t).expand(b, -1, -1), mask,
+            spec.link_features[:n].to(psi_t).expand(b, -1, -1), None,
             object_link_edges(psi_t, nodes.centres), link_link_edges(psi_t),  # edges from the noisy poses, Eq. 11
         )
 
@@ -64,14 +66,11 @@ class TROGraspModel(nn.Module):
              generator: torch.Generator | None = None) -> torch.Tensor:
         """Eq. 15 on the hand's real links: link_poses (B, L_hand, 4, 4) in the object frame."""
         spec = self.hands[hand]
-        x0 = spec.pad(normalise_poses(link_poses, nodes))
+        x0 = normalise_poses(link_poses, nodes)
         t = self.train_scheduler.sample_timesteps(len(x0), generator).to(x0.device)
         noise = torch.randn(x0.shape, generator=generator).to(x0)
-        eps = self._predict(self.train_scheduler.add_noise(x0, noise, t), t, nodes, spec)
-        mask = spec.mask.to(x0.device)[None, :, None].float()
-        err = (eps - noise).square() * mask
-        entries = 3 * mask.sum() * x0.shape[0]  # real links x batch x 3 components
-        return (self.config.gamma_p * err[..., :3].sum() + self.config.gamma_r * err[..., 3:].sum()) / entries
+        err = (self._predict(self.train_scheduler.add_noise(x0, noise, t), t, nodes, spec) - noise).square()
+        return (self.config.gamma_p * err[..., :3].mean() + self.config.gamma_r * err[..., 3:].mean())
 
     @torch.no_grad()
     def sample(self, nodes: ObjectNodes, hand: str, generator: torch.Generator | None = None,
@@ -83,13 +82,13 @@ class TROGraspModel(nn.Module):
         orientation is guided towards it (Eq. 16-19)."""
         cfg, spec = self.config, self.hands[hand]
         ddim = DDIMScheduler(cfg.diffusion, cfg.sampling_steps, cfg.noise_scale)
-        shape = (nodes.centres.shape[0], cfg.max_links, 6)
+        shape = (nodes.centres.shape[0], len(spec.link_names), 6)
         start, palm_target = 0, None
         if condition is None:
             x = torch.randn(shape, generator=generator).to(nodes.centres)
         else:
             start = ddim.start_index(cfg.condition_t)
-            x0_init = spec.pad(normalise_poses(condition.to(nodes.centres), nodes))
+            x0_init = normalise_poses(condition.to(nodes.centres), nodes)
             x = ddim.noise_to(x0_init, int(ddim.timesteps[start]), generator)
             palm_target = condition[:, self.palm_links[hand], :3, :3].to(nodes.centres)
         for i in range(start, len(ddim.timesteps)):
@@ -101,7 +100,7 @@ class TROGraspModel(nn.Module):
                 x0 = self._guide(ddim.predict_x0(x, eps, t), palm_target, self.palm_links[hand], strength)
                 eps = ddim.eps_from_x0(x, x0, t)
             x = ddim.step(x, eps, i, generator, x0=x0)
-        return denormalise_poses(x[:, : len(spec.link_names)], nodes)
+        return denormalise_poses(x, nodes)
 
     @staticmethod
     def _guide(x0: torch.Tensor, palm_target: torch.Tensor, palm: int, strength: float) -> torch.Tensor:
