@@ -3,7 +3,8 @@
 `ProcessLauncher` runs each process group of this host as its own OS process
 (python -m deploy.node_process), its supervisor being this host's Zenoh router;
 `ThreadLauncher` runs every node as a thread on an in-process bus (unit tests).
-Both use the same `Supervisor`: it releases the nodes once all have beaten,
+Both use the same `Supervisor`: it releases the nodes once all of the graph's
+nodes, on every host, have beaten,
 watches heartbeats, exits and node failures, and on any of them publishes a
 status event and a safe stop (drivers hold, then disable) before taking the
 graph down. Shutdown is bounded: SIGTERM, then SIGKILL after the grace time,
@@ -154,9 +155,11 @@ class Supervisor:
         period = self.graph.heartbeat_period_s
         deadline = time.monotonic() + self.graph.startup_timeout_s
         failure = None
-        while failure is None and not self._stop_requested.is_set():  # start-up: wait for every node's first beat
+        # start-up: wait for the first beat of every node of the graph, this host's and the others': a node
+        # released while a subscriber on another host is still loading would publish into the void
+        while failure is None and not self._stop_requested.is_set():
             with self._lock:
-                missing = [n for n in self.nodes if n not in self.last_beat]
+                missing = [n for n in self.graph.nodes if n not in self.last_beat]
             if not missing:
                 break
             failure = self._failure(workers)

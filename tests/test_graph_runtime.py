@@ -139,6 +139,49 @@ def test_two_hosts_with_explicit_endpoints(tmp_path):
     assert values(sink) == [f"{2 * i}" for i in range(1, 51)]
 
 
+def test_startup_barrier_waits_for_the_nodes_of_every_host(tmp_path):
+    """A host's supervisor releases its nodes (starts beating) only once the other host's nodes have beaten too."""
+    from deploy.codec import codec_for
+    from deploy.graph import HEARTBEAT_TOPIC
+    from deploy.launcher import Supervisor
+    from deploy.messages import Heartbeat
+    from deploy.runner import SUPERVISOR_PREFIX
+    from deploy.transport import LocalBus
+
+    data = chain(tmp_path / "sink.txt")
+    data["hosts"] = {"arm_pc": {"listen": ["tcp/127.0.0.1:7447"]}, "gpu_pc": {"connect": ["tcp/127.0.0.1:7447"]}}
+    for name in ("src", "sink"):
+        data["nodes"][name]["host"] = "arm_pc"
+    data["nodes"]["dbl"]["host"] = "gpu_pc"
+    bus = LocalBus()
+    supervisor = Supervisor(graph_from_dict(data), bus, host="arm_pc")
+    codec, released = codec_for(Heartbeat), threading.Event()
+    bus.subscribe(HEARTBEAT_TOPIC, lambda env: codec.decode(env.payload).node.startswith(SUPERVISOR_PREFIX)
+                  and released.set())
+    beats = bus.publisher(HEARTBEAT_TOPIC)
+    beating = {"src", "sink"}  # this host's nodes are up; the other host's is still loading
+    done = threading.Event()
+
+    def beat():
+        while not done.is_set():
+            for node in sorted(beating):
+                beats.put(codec.encode(Heartbeat(time.time_ns(), node, 1, 1)))
+            time.sleep(0.05)
+
+    threads = [threading.Thread(target=beat), threading.Thread(target=lambda: supervisor.supervise([], 3.0))]
+    for t in threads:
+        t.start()
+    try:
+        assert not released.wait(1.0)
+        beating.add("dbl")
+        assert released.wait(2.0)
+    finally:
+        done.set()
+        supervisor.request_stop()
+        for t in threads:
+            t.join(10)
+
+
 def test_dead_node_triggers_safe_stop(tmp_path):
     sink = tmp_path / "sink.txt"
     graph = graph_from_dict(chain(sink, count=10_000, rate=50.0))
