@@ -30,6 +30,23 @@ def _pose(xyz, rpy) -> np.ndarray:
     return pose
 
 
+def _hand_status(hand, palm_pose: np.ndarray, joints: dict[str, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A hand status from its palm pose: joint vector (config order; joints not named at the hand's home),
+    wrist (hand root) pose and poses (K, 4, 4) of `hand.kinematics.link_names` that put the palm link (the
+    hand's tip_link) at `palm_pose`, all in palm_pose's frame."""
+    import torch
+
+    config = hand.kinematics.assembly.hand.config
+    unknown = sorted(set(joints) - set(config.joint_names))
+    if unknown:
+        raise ValueError(f"{config.name} has no joints {unknown}")
+    q = np.array([joints.get(n, h) for n, h in zip(config.joint_names, config.home_vector())])
+    with torch.no_grad():
+        links = hand.kinematics.forward(torch.as_tensor(q, dtype=torch.float32)[None])[0].double().numpy()
+    wrist = palm_pose @ np.linalg.inv(links[hand.kinematics.link_names.index(config.tip_link)])
+    return q, wrist, wrist @ links
+
+
 @dataclass(frozen=True)
 class ScriptedGraspParams:
     hand: str = "leap"
@@ -47,8 +64,6 @@ class ScriptedGraspNode(Node):
     outputs = {"grasps": GraspCandidates}
 
     def start(self) -> None:
-        import torch
-
         from planner.robots.description import load_assembly
         from planner.robots.hand_model import HandModel
 
@@ -61,17 +76,14 @@ class ScriptedGraspNode(Node):
         joints = p.joints if p.joints is not None else default.joints
         palm_xyz = p.palm_xyz if p.palm_xyz is not None else default.palm_xyz
         palm_rpy = p.palm_rpy if p.palm_rpy is not None else default.palm_rpy
-        unknown = sorted(set(joints) - set(config.joint_names))
-        if unknown:
-            raise ValueError(f"scripted grasp: {config.name} has no joints {unknown}")
-        q = np.array([joints.get(n, h) for n, h in zip(config.joint_names, config.home_vector())])
-        with torch.no_grad():
-            links = hand.kinematics.forward(torch.as_tensor(q, dtype=torch.float32)[None])[0].double().numpy()
+        try:
+            q, wrist, links = _hand_status(hand, _pose(palm_xyz, palm_rpy), joints)
+        except ValueError as exc:
+            raise ValueError(f"scripted grasp: {exc}") from None
         names = hand.kinematics.link_names  # links with geometry, then the fingertip frames
-        wrist = _pose(palm_xyz, palm_rpy) @ np.linalg.inv(links[names.index(config.tip_link)])
         self.message = lambda stamp: GraspCandidates(
             stamp, self.params.frame_id, config.name, tuple(config.joint_names), tuple(names), q[None],
-            wrist[None], (wrist @ links)[None], np.zeros(1))
+            wrist[None], links[None], np.zeros(1))
 
     def tick(self, now_ns: int) -> None:
         self.io.publish("grasps", self.message(now_ns))
@@ -227,6 +239,15 @@ class GraspModelParams:
     count: int = 16
     closed_loop: bool = True
     """Condition each update on the previous best grasp (T(R,O) Sec. III-C): the closed-loop step."""
+    approach: bool = True
+    """Condition the first update (no previous grasp yet) on an approach hand status at the tracked object,
+    as T(R,O) does for table-top grasping (Sec. IV-C): unconditioned samples come from every side, and for
+    an object on a table most put the arm's forearm into the table."""
+    approach_palm_xyz: tuple[float, float, float] | None = None
+    """The approach's palm position relative to the object's centre, along the base frame's axes (m);
+    default: the hand config's bringup_grasp."""
+    approach_palm_rpy: tuple[float, float, float] | None = None
+    """The approach's palm orientation in the base frame (roll, pitch, yaw; rad); default: the bringup_grasp's."""
     threads: int = 1
 
 
@@ -250,11 +271,35 @@ class GraspModelNode(Node):
         self.generator = GraspGenerator.from_checkpoint(Path(self.params.checkpoint or DEFAULT_CHECKPOINT))
         self.previous: np.ndarray | None = None
         self.updates = 0
+        self.approach_palm: np.ndarray | None = None
+        """Palm pose of the approach relative to the object's centre, base-frame axes."""
+        p = self.params
+        if p.approach:
+            hand = self.generator.hands[p.hand]
+            default = hand.kinematics.assembly.hand.config.bringup_grasp
+            if default is None and None in (p.approach_palm_xyz, p.approach_palm_rpy):
+                raise ValueError(f"grasp model: {p.hand}'s config has no bringup_grasp; give approach_palm_xyz "
+                                 "and approach_palm_rpy in the node's params, or approach: false")
+            self.approach_joints = default.joints if default is not None else {}
+            self.approach_palm = _pose(p.approach_palm_xyz or default.palm_xyz, p.approach_palm_rpy or default.palm_rpy)
+
+    def approach_condition(self, object_pose: np.ndarray) -> np.ndarray:
+        """Link poses (L, 4, 4) in the object frame of the approach hand status at an object at `object_pose`
+        (base <- object): the approach is set along the base frame's axes, the object's own frame may be
+        turned any way (the tracker's model frame)."""
+        hand = self.generator.hands[self.params.hand]
+        at_object = np.eye(4)
+        at_object[:3, 3] = object_pose[:3, 3]
+        palm = np.linalg.inv(object_pose) @ at_object @ self.approach_palm
+        _, _, links = _hand_status(hand, palm, self.approach_joints)
+        return links[: len(hand.link_names)]
 
     def on_message(self, port: str, track: ObjectTrack) -> None:
         if track.state not in ("initialised", "tracking", "redetected") or track.points is None:
             return
         condition = self.previous if self.params.closed_loop else None
+        if condition is None and self.approach_palm is not None and track.pose is not None:
+            condition = self.approach_condition(track.pose)
         try:
             grasps = self.generator.generate(track.points, self.params.hand, self.params.count, seed=self.updates,
                                              condition=condition)

@@ -192,6 +192,33 @@ def test_grasp_model_node_closes_the_loop(tmp_path):
     assert len(io.out) == 2 and io.events[-1][1] == "grasp_model_error"
 
 
+def test_grasp_model_node_first_update_asks_for_the_approach(tmp_path):
+    """The approach is set along the base frame's axes at the object's centre, whichever way the tracker's
+    object frame is turned: the condition's palm, mapped back to the base, sits where the bringup grasp says."""
+    from scipy.spatial.transform import Rotation
+
+    from planner.grasp_models.train import build_model, save_checkpoint
+    from planner.nodes import GraspModelNode, GraspModelParams
+    from planner.robots.config import load_robot_config
+    from tests.test_perception import Collector
+
+    model, hands = build_model("tiny", ["leap"])
+    path = save_checkpoint(model.denoiser, tmp_path / "tiny.safetensors", {"preset": "tiny", "hands": ["leap"]})
+    node = GraspModelNode(GraspModelParams(checkpoint=str(path), count=2), Collector())
+    node.start()
+    bringup = load_robot_config("leap", "hand").bringup_grasp
+    palm = hands["leap"].link_names.index(hands["leap"].kinematics.assembly.palm_link)
+    for yaw in (0.0, 1.2, -2.5):
+        object_pose = np.eye(4)
+        object_pose[:3, :3] = Rotation.from_euler("z", yaw).as_matrix()
+        object_pose[:3, 3] = [0.5, 0.1, 0.08]
+        condition = node.approach_condition(object_pose)
+        assert condition.shape == (len(hands["leap"].link_names), 4, 4)
+        in_base = object_pose @ condition[palm]
+        assert np.allclose(in_base[:3, 3], np.array([0.5, 0.1, 0.08]) + bringup.palm_xyz, atol=1e-5)
+        assert np.allclose(in_base[:3, :3], Rotation.from_euler("xyz", bringup.palm_rpy).as_matrix(), atol=1e-5)
+
+
 @pytest.mark.slow
 def test_sampler_reproduces_an_overfit_grasp():
     """The sampler, not only the loss: a tiny model trained on one grasp samples it back (~4 mm mean link

@@ -30,7 +30,10 @@ nodes:
   grasps:
     class: planner.nodes.GraspModelNode
     heartbeat_timeout_s: 30.0   # a sampling run on a CPU takes seconds
-    params: {hand: leap, count: 16, closed_loop: true}
+    # the first update is conditioned on the bringup grasp's side approach pitched 30 deg down (about the
+    # base's y axis), so the forearm stays clear of the table; later updates on the previous best grasp
+    params: {hand: leap, count: 16, closed_loop: true, approach: true,
+             approach_palm_rpy: [1.0472, 0.0, -1.5708]}
     subscribes: {track: /object/track}
     publishes: {grasps: /grasp/candidates}
   motion:
