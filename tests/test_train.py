@@ -60,6 +60,21 @@ def test_trains_checkpoints_resumes_and_samples(synthetic_dataset, tmp_path):
     assert poses.shape == (2, 17, 4, 4) and torch.isfinite(poses).all()
 
 
+def test_init_from_starts_a_new_run_from_trained_weights(synthetic_dataset, tmp_path):
+    base = TrainConfig(dataset=str(synthetic_dataset), preset="tiny", epochs=1, batch_size=4, points=128,
+                       out=str(tmp_path / "first"), validate_every=0)
+    first = Trainer(base)
+    trained = first.run()
+    grown = Trainer(TrainConfig(**{**base.__dict__, "out": str(tmp_path / "grown"), "init_from": str(trained)}))
+    assert grown.epoch == 0 and grown.step == 0  # a new run ...
+    for name, value in first.denoiser.state_dict().items():  # ... from the trained weights
+        assert torch.equal(grown.denoiser.state_dict()[name], value), name
+    with pytest.raises(ValueError, match="'tiny' model; this run trains 'cpu'"):
+        Trainer(TrainConfig(**{**base.__dict__, "preset": "cpu", "out": str(tmp_path / "x"), "init_from": str(trained)}))
+    with pytest.raises(FileNotFoundError, match="init_from: no checkpoint"):
+        Trainer(TrainConfig(**{**base.__dict__, "out": str(tmp_path / "y"), "init_from": str(tmp_path / "none")}))
+
+
 def test_cli_reports_bad_configs(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({"preset": "cpu", "epochs": "many"}))

@@ -52,6 +52,9 @@ class TrainConfig:
     validate_every: int = 10  # epochs; 0 = never
     validation_objects: int = 10  # of the val split
     validation_grasps: int = 8  # per object, judged by the twin's harness
+    init_from: str = ""
+    """A trained checkpoint whose denoiser starts this run (e.g. a LEAP model growing into LEAP + Allegro):
+    weights only, same preset; epochs, optimiser and schedule start from zero. Ignored on resume."""
 
 
 def build_model(preset: str, hands: list[str]) -> tuple[TROGraspModel, dict[str, HandModel]]:
@@ -127,6 +130,8 @@ class Trainer:
 
     def _resume(self) -> None:
         if not self.state_path.is_file():
+            if self.config.init_from:
+                self._init_from(Path(self.config.init_from))
             return
         state = torch.load(self.state_path, weights_only=False)
         self.denoiser.load_state_dict(load_file(str(self.out / "last.safetensors"), device=self.config.device))
@@ -135,6 +140,17 @@ class Trainer:
         self.epoch, self.step = state["epoch"], state["step"]
         self.rng.bit_generator.state = state["rng"]
         self.sample_rng = np.random.default_rng((self.config.seed, self.rank, self.epoch))
+
+    def _init_from(self, path: Path) -> None:
+        from safetensors import safe_open
+
+        if not path.is_file():
+            raise FileNotFoundError(f"init_from: no checkpoint at {path}")
+        with safe_open(str(path), framework="pt") as f:
+            preset = json.loads((f.metadata() or {}).get("preset", "null"))
+        if preset != self.config.preset:
+            raise ValueError(f"init_from: {path} is a {preset!r} model; this run trains {self.config.preset!r}")
+        self.denoiser.load_state_dict(load_file(str(path), device=self.config.device))
 
     def _batch(self, hand: str, indices: np.ndarray):
         full, partial = self.data[hand]
