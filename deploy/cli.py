@@ -178,6 +178,20 @@ def cmd_train_grasp(args) -> int:
     return 0
 
 
+def cmd_train_patches(args) -> int:
+    from planner.config_loader import from_dict, load_yaml
+    from planner.grasp_models.pretrain_patches import PatchPretrainConfig, PatchPretrainer
+
+    try:
+        trainer = PatchPretrainer(from_dict(PatchPretrainConfig, load_yaml(args.config), args.config))
+    except (ConfigError, FileNotFoundError, ValueError) as exc:
+        print(f"deploy: error: {exc}", file=sys.stderr)
+        return 2
+    path = trainer.run()
+    print(f"pretrained the patch VQ-VAE for {trainer.epoch} epochs; checkpoint {path}")
+    return 0
+
+
 def cmd_grasp(args) -> int:
     import json
 
@@ -571,6 +585,9 @@ def build_parser() -> argparse.ArgumentParser:
     tro = train_sub.add_parser("grasp", help="train the T(R,O) grasp model (resumes from OUT if present)")
     tro.add_argument("--config", type=Path, required=True, help="YAML of TrainConfig fields (configs/models/*.yaml)")
     tro.set_defaults(func=cmd_train_grasp)
+    patches = train_sub.add_parser("patches", help="pretrain the patch VQ-VAE (T(R,O)'s frozen object tokens; resumes)")
+    patches.add_argument("--config", type=Path, required=True, help="YAML of PatchPretrainConfig fields")
+    patches.set_defaults(func=cmd_train_patches)
 
     grasp = sub.add_parser("grasp", help="generate grasps for an object with the T(R,O) model")
     grasp.add_argument("--hand", default="leap")

@@ -9,17 +9,24 @@ import numpy as np
 import torch
 
 
-def farthest_point_indices(points: np.ndarray, k: int, start: int = 0) -> np.ndarray:
-    """Greedy farthest-point sampling: k well-spread indices into points (N, 3)."""
-    if k > len(points):
-        raise ValueError(f"cannot pick {k} of {len(points)} points")
-    chosen = np.empty(k, dtype=np.int64)
-    chosen[0] = start
-    dist = np.linalg.norm(points - points[start], axis=1)
+def farthest_points(points: torch.Tensor, k: int) -> torch.Tensor:
+    """Greedy farthest-point sampling, batched: points (B, N, 3) -> k well-spread indices (B, k), each
+    batch starting from its point 0."""
+    batch, n = points.shape[:2]
+    if k > n:
+        raise ValueError(f"cannot pick {k} of {n} points")
+    chosen = torch.zeros(batch, k, dtype=torch.long, device=points.device)
+    rows = torch.arange(batch, device=points.device)
+    dist = (points - points[:, :1]).norm(dim=-1)
     for i in range(1, k):
-        chosen[i] = int(np.argmax(dist))
-        dist = np.minimum(dist, np.linalg.norm(points - points[chosen[i]], axis=1))
+        chosen[:, i] = dist.argmax(-1)
+        dist = torch.minimum(dist, (points - points[rows, chosen[:, i]][:, None]).norm(dim=-1))
     return chosen
+
+
+def farthest_point_indices(points: np.ndarray, k: int) -> np.ndarray:
+    """`farthest_points` of one cloud (N, 3) in numpy."""
+    return farthest_points(torch.as_tensor(points)[None], k)[0].numpy()
 
 
 def gather_points(points: torch.Tensor, indices: torch.Tensor) -> torch.Tensor:

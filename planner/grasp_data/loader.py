@@ -13,7 +13,7 @@ from planner.grasp_data.object_set import ObjectSet, load_object_set
 from planner.objects import surface_points
 
 DENSE_POINTS = 4096
-VIEWS_PER_OBJECT = 32  # partial views are cached per object: hidden-point removal is the costly part
+VIEWS_PER_OBJECT = 32
 
 
 @dataclass(frozen=True)
@@ -42,6 +42,38 @@ def random_viewpoint(rng: np.random.Generator, distance: float = 0.5, min_elevat
     return distance * np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
 
 
+class ObjectClouds:
+    """Surface point clouds of the object set's objects: a fresh random subset of `points` surface points
+    per draw (T(R,O): 512 random points per iteration), of the whole object or of one camera view of it.
+    Views come from fixed random viewpoints, seeded per object, and are cached: hidden-point removal is
+    the costly part."""
+
+    def __init__(self, objects: ObjectSet, points: int = 512, seed: int = 0):
+        self.objects, self.points, self.seed = objects, points, seed
+        self._dense: dict[str, np.ndarray] = {}
+        self._views: dict[str, list[np.ndarray]] = {}
+
+    def dense_cloud(self, object_id: str) -> np.ndarray:
+        if object_id not in self._dense:
+            self._dense[object_id] = surface_points(self.objects.shape(object_id), DENSE_POINTS, seed=0)[0]
+        return self._dense[object_id]
+
+    def partial_views(self, object_id: str) -> list[np.ndarray]:
+        """Visible-point index sets of the dense cloud."""
+        if object_id not in self._views:
+            dense = self.dense_cloud(object_id)
+            view_rng = np.random.default_rng([self.seed, *map(ord, object_id)])
+            self._views[object_id] = [visible_points(dense, random_viewpoint(view_rng)) for _ in range(VIEWS_PER_OBJECT)]
+        return self._views[object_id]
+
+    def sample(self, object_id: str, rng: np.random.Generator, partial: bool) -> np.ndarray:
+        dense = self.dense_cloud(object_id)
+        if partial:
+            views = self.partial_views(object_id)
+            dense = dense[views[int(rng.integers(len(views)))]]
+        return dense[rng.choice(len(dense), self.points, replace=len(dense) < self.points)]
+
+
 class GraspDataset:
     """Indexable over all grasps of a split; deterministic per (seed, index)."""
 
@@ -50,36 +82,13 @@ class GraspDataset:
         self.shards: list[ObjectGrasps] = load_split(root, hand, split)
         if not self.shards:
             raise FileNotFoundError(f"no {hand} grasps for split {split!r} under {root}")
-        self.points, self.partial, self.seed = points, partial, seed
-        self.objects = objects or load_object_set()
+        self.partial = partial
+        self.clouds = ObjectClouds(objects or load_object_set(), points, seed)
+        self.seed = seed
         self._index = [(s, g) for s, shard in enumerate(self.shards) for g in range(len(shard))]
-        self._dense: dict[str, np.ndarray] = {}
-        self._views: dict[str, list[np.ndarray]] = {}
 
     def __len__(self) -> int:
         return len(self._index)
-
-    def dense_cloud(self, object_id: str) -> np.ndarray:
-        if object_id not in self._dense:
-            self._dense[object_id] = surface_points(self.objects.shape(object_id), DENSE_POINTS, seed=0)[0]
-        return self._dense[object_id]
-
-    def partial_views(self, object_id: str) -> list[np.ndarray]:
-        """Visible-point index sets from fixed random viewpoints (seeded per object)."""
-        if object_id not in self._views:
-            dense = self.dense_cloud(object_id)
-            view_rng = np.random.default_rng([self.seed, *map(ord, object_id)])
-            self._views[object_id] = [visible_points(dense, random_viewpoint(view_rng)) for _ in range(VIEWS_PER_OBJECT)]
-        return self._views[object_id]
-
-    def object_cloud(self, object_id: str, rng: np.random.Generator) -> np.ndarray:
-        """A random subset of `points` surface points (T(R,O): 512 random points per
-        iteration), of the whole object or of one cached camera view of it."""
-        dense = self.dense_cloud(object_id)
-        if self.partial:
-            views = self.partial_views(object_id)
-            dense = dense[views[int(rng.integers(len(views)))]]
-        return dense[rng.choice(len(dense), self.points, replace=len(dense) < self.points)]
 
     def __getitem__(self, i: int) -> GraspSample:
         """Deterministic per (seed, index): evaluation."""
@@ -89,5 +98,5 @@ class GraspDataset:
         """Grasp i with a fresh random cloud from `rng`: training draws new points every time."""
         s, g = self._index[i]
         shard = self.shards[s]
-        return GraspSample(shard.object_id, self.object_cloud(shard.object_id, rng), shard.wrist_pose[g],
-                           shard.joints[g], shard.link_poses[g])
+        return GraspSample(shard.object_id, self.clouds.sample(shard.object_id, rng, self.partial),
+                           shard.wrist_pose[g], shard.joints[g], shard.link_poses[g])

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import torch
 
 from planner.grasp_models.se3 import pose_to_vector, relative_vector, vector_to_pose
-from planner.pointcloud import farthest_point_indices
+from planner.pointcloud import farthest_points, gather_points
 
 
 @dataclass
@@ -32,14 +32,10 @@ def object_nodes(clouds: torch.Tensor, patches: int = 25, neighbours: int = 32) 
     centred = clouds - offset[:, None]
     scale = centred.norm(dim=-1).amax(1).clamp(min=1e-6)
     unit = centred / scale[:, None, None]
-    centres, groups = [], []
-    for b in range(len(unit)):
-        idx = torch.as_tensor(farthest_point_indices(unit[b].detach().cpu().numpy(), patches), device=unit.device)
-        c = unit[b, idx]
-        knn = torch.cdist(c, unit[b]).topk(neighbours, largest=False).indices
-        centres.append(c)
-        groups.append(unit[b, knn] - c[:, None])
-    return ObjectNodes(torch.stack(centres), torch.stack(groups), scale, offset)
+    centres = gather_points(unit, farthest_points(unit.detach(), patches))
+    knn = torch.cdist(centres, unit).topk(neighbours, largest=False).indices  # (B, P, k)
+    groups = gather_points(unit, knn.flatten(1)).view(*knn.shape, 3) - centres[:, :, None]
+    return ObjectNodes(centres, groups, scale, offset)
 
 
 def normalise_poses(link_poses: torch.Tensor, nodes: ObjectNodes) -> torch.Tensor:
