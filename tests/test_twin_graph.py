@@ -8,7 +8,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
+import pytest
 
 from deploy.cli import TWIN_GRAPH, main as deploy
 from deploy.graph import load_graph
@@ -18,17 +18,29 @@ from deploy.recorder import recorder_spec
 from tests.test_graph_runtime import wait_for
 
 
+def run_until_verdict(graph_file: Path, log_path: Path, timeout_s: float = 240.0):
+    """Runs a twin graph, recorded, until the motion node's final verdict (a grasp done; every attempt
+    failed; no feasible grasp), then 2 s more: a lifted object must still be held."""
+    graph = load_graph(graph_file)
+    graph = replace(graph, nodes={"recorder": recorder_spec(graph, log_path), **graph.nodes})
+    attempts = graph.nodes["motion"].params.get("attempts", 1)
+    launcher = ProcessLauncher(graph)
+
+    def verdict() -> bool:
+        events = [e.event for e in launcher.supervisor.events if e.node == "motion"]
+        failed = sum(e in ("grasp_failed", "grasp_aborted") for e in events)
+        return "grasp_done" in events or "no_feasible_grasp" in events or failed >= attempts
+
+    stopper = threading.Thread(target=lambda: wait_for(verdict, timeout_s) and not time.sleep(2.0) and launcher.request_stop())
+    stopper.start()
+    result = launcher.run(duration_s=timeout_s)
+    stopper.join()
+    return result
+
+
 def test_twin_graph_grasps_and_lifts(tmp_path):
     path = tmp_path / "run.mcap"
-    graph = load_graph(TWIN_GRAPH)
-    graph = replace(graph, nodes={"recorder": recorder_spec(graph, path), **graph.nodes})
-    launcher = ProcessLauncher(graph)
-    done = lambda: any(e.event in ("grasp_done", "grasp_failed", "grasp_aborted") for e in launcher.supervisor.events)  # noqa: E731
-    # stop 2 s after the verdict: the object must still be up there, held
-    stopper = threading.Thread(target=lambda: wait_for(done, 240.0) and not time.sleep(2.0) and launcher.request_stop())
-    stopper.start()
-    result = launcher.run(duration_s=240.0)
-    stopper.join()
+    result = run_until_verdict(TWIN_GRAPH, path)
     assert result.ok
     phases = [e.event for e in result.events if e.node == "motion" and e.event.startswith("grasp_")]
     assert phases[-6:] == ["grasp_approach", "grasp_grasp", "grasp_close", "grasp_lift", "grasp_verify", "grasp_done"]
@@ -51,6 +63,23 @@ def test_twin_graph_grasps_and_lifts(tmp_path):
     static = log.decode(log.topic("/tf")[0])
     assert {(t.parent, t.child) for t in static.transforms} == {("link_base", "camera_depth_optical_frame"), ("link7", "base")}
     assert any(e.event == "grasp_ranking" for e in status_events(log))
+
+
+@pytest.mark.slow
+def test_twin_pipeline_with_the_grasp_model_lifts_the_cylinder(tmp_path):
+    """The whole pipeline: twin depth -> perception -> the shipped T(R,O) model with AB-TTA (first update
+    conditioned on the approach) -> whole-body IK ranking -> execution. ~1 min on 2 cores."""
+    from deploy.cli import GRAPHS
+
+    path = tmp_path / "run.mcap"
+    result = run_until_verdict(GRAPHS / "twin_tro_grasp.yaml", path)
+    motion = [f"{e.event}: {e.message}" for e in result.events if e.node == "motion" and e.event != "grasp_ranking"]
+    assert result.ok and any(m.startswith("grasp_done") for m in motion), motion
+    log = read_log(path)
+    candidates = [log.decode(m) for m in log.topic("/grasp/candidates")]
+    assert candidates and candidates[0].joints.shape == (16, 16)
+    heights = [log.decode(m).transforms[0].matrix[2, 3] for m in log.topic("/twin/object_truth")]
+    assert heights[-1] - heights[0] > 0.05, heights[-1] - heights[0]  # lifted and still held
 
 
 def test_hardware_graph_is_wired(capsys):
