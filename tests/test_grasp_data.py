@@ -108,7 +108,7 @@ def test_loader_gives_full_and_partial_clouds(dataset):
     a, b = full[0], partial[0]
     assert a.object_points.shape == b.object_points.shape == (256, 3)
     assert np.array_equal(partial[0].object_points, b.object_points)  # deterministic per index
-    dense = full.dense_cloud(a.object_id)
+    dense = full.clouds.dense_cloud(a.object_id)
     seen = visible_points(dense, np.array([0.0, 0.0, 0.5]))
     assert 0.2 * len(dense) < len(seen) < 0.8 * len(dense)  # one side of the object
     top = dense[seen]

@@ -112,8 +112,7 @@ def test_padding_is_masked(leap_model):
 
     def padded_forward(padded):
         mask = spec.mask.expand(2, -1)
-        return model.denoiser(padded, t, nodes.centres, nodes.patches, nodes.scale,
-                              spec.link_features.expand(2, -1, -1), mask,
+        return model.denoiser(padded, t, nodes, spec.link_features.expand(2, -1, -1), mask,
                               object_link_edges(padded, nodes.centres), link_link_edges(padded))
 
     with torch.no_grad():

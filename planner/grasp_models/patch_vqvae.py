@@ -11,9 +11,12 @@ features as 4 codes of 16 dimensions from a 1024-entry codebook.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import torch
+from safetensors.torch import load_file, save_file
 from torch import nn
 
 from planner.grasp_models.tro_denoiser import mlp
@@ -34,6 +37,10 @@ class PatchVQVAEConfig:
     commitment: float = 0.25
     dead_after: int = 200
     """Training steps a codeword may go unused before it is restarted on an encoder output."""
+
+    @classmethod
+    def from_dict(cls, values: dict) -> "PatchVQVAEConfig":
+        return cls(**{**values, "levels": tuple(values["levels"])})
 
 
 def _group(points: torch.Tensor, features: torch.Tensor | None, centres: torch.Tensor, k: int) -> torch.Tensor:
@@ -124,3 +131,28 @@ class PatchVQVAE(nn.Module):
             pick = torch.randint(len(z), (len(dead),), device=z.device)
             self.codebook.data[dead] = z[pick] + 0.01 * torch.randn_like(z[pick])
             self.unused_steps[dead] = 0
+
+
+def save_patch_vqvae(model: PatchVQVAE, path: Path, metadata: dict) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    meta = {"kind": json.dumps("patch_vqvae"), "vqvae": json.dumps(asdict(model.config)),
+            **{k: json.dumps(v) for k, v in metadata.items()}}
+    save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, str(tmp), metadata=meta)
+    tmp.replace(path)
+    return path
+
+
+def load_patch_vqvae(path: Path) -> PatchVQVAE:
+    """A pretrained patch VQ-VAE, frozen (eval mode, no gradients)."""
+    from safetensors import safe_open
+
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"patch VQ-VAE not found: {path}; pretrain one with `deploy train patches`")
+    with safe_open(str(path), framework="pt") as f:
+        meta = {k: json.loads(v) for k, v in (f.metadata() or {}).items()}
+    if meta.get("kind") != "patch_vqvae":
+        raise ValueError(f"{path}: not a patch VQ-VAE checkpoint")
+    model = PatchVQVAE(PatchVQVAEConfig.from_dict(meta["vqvae"]))
+    model.load_state_dict(load_file(str(path)))
+    return model.eval().requires_grad_(False)

@@ -6,19 +6,18 @@ patch centres. Resumable (weights + trainer state), CSV log, progress bar.
 from __future__ import annotations
 
 import csv
-import json
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file
 from tqdm import tqdm
 
 from planner.grasp_data.loader import ObjectClouds
 from planner.grasp_data.object_set import load_object_set
-from planner.grasp_models.patch_vqvae import PatchVQVAE, PatchVQVAEConfig
+from planner.grasp_models.patch_vqvae import PatchVQVAE, PatchVQVAEConfig, save_patch_vqvae
 from planner.grasp_models.tro_graph import object_nodes
 from planner.grasp_models.tro_model import TROConfig
 
@@ -34,32 +33,6 @@ class PatchPretrainConfig:
     point_jitter: float = 0.002  # m
     seed: int = 0
     out: str = "runs/patch_vqvae"
-
-
-def save_patch_vqvae(model: PatchVQVAE, path: Path, metadata: dict) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    meta = {"kind": json.dumps("patch_vqvae"), "vqvae": json.dumps(asdict(model.config)),
-            **{k: json.dumps(v) for k, v in metadata.items()}}
-    save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, str(tmp), metadata=meta)
-    tmp.replace(path)
-    return path
-
-
-def load_patch_vqvae(path: Path) -> PatchVQVAE:
-    """A pretrained patch VQ-VAE, frozen (eval mode, no gradients)."""
-    from safetensors import safe_open
-
-    if not Path(path).is_file():
-        raise FileNotFoundError(f"patch VQ-VAE not found: {path}; pretrain one with `deploy train patches`")
-    with safe_open(str(path), framework="pt") as f:
-        meta = {k: json.loads(v) for k, v in (f.metadata() or {}).items()}
-    if meta.get("kind") != "patch_vqvae":
-        raise ValueError(f"{path}: not a patch VQ-VAE checkpoint")
-    cfg = meta["vqvae"]
-    model = PatchVQVAE(PatchVQVAEConfig(**{**cfg, "levels": tuple(cfg["levels"])}))
-    model.load_state_dict(load_file(str(path)))
-    return model.eval().requires_grad_(False)
 
 
 class PatchPretrainer:

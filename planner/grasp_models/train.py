@@ -26,6 +26,7 @@ from tqdm import tqdm
 
 from planner.grasp_data.dataset import FORMAT_VERSION as DATASET_VERSION
 from planner.grasp_data.loader import GraspDataset
+from planner.grasp_models.patch_vqvae import PatchVQVAE, PatchVQVAEConfig, load_patch_vqvae
 from planner.grasp_models.tro_denoiser import DenoiserConfig
 from planner.grasp_models.tro_graph import HandGraphSpec
 from planner.grasp_models.tro_model import TROConfig, TROGraspModel
@@ -52,26 +53,43 @@ class TrainConfig:
     validate_every: int = 10  # epochs; 0 = never
     validation_objects: int = 10  # of the val split
     validation_grasps: int = 8  # per object, judged by the twin's harness
+    patch_vqvae: str = ""
+    """A pretrained patch VQ-VAE (`deploy train patches`) whose frozen tokens are the object patch features,
+    as in the paper; empty: the patch encoder is learned end to end (the ablation)."""
     init_from: str = ""
     """A trained checkpoint whose denoiser starts this run (e.g. a LEAP model growing into LEAP + Allegro):
     weights only, same preset; epochs, optimiser and schedule start from zero. Ignored on resume."""
 
 
-def build_model(preset: str, hands: list[str]) -> tuple[TROGraspModel, dict[str, HandModel]]:
+def build_model(preset: str, hands: list[str], patch_vqvae: PatchVQVAE | None = None
+                ) -> tuple[TROGraspModel, dict[str, HandModel]]:
     config = TROConfig(denoiser=DenoiserConfig.preset(preset))
     models = {h: HandModel(load_assembly(h)) for h in hands}
     specs = {h: HandGraphSpec.from_hand_model(h, m, config.max_links) for h, m in models.items()}
     palms = {h: m.link_names.index(m.kinematics.assembly.palm_link) for h, m in models.items()}
-    return TROGraspModel(config, specs, palms), models
+    return TROGraspModel(config, specs, palms, patch_vqvae), models
 
 
-def save_checkpoint(denoiser: torch.nn.Module, path: Path, metadata: dict) -> Path:
+VQVAE_PREFIX = "patch_vqvae."
+"""Key prefix of the frozen patch VQ-VAE's weights inside a grasp checkpoint that uses one: the
+checkpoint is then complete on its own."""
+
+
+def save_checkpoint(denoiser: torch.nn.Module, path: Path, metadata: dict, patch_vqvae: PatchVQVAE | None = None) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
+    tensors = dict(denoiser.state_dict())
+    if patch_vqvae is not None:
+        tensors.update({VQVAE_PREFIX + k: v for k, v in patch_vqvae.state_dict().items()})
+        metadata = {**metadata, "patch_vqvae": asdict(patch_vqvae.config)}
     meta = {k: json.dumps(v) for k, v in metadata.items()}
     tmp = path.with_suffix(".tmp")
-    save_file({k: v.detach().cpu().contiguous() for k, v in denoiser.state_dict().items()}, str(tmp), metadata=meta)
+    save_file({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, str(tmp), metadata=meta)
     tmp.replace(path)
     return path
+
+
+def _denoiser_tensors(tensors: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    return {k: v for k, v in tensors.items() if not k.startswith(VQVAE_PREFIX)}
 
 
 def load_checkpoint(path: Path) -> tuple[TROGraspModel, dict[str, HandModel], dict]:
@@ -83,8 +101,13 @@ def load_checkpoint(path: Path) -> tuple[TROGraspModel, dict[str, HandModel], di
         meta = {k: json.loads(v) for k, v in (f.metadata() or {}).items()}
     if "preset" not in meta or "hands" not in meta:
         raise ValueError(f"{path}: not a T(R,O) checkpoint (metadata lacks preset/hands)")
-    model, hands = build_model(meta["preset"], meta["hands"])
-    model.denoiser.load_state_dict(load_file(str(path)))
+    tensors = load_file(str(path))
+    vqvae = None
+    if "patch_vqvae" in meta:
+        vqvae = PatchVQVAE(PatchVQVAEConfig.from_dict(meta["patch_vqvae"]))
+        vqvae.load_state_dict({k[len(VQVAE_PREFIX):]: v for k, v in tensors.items() if k.startswith(VQVAE_PREFIX)})
+    model, hands = build_model(meta["preset"], meta["hands"], vqvae)
+    model.denoiser.load_state_dict(_denoiser_tensors(tensors))
     model.eval()
     return model, hands, meta
 
@@ -104,7 +127,8 @@ class Trainer:
         if self.world > 1 and not torch.distributed.is_initialized():
             torch.distributed.init_process_group("nccl" if config.device.startswith("cuda") else "gloo")
         torch.manual_seed(config.seed)  # identical initial weights on every rank
-        self.model, self.hand_models = build_model(config.preset, config.hands)
+        vqvae = load_patch_vqvae(Path(config.patch_vqvae)) if config.patch_vqvae else None
+        self.model, self.hand_models = build_model(config.preset, config.hands, vqvae)
         self.model.to(config.device)
         self.denoiser = self.model.denoiser
         if self.world > 1:
@@ -134,7 +158,7 @@ class Trainer:
                 self._init_from(Path(self.config.init_from))
             return
         state = torch.load(self.state_path, weights_only=False)
-        self.denoiser.load_state_dict(load_file(str(self.out / "last.safetensors"), device=self.config.device))
+        self.denoiser.load_state_dict(_denoiser_tensors(load_file(str(self.out / "last.safetensors"), device=self.config.device)))
         self.optimiser.load_state_dict(state["optimiser"])
         self.scheduler.load_state_dict(state["scheduler"])
         self.epoch, self.step = state["epoch"], state["step"]
@@ -150,7 +174,7 @@ class Trainer:
             preset = json.loads((f.metadata() or {}).get("preset", "null"))
         if preset != self.config.preset:
             raise ValueError(f"init_from: {path} is a {preset!r} model; this run trains {self.config.preset!r}")
-        self.denoiser.load_state_dict(load_file(str(path), device=self.config.device))
+        self.denoiser.load_state_dict(_denoiser_tensors(load_file(str(path), device=self.config.device)))
 
     def _batch(self, hand: str, indices: np.ndarray):
         full, partial = self.data[hand]
@@ -213,7 +237,7 @@ class Trainer:
     def checkpoint(self) -> Path:
         meta = dict(preset=self.config.preset, hands=self.config.hands, dataset=self.config.dataset,
                     dataset_version=DATASET_VERSION, epoch=self.epoch, step=self.step, train=asdict(self.config))
-        path = save_checkpoint(self.denoiser, self.out / "last.safetensors", meta)
+        path = save_checkpoint(self.denoiser, self.out / "last.safetensors", meta, self.model.patch_vqvae)
         torch.save(dict(optimiser=self.optimiser.state_dict(), scheduler=self.scheduler.state_dict(),
                         epoch=self.epoch, step=self.step, rng=self.rng.bit_generator.state), self.state_path)
         return path

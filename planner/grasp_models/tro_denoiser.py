@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from planner.grasp_models.tro_graph import ObjectNodes
+
 
 @dataclass(frozen=True)
 class DenoiserConfig:
@@ -118,11 +120,12 @@ class DenoiserLayer(nn.Module):
 class TRODenoiser(nn.Module):
     """Predicts the noise on link pose vectors (B, L, 6) from the noisy graph."""
 
-    def __init__(self, cfg: DenoiserConfig = DenoiserConfig()):
+    def __init__(self, cfg: DenoiserConfig = DenoiserConfig(), patch_encoder: bool = True):
+        """`patch_encoder` False: patch features come with the object nodes (a frozen, pretrained encoder)."""
         super().__init__()
         self.cfg = cfg
         w = cfg.width
-        self.patch_encoder = PatchEncoder(cfg.patch_feature_dim)
+        self.patch_encoder = PatchEncoder(cfg.patch_feature_dim) if patch_encoder else None
         self.object_token = mlp([3 + 1 + cfg.patch_feature_dim, w, w])
         self.link_geometry = mlp([cfg.link_feature_dim, w, w])  # b_i, Eq. 3
         self.link_token = mlp([6 + w, w, w])  # concat(psi_t, b_i), Eq. 10
@@ -132,12 +135,15 @@ class TRODenoiser(nn.Module):
         self.layers = nn.ModuleList(DenoiserLayer(cfg, last=i == cfg.layers - 1) for i in range(cfg.layers))
         self.head = mlp([w * cfg.layers, w, 6])
 
-    def forward(self, psi_t, t, centres, patches, scale, link_features, link_mask, e_or, e_rr):
-        """psi_t (B, L, 6); t (B,); centres (B, P, 3); patches (B, P, k, 3); scale (B,);
-        link_features (B, L, F); link_mask (B, L) for links padded to a common count, or None when every
-        link is real; edges (B, L, P, 6), (B, L, L, 6)."""
-        feats = self.patch_encoder(patches)
-        obj = self.object_token(torch.cat([centres, scale[:, None, None].expand(-1, centres.shape[1], 1), feats], -1))
+    def forward(self, psi_t, t, nodes: ObjectNodes, link_features, link_mask, e_or, e_rr):
+        """psi_t (B, L, 6); t (B,); nodes: the object's patch nodes; link_features (B, L, F); link_mask (B, L)
+        for links padded to a common count, or None when every link is real; edges (B, L, P, 6), (B, L, L, 6)."""
+        if (nodes.features is None) != (self.patch_encoder is not None):
+            raise ValueError("patch features must come either from the object nodes (a pretrained encoder) "
+                             "or from the denoiser's own patch encoder")
+        feats = self.patch_encoder(nodes.patches) if nodes.features is None else nodes.features
+        centres = nodes.centres
+        obj = self.object_token(torch.cat([centres, nodes.scale[:, None, None].expand(-1, centres.shape[1], 1), feats], -1))
         links = self.link_token(torch.cat([psi_t, self.link_geometry(link_features)], -1))
         links = links + self.time(timestep_embedding(t, self.cfg.width))[:, None]
         e_or, e_rr = self.edge_or(e_or), self.edge_rr(e_rr)

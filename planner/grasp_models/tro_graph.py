@@ -24,6 +24,9 @@ class ObjectNodes:
     patches: torch.Tensor  # (B, P, k, 3) patch points relative to their centre
     scale: torch.Tensor  # (B,) object radius (m)
     offset: torch.Tensor  # (B, 3) object centroid in the object frame (m)
+    features: torch.Tensor | None = None
+    """(B, P, F) patch features from a frozen, pretrained encoder (the patch VQ-VAE's tokens); None: the
+    denoiser encodes the patches itself (end to end)."""
 
 
 def object_nodes(clouds: torch.Tensor, patches: int = 25, neighbours: int = 32) -> ObjectNodes:

@@ -8,11 +8,12 @@ hand IK (planner.robots.hand_ik).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import torch
 from torch import nn
 
+from planner.grasp_models.patch_vqvae import PatchVQVAE
 from planner.grasp_models.schedulers import DDIMScheduler, DDPMScheduler, DiffusionSchedule
 from planner.grasp_models.se3 import so3_exp
 from planner.grasp_models.tro_denoiser import DenoiserConfig, TRODenoiser
@@ -38,17 +39,32 @@ class TROConfig:
 
 
 class TROGraspModel(nn.Module):
-    def __init__(self, config: TROConfig, hands: dict[str, HandGraphSpec], palm_links: dict[str, int]):
+    def __init__(self, config: TROConfig, hands: dict[str, HandGraphSpec], palm_links: dict[str, int],
+                 patch_vqvae: PatchVQVAE | None = None):
+        """`patch_vqvae`: a pretrained patch VQ-VAE whose frozen tokens are the patch features (the paper's
+        design); None: the denoiser learns its patch encoder end to end (the ablation)."""
         super().__init__()
         self.config = config
         self.hands = hands
         self.palm_links = palm_links  # hand -> index of the palm in its link list
-        self.denoiser = TRODenoiser(config.denoiser)
+        self.patch_vqvae = None if patch_vqvae is None else patch_vqvae.eval().requires_grad_(False)
+        self.denoiser = TRODenoiser(config.denoiser, patch_encoder=patch_vqvae is None)
         self.train_scheduler = DDPMScheduler(config.diffusion)
 
+    def train(self, mode: bool = True) -> "TROGraspModel":
+        super().train(mode)
+        if self.patch_vqvae is not None:
+            self.patch_vqvae.eval()  # frozen: no dead-code restarts while the grasp model trains
+        return self
+
     def object_nodes(self, clouds: torch.Tensor) -> ObjectNodes:
-        """Patch nodes of (B, N, 3) object clouds; computed once per cloud, reused by loss and sampling."""
-        return object_nodes(clouds, self.config.patches, self.config.neighbours)
+        """Patch nodes of (B, N, 3) object clouds (with the VQ-VAE's tokens when there is one); computed once
+        per cloud, reused by loss and sampling."""
+        nodes = object_nodes(clouds, self.config.patches, self.config.neighbours)
+        if self.patch_vqvae is None:
+            return nodes
+        with torch.no_grad():
+            return replace(nodes, features=self.patch_vqvae.tokens(nodes, clouds))
 
     def _predict(self, psi_t: torch.Tensor, t: torch.Tensor, nodes: ObjectNodes, spec: HandGraphSpec) -> torch.Tensor:
         """Noise on the hand's real links, psi_t (B, L_hand, 6). The graph pads links to `max_links` with a
@@ -57,8 +73,7 @@ class TROGraspModel(nn.Module):
         (tests/test_tro.py::test_padding_is_masked checks the two agree)."""
         b, n = psi_t.shape[:2]
         return self.denoiser(
-            psi_t, t, nodes.centres, nodes.patches, nodes.scale,
-            spec.link_features[:n].to(psi_t).expand(b, -1, -1), None,
+            psi_t, t, nodes, spec.link_features[:n].to(psi_t).expand(b, -1, -1), None,
             object_link_edges(psi_t, nodes.centres), link_link_edges(psi_t),  # edges from the noisy poses, Eq. 11
         )
 
