@@ -131,9 +131,22 @@ def cmd_data_generate(args) -> int:
         print(f"deploy: error: {exc.args[0]}", file=sys.stderr)
         return 2
     config = SynthesisConfig(batch=args.batch, iterations=args.iterations, seed=args.seed)
-    hand = HandModel(load_assembly(args.hand))
-    reports = generate(hand, args.hand, objects, ids, RefiningValidator(args.hand), args.out, config,
-                       shard=args.shard, round_index=args.round)
+    if args.ray is not None:
+        from planner.grasp_data.ray_backend import generate_on_ray
+
+        if args.shard != (0, 1):
+            print("deploy: error: --ray schedules every object itself; drop --shard", file=sys.stderr)
+            return 2
+        try:
+            reports = generate_on_ray(args.hand, ids, RefiningValidator, args.out, config, args.round,
+                                      address=None if args.ray == "local" else args.ray, threads=args.threads or 1)
+        except RuntimeError as exc:
+            print(f"deploy: error: {exc}", file=sys.stderr)
+            return 2
+    else:
+        hand = HandModel(load_assembly(args.hand))
+        reports = generate(hand, args.hand, objects, ids, RefiningValidator(args.hand), args.out, config,
+                           shard=args.shard, round_index=args.round)
     done = [r for r in reports if not r.skipped and not r.error]
     for r in reports:
         if r.error:
@@ -573,6 +586,9 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--round", type=int, default=0, help="generation round: more grasps per object, another seed")
     gen.add_argument("--seed", type=int, default=0)
     gen.add_argument("--threads", type=int, default=0, help="torch threads (1 when running one process per core)")
+    gen.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                     help="one Ray task per object across a cluster (ADDRESS: 'auto', 'ray://head:10001'; "
+                          "alone: a local Ray); needs `pip install ray`")
     gen.set_defaults(func=cmd_data_generate)
     info = data_sub.add_parser("info", help="grasps per hand, split and object, pass rates, metrics, histogram PNG")
     info.add_argument("path", type=Path, nargs="?", default=DEFAULT_DATASET)

@@ -49,7 +49,8 @@ def test_pd_loop_reaches_targets(hand):
     time.sleep(0.5)
     state = driver.read_state()
     assert np.abs(state.position - target).max() < 0.02, state.position
-    assert not state.faults and driver.cycles > 100
+    assert not state.faults, state.faults
+    assert driver.cycles > 100, driver.cycles
     assert np.abs(state.effort).max() <= driver.config.torque_limit + 1e-9
 
 

@@ -123,3 +123,22 @@ def test_data_info_prints_tables_and_writes_png(dataset, capsys, tmp_path):
     assert "hand leap" in out and "train" in out and "joint std" in out and "delta_q" in out
     assert png.stat().st_size > 1000
     assert main(["data", "info", str(tmp_path / "none")]) == 2
+
+
+def test_ray_backend_makes_the_same_shards_as_a_local_run(dataset, tmp_path):
+    """One Ray task per object on a local Ray instance; seeds are per object, so the shards equal the local
+    run's; a second run finds them done."""
+    ray = pytest.importorskip("ray")
+    from planner.grasp_data.ray_backend import generate_on_ray
+
+    root, ids, _ = dataset
+    options = dict(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    reports = generate_on_ray("leap", ids, RefiningValidator, tmp_path, SMALL, init_options=options)
+    assert sorted(r.object_id for r in reports) == sorted(ids) and not any(r.skipped or r.error for r in reports)
+    local = {s.object_id: s for s in load_split(root, "leap", "train")}
+    for shard in load_split(tmp_path, "leap", "train"):
+        assert len(shard) == len(local[shard.object_id])
+        assert np.allclose(shard.joints, local[shard.object_id].joints, atol=1e-5)
+    assert not ray.is_initialized()
+    again = generate_on_ray("leap", ids, RefiningValidator, tmp_path, SMALL, init_options=options)
+    assert all(r.skipped for r in again)

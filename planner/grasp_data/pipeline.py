@@ -96,19 +96,36 @@ def generate(hand: HandModel, hand_name: str, objects: ObjectSet, object_ids: li
     reports = []
     bar = tqdm(mine, desc=f"objects {index}/{count}", unit="obj")
     for object_id in bar:
-        path = shard_path(out, hand_name, objects.split_of(object_id), object_id, round_index)
-        if path.is_file():
+        if is_done(out, hand_name, objects, object_id, round_index):
             reports.append(ObjectReport(object_id, objects.recipe(object_id).family, 0, 0, 0.0, skipped=True))
             continue
-        seed = config.seed + 1000 * round_index + sum(map(ord, object_id))
         try:
-            grasps = generate_object(hand, hand_name, objects, object_id, validate, replace(config, seed=seed), extra_config)
+            grasps = generate_object(hand, hand_name, objects, object_id, validate,
+                                     object_config(config, object_id, round_index), extra_config)
         except (ValueError, RuntimeError) as exc:  # ObjectError is a ValueError
-            tqdm.write(f"{object_id}: skipped: {exc}")
-            reports.append(ObjectReport(object_id, objects.recipe(object_id).family, 0, 0, 0.0, error=str(exc)))
+            reports.append(failed(objects, object_id, exc))
             continue
-        grasps.save(out, round_index)
-        reports.append(ObjectReport(object_id, grasps.family, grasps.candidates, len(grasps), grasps.seconds))
-        total = sum(r.successes for r in reports)
-        bar.set_postfix(grasps=total, last=f"{len(grasps)}/{grasps.candidates}")
+        reports.append(finished(grasps, out, round_index))
+        bar.set_postfix(grasps=sum(r.successes for r in reports), last=f"{len(grasps)}/{grasps.candidates}")
     return reports
+
+
+def is_done(out: Path, hand_name: str, objects: ObjectSet, object_id: str, round_index: int) -> bool:
+    """Resume: an object whose shard of this round is written is done."""
+    return shard_path(out, hand_name, objects.split_of(object_id), object_id, round_index).is_file()
+
+
+def object_config(config: SynthesisConfig, object_id: str, round_index: int) -> SynthesisConfig:
+    """Each object and round its own seed, whichever process or machine makes it."""
+    return replace(config, seed=config.seed + 1000 * round_index + sum(map(ord, object_id)))
+
+
+def failed(objects: ObjectSet, object_id: str, exc: Exception) -> ObjectReport:
+    tqdm.write(f"{object_id}: skipped: {exc}")
+    return ObjectReport(object_id, objects.recipe(object_id).family, 0, 0, 0.0, error=str(exc))
+
+
+def finished(grasps: ObjectGrasps, out: Path, round_index: int) -> ObjectReport:
+    """Writes the object's shard (atomically) and reports it."""
+    grasps.save(out, round_index)
+    return ObjectReport(grasps.object_id, grasps.family, grasps.candidates, len(grasps), grasps.seconds)
