@@ -125,11 +125,13 @@ def test_data_info_prints_tables_and_writes_png(dataset, capsys, tmp_path):
     assert main(["data", "info", str(tmp_path / "none")]) == 2
 
 
-def test_ray_backend_makes_the_same_shards_as_a_local_run(dataset, tmp_path):
+def test_ray_backend_makes_the_same_shards_as_a_local_run(dataset, tmp_path, monkeypatch):
     """One Ray task per object on a local Ray instance; seeds are per object, so the shards equal the local
     run's; a second run finds them done."""
     ray = pytest.importorskip("ray")
     from planner.grasp_data.ray_backend import generate_on_ray
+
+    monkeypatch.setenv("RAY_worker_niceness", "0")  # Ray nices its workers to 15: starved on a busy 2-core machine
 
     root, ids, _ = dataset
     options = dict(num_cpus=2, include_dashboard=False, log_to_driver=False)

@@ -29,7 +29,9 @@ class ABTTAConfig:
 
     iterations: int = 30
     step: float = 0.015
-    """Adam step (rad for the wrist rotation and the joints)."""
+    """Adam step (rad for the wrist rotation and the joints). Larger, fewer steps (15 of 0.03, 20 of 0.02)
+    score as well on the validation objects in half the time, but turn a nearly valid grasp off its
+    contacts (tests/test_refine.py)."""
     w_pen: float = 50.0  # alpha_1
     w_dist: float = 10.0  # alpha_2
     w_spen: float = 5.0  # alpha_3
