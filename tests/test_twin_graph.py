@@ -3,45 +3,19 @@ ranked, planned, executed and verified; the run log holds the whole story."""
 
 from __future__ import annotations
 
-import threading
-import time
-from dataclasses import replace
-from pathlib import Path
-
 import pytest
 
 from deploy.cli import TWIN_GRAPH, main as deploy
 from deploy.graph import load_graph
-from deploy.launcher import ProcessLauncher
 from deploy.mcap_log import read_log, status_events, summarise
-from deploy.recorder import recorder_spec
-from tests.test_graph_runtime import wait_for
-
-
-def run_until_verdict(graph_file: Path, log_path: Path, timeout_s: float = 240.0):
-    """Runs a twin graph, recorded, until the motion node's final verdict (a grasp done; every attempt
-    failed; no feasible grasp), then 2 s more: a lifted object must still be held."""
-    graph = load_graph(graph_file)
-    graph = replace(graph, nodes={"recorder": recorder_spec(graph, log_path), **graph.nodes})
-    attempts = graph.nodes["motion"].params.get("attempts", 1)
-    launcher = ProcessLauncher(graph)
-
-    def verdict() -> bool:
-        events = [e.event for e in launcher.supervisor.events if e.node == "motion"]
-        failed = sum(e in ("grasp_failed", "grasp_aborted") for e in events)
-        return "grasp_done" in events or "no_feasible_grasp" in events or failed >= attempts
-
-    stopper = threading.Thread(target=lambda: wait_for(verdict, timeout_s) and not time.sleep(2.0) and launcher.request_stop())
-    stopper.start()
-    result = launcher.run(duration_s=timeout_s)
-    stopper.join()
-    return result
+from sim_twin.episodes import run_episode
 
 
 def test_twin_graph_grasps_and_lifts(tmp_path):
     path = tmp_path / "run.mcap"
-    result = run_until_verdict(TWIN_GRAPH, path)
-    assert result.ok
+    episode = run_episode(load_graph(TWIN_GRAPH), path)
+    result = episode.result
+    assert result.ok and episode.verdict == "grasp_done" and episode.attempts == 1
     phases = [e.event for e in result.events if e.node == "motion" and e.event.startswith("grasp_")]
     assert phases[-6:] == ["grasp_approach", "grasp_grasp", "grasp_close", "grasp_lift", "grasp_verify", "grasp_done"]
     assert not [e for e in result.events if e.event.startswith("command_rejected")]
@@ -72,9 +46,9 @@ def test_twin_pipeline_with_the_grasp_model_lifts_the_cylinder(tmp_path):
     from deploy.cli import GRAPHS
 
     path = tmp_path / "run.mcap"
-    result = run_until_verdict(GRAPHS / "twin_tro_grasp.yaml", path)
-    motion = [f"{e.event}: {e.message}" for e in result.events if e.node == "motion" and e.event != "grasp_ranking"]
-    assert result.ok and any(m.startswith("grasp_done") for m in motion), motion
+    episode = run_episode(load_graph(GRAPHS / "twin_tro_grasp.yaml"), path)
+    motion = [f"{e.event}: {e.message}" for e in episode.result.events if e.node == "motion" and e.event != "grasp_ranking"]
+    assert episode.result.ok and episode.verdict == "grasp_done", motion
     log = read_log(path)
     candidates = [log.decode(m) for m in log.topic("/grasp/candidates")]
     assert candidates and candidates[0].joints.shape == (16, 16)
