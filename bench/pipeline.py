@@ -14,16 +14,21 @@ import argparse
 import json
 import os
 import platform
+import sys
 import tempfile
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
+# run as a script, this file's folder comes first on sys.path and bench/perception.py would hide the
+# perception package that the graph's validation imports
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
-from deploy.graph import load_graph
-from deploy.mcap_log import read_log
-from planner.grasp_data.object_set import load_object_set
-from sim_twin.episodes import run_episode
+import numpy as np  # noqa: E402
+
+from deploy.graph import load_graph  # noqa: E402
+from deploy.mcap_log import read_log  # noqa: E402
+from planner.grasp_data.object_set import load_object_set  # noqa: E402
+from sim_twin.episodes import run_episode  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
