@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from planner.grasp_data.loader import object_cloud
 from planner.grasp_data.object_set import load_object_set
 from planner.grasp_models import DEFAULT_CHECKPOINT
 from planner.grasp_models.inference import GraspGenerator
@@ -43,7 +44,7 @@ def _rotate_palm(poses: np.ndarray, degrees: float, rng: np.random.Generator) ->
 
 
 def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, big_batch: int,
-        refine: ABTTAConfig | None) -> dict:
+        refine: ABTTAConfig | None, partial: bool) -> dict:
     generator = GraspGenerator.from_checkpoint(checkpoint, refine=refine)
     model = generator.hands[hand]
     ids = [r.id for r in load_object_set().recipes("test")][:objects]
@@ -51,7 +52,7 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
     rows, timing = {"unconditioned": [], "conditioned": []}, {"unconditioned": [], "conditioned": []}
     for object_id in ids:
         shape = named_object(object_id)
-        cloud = surface_points(shape, generator.model.config.points, seed=0)[0]
+        cloud = object_cloud(shape, generator.model.config.points, np.random.default_rng(len(rows["unconditioned"])), partial)
         free = generator.generate(cloud, hand, grasps, seed=1)
         timing["unconditioned"].append(free.seconds)
         cond = [generator.generate(cloud, hand, 1, seed=2 + k, condition=_rotate_palm(free.link_poses[k], 30.0, rng))
@@ -59,7 +60,7 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
         timing["conditioned"] += [c.seconds for c in cond]
         rows["unconditioned"].append((object_id, shape, free))
         rows["conditioned"].append((object_id, shape, cond))
-    report = dict(hand=hand, objects=len(ids), grasps_per_object=grasps, refine=refine is not None)
+    report = dict(hand=hand, objects=len(ids), grasps_per_object=grasps, refine=refine is not None, partial=partial)
     for mode, entries in rows.items():
         grasp_list, quality, successes = [], [], []
         for object_id, shape, gen in entries:
@@ -108,11 +109,11 @@ def main() -> None:
     parser.add_argument("--grasps", type=int, default=16)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--big-batch", type=int, default=128)
+    parser.add_argument("--partial", action="store_true", help="each object as one camera sees it (T(R,O)'s partial setting)")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "grasp_models.json")
     args = parser.parse_args()
-    report = {"model alone": run(args.checkpoint, args.hand, args.objects, args.grasps, args.workers, args.big_batch, None),
-              "model + AB-TTA": run(args.checkpoint, args.hand, args.objects, args.grasps, args.workers, args.big_batch,
-                                    ABTTAConfig())}
+    common = (args.checkpoint, args.hand, args.objects, args.grasps, args.workers, args.big_batch)
+    report = {"model alone": run(*common, None, args.partial), "model + AB-TTA": run(*common, ABTTAConfig(), args.partial)}
     print(f"{'':<16} {'mode':<14} {'success':>8} {'Q1':>6} {'pen mm':>7} {'joint std':>9} {'s/call':>7}")
     for name, part in report.items():
         for mode in ("unconditioned", "conditioned"):

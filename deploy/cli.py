@@ -210,19 +210,16 @@ def cmd_grasp(args) -> int:
 
     import numpy as np
 
-    from planner.grasp_data.loader import random_viewpoint, visible_points
+    from planner.grasp_data.loader import object_cloud
     from planner.grasp_models.inference import GraspGenerator, plot_grasps
-    from planner.objects import ObjectError, named_object, surface_points
+    from planner.objects import ObjectError, named_object
 
     try:
         from planner.grasp_models.refine import ABTTAConfig
 
         generator = GraspGenerator.from_checkpoint(args.checkpoint, refine=None if args.no_refine else ABTTAConfig())
         shape = named_object(args.object)
-        cloud = surface_points(shape, 4096, seed=args.seed)[0]
-        if args.partial:
-            cloud = cloud[visible_points(cloud, random_viewpoint(np.random.default_rng(args.seed)))]
-        cloud = cloud[np.random.default_rng(args.seed).choice(len(cloud), generator.model.config.points)]
+        cloud = object_cloud(shape, generator.model.config.points, np.random.default_rng(args.seed), args.partial)
         condition = None
         if args.condition:
             data = json.loads(args.condition.read_text())

@@ -42,6 +42,15 @@ def random_viewpoint(rng: np.random.Generator, distance: float = 0.5, min_elevat
     return distance * np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
 
 
+def object_cloud(shape, points: int, rng: np.random.Generator, partial: bool) -> np.ndarray:
+    """`points` random surface points of an object, whole or as one camera at a random viewpoint on the
+    upper hemisphere sees it (the T(R,O) partial setting)."""
+    dense = surface_points(shape, DENSE_POINTS, seed=int(rng.integers(1 << 31)))[0]
+    if partial:
+        dense = dense[visible_points(dense, random_viewpoint(rng))]
+    return dense[rng.choice(len(dense), points, replace=len(dense) < points)]
+
+
 class ObjectClouds:
     """Surface point clouds of the object set's objects: a fresh random subset of `points` surface points
     per draw (T(R,O): 512 random points per iteration), of the whole object or of one camera view of it.
