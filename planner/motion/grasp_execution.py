@@ -19,6 +19,7 @@ import numpy as np
 
 from planner.motion.trajectory import OnlineTrajectory
 from planner.motion.whole_body_ik import IKResult, IKTarget, WholeBodyIK
+from planner.robots.hand_model import flexing_joints
 
 
 @dataclass(frozen=True)
@@ -29,7 +30,7 @@ class GraspPlanConfig:
     """Pre-shape: the grasp's hand joints opened this fraction of the way to the hand's home (open) pose;
     a fully open hand at the grasp pose would sweep through the object."""
     squeeze: float = 0.3
-    """rad beyond the grasp joints, in the closing direction (pre-shape -> grasp)."""
+    """rad beyond the grasp joints, flexing the fingers further (the finger-flexion joints only)."""
     lift_height: float = 0.10
 
 
@@ -88,7 +89,9 @@ def plan_grasp(ik: WholeBodyIK, grasp: IKTarget, current: np.ndarray, config: Gr
     if not solves["pregrasp"].converged:
         raise PlanningError("pregrasp", solves["pregrasp"])
     hand_idx = np.array([ik.joint_names.index(n) for n in ik.hand_joints])
-    closing = np.sign(grasp.hand_joints - preshape)
+    # the squeeze flexes the fingers further; side-to-side joints keep the grasp's values (squeezing them
+    # "towards the grasp from the pre-shape" swung them sideways off the object)
+    closing = flexing_joints(ik.lower[hand_idx], ik.upper[hand_idx], home_hand).astype(float)
     closed = solves["grasp"].joints.copy()
     closed[hand_idx] = np.clip(closed[hand_idx] + config.squeeze * closing, ik.lower[hand_idx], ik.upper[hand_idx])
     lift_palm = np.asarray(grasp.palm, dtype=float).copy()

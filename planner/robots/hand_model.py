@@ -16,6 +16,12 @@ from planner.robots.geometry import Primitive, box_sdf, collision_primitives, cy
 from planner.robots.kinematics import Kinematics
 
 
+def flexing_joints(lower, upper, home):
+    """Joints that open mostly one way from home, towards their upper limit (finger flexion); the others
+    (side-to-side) move symmetrically about it. Arrays or tensors, elementwise."""
+    return (upper - home) > 1.5 * (home - lower)
+
+
 @dataclass(frozen=True)
 class HandModelConfig:
     points_per_link: int = 128
@@ -104,10 +110,9 @@ class HandModel:
 
     @property
     def flexing(self) -> torch.Tensor:
-        """(n,) bool: joints that open mostly one way from home (finger flexion);
-        the others (side-to-side) move symmetrically about it."""
+        """(n,) bool: the finger-flexion joints (`flexing_joints`)."""
         home = torch.tensor(self.kinematics.assembly.home(), dtype=self.dtype, device=self.device)
-        return (self.kinematics.upper - home) > 1.5 * (home - self.kinematics.lower)
+        return flexing_joints(self.kinematics.lower, self.kinematics.upper, home)
 
     @property
     def flexing_joint_names(self) -> list[str]:
