@@ -10,11 +10,12 @@ $(STAMP): pyproject.toml scripts/setup.sh
 	VENV=$(VENV) scripts/setup.sh
 	touch $(STAMP)
 
-# Main job on the twin (no robot, no GPU): the node graph grasps and lifts a
-# cylinder, recorded to MCAP; then the log's summary.
+# Main job on the twin (no robot, no GPU): twin depth -> perception -> the
+# T(R,O) grasp model -> motion grasps and lifts a cylinder, recorded to MCAP;
+# then the log's summary.
 demo: setup
 	$(VENV)/bin/deploy robot info --robot xarm7 --hand leap
-	$(VENV)/bin/deploy run --twin --robot xarm7 --hand leap --duration 25 --log runs/demo/run.mcap
+	$(VENV)/bin/deploy run --graph configs/graphs/twin_tro_grasp.yaml --duration 45 --log runs/demo/run.mcap
 	$(VENV)/bin/deploy log info runs/demo/run.mcap
 
 test: setup
