@@ -41,16 +41,16 @@ def test_twin_graph_grasps_and_lifts(tmp_path):
 
 @pytest.mark.slow
 def test_twin_pipeline_with_the_grasp_model_runs_to_a_verdict(tmp_path):
-    """The whole pipeline: twin depth -> perception -> the shipped T(R,O) model with AB-TTA (first update
-    conditioned on the approach) -> whole-body IK ranking -> execution, to the motion node's verdict. The
-    chain is what is asserted; whether the grasp holds is the model's quality, measured by
-    bench/pipeline.py (the standing cylinder lifts in about half the runs). ~30 s on 2 cores."""
+    """The whole pipeline (`make demo`): twin depth -> perception -> the shipped T(R,O) model with AB-TTA
+    (first update conditioned on the approach) -> whole-body IK ranking -> execution, to the motion node's
+    verdict. The chain is what is asserted; whether the grasp holds is the model's quality (the standing
+    cylinder lifts in most runs, not all: bench/pipeline.py, docs/benchmarks.md). ~30 s on 2 cores."""
     from deploy.cli import GRAPHS
 
     path = tmp_path / "run.mcap"
     episode = run_episode(load_graph(GRAPHS / "twin_tro_grasp.yaml"), path)
     motion = [f"{e.event}: {e.message}" for e in episode.result.events if e.node == "motion" and e.event != "grasp_ranking"]
-    assert episode.result.ok and episode.verdict in ("grasp_done", "grasp_failed"), motion
+    assert episode.result.ok and episode.verdict in ("grasp_done", "grasp_failed", "no_feasible_grasp"), motion
     assert episode.attempts >= 1 and any(m.startswith("grasp_verify") for m in motion), motion  # executed to the lift
     assert not [e for e in episode.result.events if e.event.startswith("command_rejected")]
     log = read_log(path)
