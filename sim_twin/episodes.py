@@ -1,5 +1,5 @@
 """One grasping episode on the twin: a graph run, recorded, until the motion
-node's final verdict (a grasp done; every attempt failed; no feasible grasp),
+node's final verdict (a grasp done; every attempt failed; an abort; no feasible grasp),
 then a short hold, so that a lifted object must still be in the hand."""
 
 from __future__ import annotations
@@ -18,7 +18,8 @@ from deploy.recorder import recorder_spec
 class Episode:
     result: GraphResult
     verdict: str
-    """grasp_done | grasp_failed | no_feasible_grasp | none (the graph stopped, or timed out, first)"""
+    """grasp_done | grasp_failed (every attempt) | grasp_aborted (a fault: never retried) | no_feasible_grasp |
+    none (the graph stopped, or timed out, first)"""
     attempts: int
     seconds: float
     """From launch to the verdict (or to the end of the run)."""
@@ -28,9 +29,10 @@ def motion_verdict(events, attempts: int) -> str | None:
     names = [e.event for e in events if e.node == "motion"]
     if "grasp_done" in names:
         return "grasp_done"
-    if "no_feasible_grasp" in names:
-        return "no_feasible_grasp"
-    if sum(n in ("grasp_failed", "grasp_aborted") for n in names) >= attempts:
+    for final in ("grasp_aborted", "no_feasible_grasp"):
+        if final in names:
+            return final
+    if names.count("grasp_failed") >= attempts:
         return "grasp_failed"
     return None
 
