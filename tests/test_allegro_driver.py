@@ -13,6 +13,7 @@ from drivers.allegro_hand import AllegroDriverConfig, AllegroHandDriver
 from drivers.fake_allegro import FakeAllegro
 from drivers.safety import CommandError
 from planner.robots.config import load_robot_config
+from tests.test_graph_runtime import wait_for
 
 
 @pytest.fixture()
@@ -38,7 +39,7 @@ def test_protocol_encoding():
 
 def test_pd_loop_reaches_targets(hand):
     driver, fake = hand
-    assert fake.motor_on
+    assert wait_for(lambda: fake.motor_on, 2.0)  # the fake reads the bus on its own thread
     names = driver.joint_names
     home = np.asarray(driver.robot.home_vector())
     target = home.copy()
