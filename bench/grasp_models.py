@@ -88,9 +88,8 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
     cloud = surface_points(named_object(ids[0]), generator.model.config.points, seed=0)[0]
     for batch in (16, big_batch):
         before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-        t0 = time.perf_counter()
-        generator.generate(cloud, hand, batch, seed=3)
-        dt = time.perf_counter() - t0
+        calls = 5 if batch == 16 else 1  # the target's batch: the median of a few calls
+        dt = float(np.median([generator.generate(cloud, hand, batch, seed=3 + k).seconds for k in range(calls)]))
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before  # KiB, growth only
         report[f"batch_{batch}"] = dict(seconds=dt, grasps_per_second=batch / dt, peak_rss_growth_kib_per_sample=peak / batch)
     synthesis = Path(__file__).parent / "results" / "synthesis.json"
