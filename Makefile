@@ -28,6 +28,7 @@ bench: setup
 	$(PY) bench/motion.py
 	$(PY) bench/perception.py
 	$(PY) bench/drivers.py
+	$(PY) bench/grasp_latency.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

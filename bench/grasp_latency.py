@@ -1,0 +1,59 @@
+"""Latency of the grasp generator against issue 5's targets: 16 unconditioned
+grasps including IK (<= 1.5 s) and one conditioned update, the closed-loop step
+(<= 200 ms, 5 Hz), for the model alone and with AB-TTA; medians of repeated
+calls on one object cloud, one torch thread (as the graph's grasp node runs).
+
+    python bench/grasp_latency.py [--checkpoint CKPT] [--hand leap] [--calls 7]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from planner.grasp_models import DEFAULT_CHECKPOINT
+from planner.grasp_models.inference import GraspGenerator
+from planner.grasp_models.refine import ABTTAConfig
+from planner.objects import named_object, surface_points
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
+    parser.add_argument("--hand", default="leap")
+    parser.add_argument("--object", default="cylinder")
+    parser.add_argument("--calls", type=int, default=7)
+    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "grasp_latency.json")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    cloud = surface_points(named_object(args.object), 512, seed=0)[0]
+    rows = {}
+    print(f"{'':<16} {'16 grasps (s)':>14} {'conditioned update (ms)':>24}")
+    for name, refine in (("model alone", None), ("model + AB-TTA", ABTTAConfig())):
+        generator = GraspGenerator.from_checkpoint(args.checkpoint, refine=refine)
+        previous = generator.generate(cloud, args.hand, 1, seed=0).link_poses[0]  # also warms up
+        batch = [generator.generate(cloud, args.hand, 16, seed=k).seconds for k in range(args.calls)]
+        update = [generator.generate(cloud, args.hand, 1, seed=k, condition=previous).seconds for k in range(args.calls)]
+        rows[name] = dict(grasps16_s=float(np.median(batch)), grasps16_min_s=float(np.min(batch)),
+                          conditioned_update_ms=float(np.median(update) * 1e3),
+                          conditioned_update_min_ms=float(np.min(update) * 1e3))
+        r = rows[name]
+        print(f"{name:<16} {r['grasps16_s']:>14.2f} {r['conditioned_update_ms']:>24.0f}")
+    load = os.getloadavg()[0]
+    print(f"targets: 16 grasps <= 1.5 s, conditioned update <= 200 ms; load average {load:.1f} on {os.cpu_count()} cores")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(dict(hand=args.hand, object=args.object, calls=args.calls, rows=rows,
+                                        machine=dict(platform=platform.platform(), cpus=os.cpu_count(),
+                                                     load_average=load, torch=torch.__version__,
+                                                     checkpoint=str(args.checkpoint))), indent=2))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
