@@ -14,7 +14,6 @@ import json
 import os
 import platform
 import resource
-import time
 from pathlib import Path
 
 import numpy as np

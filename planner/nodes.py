@@ -13,7 +13,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -191,7 +191,6 @@ class MotionNode(Node):
 
     def _control(self) -> None:
         from drivers.safety import CommandError
-        from planner.motion.grasp_execution import TERMINAL
 
         q = self._q()
         if q is None:

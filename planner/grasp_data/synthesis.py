@@ -34,7 +34,7 @@ from scipy.spatial.transform import Rotation
 
 from planner.grasp_data.object_field import ObjectField
 from planner.objects import ObjectShape, surface_points, triangle_mesh
-from planner.pointcloud import farthest_point_indices, gather_points
+from planner.pointcloud import gather_points
 from planner.robots.hand_model import HandModel, SelfPenetration
 
 REFERENCE_ITERATIONS = 6000  # DexGraspNet's schedule, which decay periods are relative to
