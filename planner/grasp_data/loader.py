@@ -48,6 +48,10 @@ def object_cloud(shape, points: int, rng: np.random.Generator, partial: bool) ->
     dense = surface_points(shape, DENSE_POINTS, seed=int(rng.integers(1 << 31)))[0]
     if partial:
         dense = dense[visible_points(dense, random_viewpoint(rng))]
+    return _subset(dense, points, rng)
+
+
+def _subset(dense: np.ndarray, points: int, rng: np.random.Generator) -> np.ndarray:
     return dense[rng.choice(len(dense), points, replace=len(dense) < points)]
 
 
@@ -80,7 +84,7 @@ class ObjectClouds:
         if partial:
             views = self.partial_views(object_id)
             dense = dense[views[int(rng.integers(len(views)))]]
-        return dense[rng.choice(len(dense), self.points, replace=len(dense) < self.points)]
+        return _subset(dense, self.points, rng)
 
 
 class GraspDataset:
