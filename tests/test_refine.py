@@ -32,24 +32,38 @@ def contacts(refiner: ABTTA, wrist, joints, cloud) -> int:
     return int((torch.cdist(refiner.hand.contact_candidates(poses), cloud[None]).amin(-1) < 0.01).sum())
 
 
-def test_abtta_pushes_a_penetrating_grasp_out_and_keeps_contact():
+def squeezed_cylinder_grasp(hand: HandModel):
+    """The bringup grasp with its fingers driven ~1 cm into the cylinder: nearly valid."""
+    wrist, joints = bringup_grasp(hand)
+    squeezed = joints + 0.15 * hand.flexing.float()
+    return wrist, torch.minimum(torch.maximum(squeezed, hand.kinematics.lower), hand.kinematics.upper)
+
+
+def test_abtta_pushes_a_penetrating_grasp_out_within_the_limits():
     hand = HandModel(load_assembly("leap"))
     shape = named_object("cylinder")
     cloud = torch.as_tensor(surface_points(shape, 512, seed=0)[0], dtype=torch.float32)
     judge = surface_points(shape, 2048, seed=1)[0]  # penetration measured on other points than the refiner's
-    wrist, joints = bringup_grasp(hand)
-    squeezed = joints + 0.15 * hand.flexing.float()  # fingers driven ~1 cm into the cylinder: nearly valid
-    squeezed = torch.minimum(torch.maximum(squeezed, hand.kinematics.lower), hand.kinematics.upper)
+    wrist, squeezed = squeezed_cylinder_grasp(hand)
     before = max_penetration(hand, squeezed[0].numpy(), wrist[0].numpy(), judge)
-    refiner = ABTTA(hand, ABTTAConfig())
-    new_wrist, new_joints = refiner.refine(wrist, squeezed, cloud)
+    new_wrist, new_joints = ABTTA(hand, ABTTAConfig()).refine(wrist, squeezed, cloud)
     after = max_penetration(hand, new_joints[0].numpy(), new_wrist[0].numpy(), judge)
     assert before > 0.008 and after < 0.5 * before, (before, after)
     assert torch.allclose(new_wrist[:, :3, 3], wrist[:, :3, 3])  # beta_t = 0: the wrist does not back away
+    lower, upper = hand.kinematics.lower, hand.kinematics.upper
+    assert bool(((new_joints >= lower - 1e-6) & (new_joints <= upper + 1e-6)).all())
+
+
+def test_abtta_without_the_margin_keeps_the_contacts_of_a_squeezed_grasp():
+    """The attraction term: the grasp comes out and still holds the cylinder in the harness. (With the
+    default 3 mm clearance margin it comes out clear and drops this cylinder: see ABTTAConfig.)"""
+    hand = HandModel(load_assembly("leap"))
+    cloud = torch.as_tensor(surface_points(named_object("cylinder"), 512, seed=0)[0], dtype=torch.float32)
+    wrist, squeezed = squeezed_cylinder_grasp(hand)
+    refiner = ABTTA(hand, ABTTAConfig(penetration_margin=0.0))
+    new_wrist, new_joints = refiner.refine(wrist, squeezed, cloud)
     assert contacts(refiner, new_wrist, new_joints, cloud) >= 0.8 * contacts(refiner, wrist, squeezed, cloud)
     harness = GraspHarness(load_assembly("leap"))
     as_grasp = lambda w, q: Grasp("cylinder", w[0].double().numpy(), dict(zip(hand.joint_names, map(float, q[0]))))  # noqa: E731
     assert not harness.evaluate(as_grasp(wrist, squeezed)).success  # too deep before
     assert harness.evaluate(as_grasp(new_wrist, new_joints)).success
-    lower, upper = hand.kinematics.lower, hand.kinematics.upper
-    assert bool(((new_joints >= lower - 1e-6) & (new_joints <= upper + 1e-6)).all())

@@ -47,6 +47,14 @@ class ABTTAConfig:
     """Steps between re-picks of those points: a set fixed at the start lets the moving hand sink into
     points outside it."""
     self_penetration_margin: float = 0.02
+    penetration_margin: float = 0.003
+    """m: object points closer than this to the hand's surface count as penetrating. The harness judges
+    penetration on a 2,048-point surface sample, which finds fingers between the 512 cloud points. On the
+    validation objects (20 x 8 grasps of the shipped LEAP model) 3 mm took the grasps judged too deep
+    (> 5 mm) from 31 % to 6 % and success from 64 to 79 % (w_pen 30: 72 %, 20: 68 %; w_dist 20: 72 %;
+    45 steps: 78 %; a 2,048-point refinement cloud instead of the margin: 62 % on test objects). The
+    price: a power grasp squeezed into a cylinder comes out clear but with its palm pushed off, and drops
+    it (tests/test_refine.py keeps contact there without the margin)."""
 
 
 class ABTTA:
@@ -55,19 +63,27 @@ class ABTTA:
         self.self_penetration = SelfPenetration(hand, config.self_penetration_margin)
         self.lower, self.upper = hand.kinematics.lower, hand.kinematics.upper
 
-    def _loss(self, wrist: torch.Tensor, joints: torch.Tensor, cloud: torch.Tensor, touched: torch.Tensor,
-              near_hand: torch.Tensor) -> torch.Tensor:
-        """Per-grasp loss for clouds (B, N, 3); `touched` (B, C): palmar points in contact in the coarse grasp;
-        `near_hand` (B, M, 3): the cloud points the penetration term looks at."""
+    def _loss(self, wrist: torch.Tensor, joints: torch.Tensor, touched: torch.Tensor, near_hand: torch.Tensor,
+              targets: torch.Tensor) -> torch.Tensor:
+        """Per-grasp loss; `touched` (B, C): palmar points in contact in the coarse grasp; `near_hand` (B, M, 3):
+        the cloud points the penetration term looks at; `targets` (B, C, 3): each palmar point's nearest cloud
+        point, whose distance carries the gradient."""
         cfg = self.config
         poses = self.hand.link_poses(joints, wrist)
-        pen = (-self.hand.signed_distance(near_hand, poses)).clamp(min=0).sum(-1)
-        candidates = self.hand.contact_candidates(poses)
-        with torch.no_grad():  # the nearest cloud point; the distance to it carries the gradient (cdist's is slow)
-            nearest = torch.cdist(candidates, cloud).argmin(-1)
-        distance = (candidates - gather_points(cloud, nearest)).norm(dim=-1)  # (B, C)
+        pen = (cfg.penetration_margin - self.hand.signed_distance(near_hand, poses)).clamp(min=0).sum(-1)
+        distance = (self.hand.contact_candidates(poses) - targets).norm(dim=-1)  # (B, C)
         dist = (distance * ((distance < cfg.contact_threshold) | touched)).sum(-1)
         return cfg.w_pen * pen + cfg.w_dist * dist + cfg.w_spen * self.self_penetration(poses)
+
+    def _pick(self, poses: torch.Tensor, cloud: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The cloud points the losses look at until the next re-pick: those nearest the hand (or deepest in
+        it) and each palmar point's nearest one (cdist's own gradient is slow, and the hand moves little
+        between re-picks)."""
+        sdf = self.hand.signed_distance(cloud, poses)
+        near_hand = gather_points(cloud, sdf.topk(min(self.config.penetration_points, cloud.shape[1]), dim=-1,
+                                                  largest=False).indices)
+        targets = gather_points(cloud, torch.cdist(self.hand.contact_candidates(poses), cloud).argmin(-1))
+        return near_hand, targets
 
     def refine(self, wrist: torch.Tensor, joints: torch.Tensor, cloud: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """wrist (B, 4, 4), joints (B, n), cloud (N, 3) or (B, N, 3) in the object frame -> refined wrist, joints."""
@@ -92,11 +108,9 @@ class ABTTA:
         for step in range(cfg.iterations):
             if step % cfg.repick_every == 0:
                 with torch.no_grad():
-                    sdf = self.hand.signed_distance(cloud, self.hand.link_poses(q, posed()))
-                    nearest = sdf.topk(min(cfg.penetration_points, cloud.shape[1]), dim=-1, largest=False).indices
-                    near_hand = gather_points(cloud, nearest)
+                    near_hand, targets = self._pick(self.hand.link_poses(q, posed()), cloud)
             optimiser.zero_grad()
-            self._loss(posed(), q, cloud, touched, near_hand).sum().backward()
+            self._loss(posed(), q, touched, near_hand, targets).sum().backward()
             shift.grad *= cfg.translation_scale
             optimiser.step()
             with torch.no_grad():
