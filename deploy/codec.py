@@ -171,6 +171,8 @@ def _track_to(msg: m.ObjectTrack):
         p.pose.extend(np.asarray(msg.pose, dtype=float).ravel())
     if msg.points is not None:
         p.points = _f32(np.asarray(msg.points).reshape(-1, 3))
+    if msg.support_plane is not None:
+        p.support_plane.extend(np.asarray(msg.support_plane, dtype=float).reshape(4))
     _stamp(p.timestamp, msg.stamp_ns)
     _stamp(p.publish_time, msg.publish_ns)
     return p
@@ -179,8 +181,9 @@ def _track_to(msg: m.ObjectTrack):
 def _track_from(p) -> m.ObjectTrack:
     pose = np.array(p.pose).reshape(4, 4) if p.has_pose else None
     points = _array(p.points, (len(p.points) // 12, 3)) if p.points else None
+    support = np.array(p.support_plane) if len(p.support_plane) == 4 else None
     return m.ObjectTrack(_ns(p.timestamp), p.frame_id, p.state, p.detail, pose, points, p.fitness, p.inlier_rmse,
-                         _ns(p.publish_time))
+                         _ns(p.publish_time), support)
 
 
 # --- Foxglove well-known schemas ---

@@ -212,3 +212,6 @@ class ObjectTrack:
     fitness: float = 0.0
     inlier_rmse: float = float("inf")
     publish_ns: int = 0
+    support_plane: np.ndarray | None = None
+    """(4,) the surface the object rests on, a x + b y + c z + d = 0 in `frame_id` with (a, b, c) the unit
+    normal pointing up (positive above); None until the table has been seen."""

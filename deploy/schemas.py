@@ -38,7 +38,8 @@ MESSAGES: dict[str, list[tuple[str, str, bool]]] = {
     "ObjectTrack": [("timestamp", ".google.protobuf.Timestamp", False), ("frame_id", "string", False),
                     ("state", "string", False), ("detail", "string", False), ("has_pose", "uint32", False),
                     ("pose", "double", True), ("points", "bytes", False), ("fitness", "double", False),
-                    ("inlier_rmse", "double", False), ("publish_time", ".google.protobuf.Timestamp", False)],
+                    ("inlier_rmse", "double", False), ("publish_time", ".google.protobuf.Timestamp", False),
+                    ("support_plane", "double", True)],
 }
 
 

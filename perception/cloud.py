@@ -165,6 +165,8 @@ class Segmentation:
     status: str
     """"ok", or why there is no target: empty_depth, nothing_in_workspace, no_object."""
     clusters: int = 0
+    table: np.ndarray | None = None
+    """The table plane (a, b, c, d) in the base frame, normal up, when this frame found one."""
 
 
 def segment_object(depth_mm: np.ndarray, intrinsics: CameraIntrinsics, base_from_camera: np.ndarray,
@@ -178,7 +180,7 @@ def segment_object(depth_mm: np.ndarray, intrinsics: CameraIntrinsics, base_from
     points = crop(points, config.workspace)
     if len(points) < config.cluster_min_points:
         return Segmentation(None, "nothing_in_workspace")
-    above, _ = remove_table(points, config.table_distance)
+    above, table = remove_table(points, config.table_distance)
     above = voxel_downsample(above, config.voxel)  # after the table is gone: most of the frame is table
     if not_robot is not None and len(above):  # last, on the few points left: the filter costs per point
         above = above[not_robot(above)]
@@ -186,5 +188,5 @@ def segment_object(depth_mm: np.ndarray, intrinsics: CameraIntrinsics, base_from
     mode = "nearest" if near is not None else config.target
     target = select_target(groups, mode, near)
     if target is None:
-        return Segmentation(None, "no_object", 0)
-    return Segmentation(remove_outliers(target), "ok", len(groups))
+        return Segmentation(None, "no_object", 0, table)
+    return Segmentation(remove_outliers(target), "ok", len(groups), table)

@@ -55,6 +55,8 @@ class PerceptionNode(Node):
         self.joints: dict[str, np.ndarray] = {}
         self.last_frame: float | None = None  # silence counts from the first tick (the graph is up by then)
         self.silent = False
+        self.table: np.ndarray | None = None
+        """The last table plane seen (base frame): it does not move, and the arm may hide it later."""
 
     def on_message(self, port: str, message) -> None:
         if port == "camera_info":
@@ -83,7 +85,7 @@ class PerceptionNode(Node):
 
     def _status(self, frame: DepthImage, state: str, detail: str) -> ObjectTrack:
         return ObjectTrack(frame.stamp_ns, self.assembly.root_link, state, detail, self.tracker.pose, None,
-                           publish_ns=time.time_ns())
+                           publish_ns=time.time_ns(), support_plane=self.table)
 
     def _process(self, frame: DepthImage) -> None:
         from perception.cloud import farthest_point_sample, segment_object
@@ -99,6 +101,7 @@ class PerceptionNode(Node):
             seg = segment_object(frame.depth_mm, self.info.intrinsics, self.extrinsics[frame.frame_id],
                                  self.segmentation, not_robot=not_robot)
             result = self.tracker.update(seg.points)
+            self.table = seg.table if seg.table is not None else self.table
         except ValueError as exc:  # a frame that does not fit its intrinsics, a degenerate cloud
             self._publish(self._status(frame, "error", str(exc)))
             return
@@ -107,7 +110,7 @@ class PerceptionNode(Node):
         if result.object_points is not None and len(result.object_points):
             points = farthest_point_sample(result.object_points, self.params.points)
         self._publish(ObjectTrack(frame.stamp_ns, self.assembly.root_link, result.state, detail, result.pose, points,
-                                  result.fitness, result.inlier_rmse, time.time_ns()))
+                                  result.fitness, result.inlier_rmse, time.time_ns(), self.table))
 
     def tick(self, now_ns: int) -> None:
         if self.last_frame is None:
@@ -118,7 +121,7 @@ class PerceptionNode(Node):
             self.io.report(Level.ERROR, "camera_silent", f"no depth frame for {silence:.1f} s")
             self.io.publish("track", ObjectTrack(now_ns, self.assembly.root_link, "no_input",
                                                  f"camera silent for {silence:.1f} s", self.tracker.pose, None,
-                                                 publish_ns=now_ns))
+                                                 publish_ns=now_ns, support_plane=self.table))
 
 
 @dataclass(frozen=True)

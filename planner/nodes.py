@@ -293,6 +293,16 @@ class GraspModelNode(Node):
         _, _, links = _hand_status(hand, palm, self.approach_joints)
         return links[: len(hand.link_names)]
 
+    @staticmethod
+    def support(track: ObjectTrack) -> np.ndarray | None:
+        """The table under the object in the object frame: n.x + d = 0 with x = R x_o + t is
+        (R^T n).x_o + (n.t + d) = 0."""
+        if track.support_plane is None or track.pose is None:
+            return None
+        normal, offset = np.asarray(track.support_plane[:3]), float(track.support_plane[3])
+        rotation, origin = track.pose[:3, :3], track.pose[:3, 3]
+        return np.append(rotation.T @ normal, normal @ origin + offset)
+
     def on_message(self, port: str, track: ObjectTrack) -> None:
         if track.state not in ("initialised", "tracking", "redetected") or track.points is None:
             return
@@ -301,7 +311,7 @@ class GraspModelNode(Node):
             condition = self.approach_condition(track.pose)
         try:
             grasps = self.generator.generate(track.points, self.params.hand, self.params.count, seed=self.updates,
-                                             condition=condition)
+                                             condition=condition, support=self.support(track))
         except (ValueError, RuntimeError) as exc:  # a degenerate cloud, NaN model outputs: skip this frame
             self.io.report(Level.ERROR, "grasp_model_error", str(exc))
             return

@@ -41,7 +41,9 @@ def examples() -> list:
         m.CameraInfo(13, "camera_color_optical_frame", m.CameraIntrinsics.from_fov(640, 480, 87.0, 58.0)),
         m.PointCloud(14, "base", np.random.default_rng(0).normal(size=(100, 3)).astype(np.float32)),
         m.Transforms(15, (m.Transform("base", "camera_link", pose),)),
-        m.ObjectTrack(16, "base", "tracking", "", pose, np.random.default_rng(1).normal(size=(64, 3)), 0.93, 0.0012, 17),
+        m.ObjectTrack(16, "base", "tracking", "", pose, np.random.default_rng(1).normal(size=(64, 3)), 0.93, 0.0012, 17,
+                      np.array([0.0, 0.01, 1.0, -0.02])),
+        m.ObjectTrack(18, "base", "lost", "fitness 0.1", None, None),
     ]
 
 

@@ -54,6 +54,7 @@ def test_box_of_known_size_and_pose():
     assert np.abs(top[:, :2].mean(axis=0) - centre[:2]).max() < 0.002  # the top face is fully in view
     assert abs(np.median(top[:, 2]) - size[2]) < 0.002
     assert seg.points[:, 2].min() > 0.0  # the table is gone
+    assert np.allclose(seg.table[:3], [0, 0, 1], atol=1e-3) and abs(seg.table[3]) < 1e-3  # and reported: z = 0
     extent = seg.points.max(axis=0) - seg.points.min(axis=0)
     assert np.all(extent <= np.asarray(size) + 0.006)
 
@@ -167,6 +168,7 @@ def test_perception_node_states():
     node.on_message("depth", frame)
     track = io.out[[p for p, _ in io.out].index("track", 1)][1]
     assert isinstance(track, ObjectTrack) and track.state == "initialised" and track.points.shape == (512, 3)
+    assert np.allclose(track.support_plane, [0, 0, 1, 0], atol=2e-3)  # the table the box stands on
     assert "object_pose" in [p for p, _ in io.out] and "object_cloud" in [p for p, _ in io.out]
     node.on_message("depth", DepthImage(2, frame.frame_id, np.zeros((480, 640), np.uint16)))
     assert io.out[-1][1].state == "no_object" and io.out[-1][1].detail == "empty_depth"
@@ -179,6 +181,7 @@ def test_perception_node_states():
     assert io.events[-1][1] == "camera_silent"
     node.on_message("depth", frame)  # and came back
     tracks = [m for p, m in io.out if p == "track"]
+    assert all(t.support_plane is not None for t in tracks[1:])  # the table, once seen, is kept
     assert io.events[-1][1] == "camera_back" and tracks[-1].state in ("tracking", "redetected")
 
 

@@ -54,6 +54,21 @@ def test_abtta_pushes_a_penetrating_grasp_out_within_the_limits():
     assert bool(((new_joints >= lower - 1e-6) & (new_joints <= upper + 1e-6)).all())
 
 
+def test_abtta_lifts_the_hand_above_the_support_plane():
+    """A table cutting through the hand (e.g. under a grasp from below): refinement turns and opens it above."""
+    hand = HandModel(load_assembly("leap"))
+    cloud = torch.as_tensor(surface_points(named_object("cylinder"), 512, seed=0)[0], dtype=torch.float32)
+    wrist, joints = bringup_grasp(hand)
+    heights = hand.surface_points(hand.link_poses(joints, wrist))[0, :, 2]
+    table = torch.tensor([0.0, 0.0, 1.0, -float(torch.quantile(heights, 0.1))])  # 10 % of the hand below it
+    refiner = ABTTA(hand, ABTTAConfig())
+    below = lambda w, q: float(((hand.surface_points(hand.link_poses(q, w))[0] @ table[:3] + table[3]) < 0).float().mean())  # noqa: E731
+    new_wrist, new_joints = refiner.refine(wrist, joints, cloud, support=table)
+    assert below(wrist, joints) > 0.09 and below(new_wrist, new_joints) < 0.01
+    free_wrist, free_joints = refiner.refine(wrist, joints, cloud)  # the same grasp without a table stays put
+    assert below(free_wrist, free_joints) > 0.05
+
+
 def test_abtta_without_the_margin_keeps_the_contacts_of_a_squeezed_grasp():
     """The attraction term: the grasp comes out and still holds the cylinder in the harness. (With the
     default 3 mm clearance margin it comes out clear and drops this cylinder: see ABTTAConfig.)"""

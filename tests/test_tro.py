@@ -218,6 +218,25 @@ def test_grasp_model_node_first_update_asks_for_the_approach(tmp_path):
         assert np.allclose(in_base[:3, :3], Rotation.from_euler("xyz", bringup.palm_rpy).as_matrix(), atol=1e-5)
 
 
+def test_grasp_model_node_maps_the_table_into_the_object_frame():
+    """Every point is as high above the table in the object frame as in the base frame."""
+    from scipy.spatial.transform import Rotation
+
+    from deploy.messages import ObjectTrack
+    from planner.nodes import GraspModelNode
+
+    pose = np.eye(4)
+    pose[:3, :3] = Rotation.from_euler("xyz", [0.3, -0.2, 2.0]).as_matrix()  # the tracker's frame, any way round
+    pose[:3, 3] = [0.5, -0.1, 0.06]
+    table = np.array([0.0, 0.0, 1.0, -0.01])  # z = 1 cm in the base
+    track = ObjectTrack(1, "link_base", "tracking", "", pose, np.zeros((64, 3)), support_plane=table)
+    support = GraspModelNode.support(track)
+    points = np.random.default_rng(0).normal(scale=0.1, size=(20, 3))
+    in_base = points @ pose[:3, :3].T + pose[:3, 3]
+    assert np.allclose(points @ support[:3] + support[3], in_base @ table[:3] + table[3])
+    assert GraspModelNode.support(ObjectTrack(1, "link_base", "lost", "", pose, None)) is None
+
+
 @pytest.mark.slow
 def test_sampler_reproduces_an_overfit_grasp():
     """The sampler, not only the loss: a tiny model trained on one grasp samples it back (~4 mm mean link

@@ -57,12 +57,16 @@ class GraspGenerator:
         return cls(model, hands, refine)
 
     def generate(self, cloud: np.ndarray, hand: str, count: int, seed: int = 0,
-                 condition: np.ndarray | None = None) -> GeneratedGrasps:
-        """cloud (N, 3) object frame (m); condition (L, 4, 4) link poses of an initial hand status."""
+                 condition: np.ndarray | None = None, support: np.ndarray | None = None) -> GeneratedGrasps:
+        """cloud (N, 3) object frame (m); condition (L, 4, 4) link poses of an initial hand status; support (4,)
+        the plane the object stands on, in the object frame (normal up), which refinement keeps the hand above."""
         if hand not in self.hands:
             raise ValueError(f"this checkpoint knows hands {sorted(self.hands)}, not {hand!r}")
         if not np.isfinite(cloud).all() or len(cloud) < self.model.config.patches:
             raise ValueError(f"object cloud needs >= {self.model.config.patches} finite points, got {len(cloud)}")
+        if support is not None and (np.shape(support) != (4,) or not np.isfinite(support).all()
+                                    or abs(np.linalg.norm(support[:3]) - 1) > 1e-3):
+            raise ValueError(f"support plane must be finite (a, b, c, d) with a unit normal, got {support}")
         start = time.perf_counter()
         clouds = torch.as_tensor(cloud, dtype=torch.float32)[None].expand(count, -1, -1)
         cond = None if condition is None else torch.as_tensor(condition, dtype=torch.float32)[None].expand(count, -1, -1, -1)
@@ -74,7 +78,8 @@ class GraspGenerator:
         model = self.hands[hand]
         wrist, joints = solved.wrist, solved.joints
         if hand in self.refiners:
-            wrist, joints = self.refiners[hand].refine(wrist, joints, torch.as_tensor(cloud))
+            wrist, joints = self.refiners[hand].refine(wrist, joints, torch.as_tensor(cloud),
+                                                       None if support is None else torch.as_tensor(support))
         with torch.no_grad():
             links = model.link_poses(joints.to(model.dtype), wrist.to(model.dtype))
         return GeneratedGrasps(

@@ -4,7 +4,8 @@ points inside the hand push it out, palmar points that touched the object (in
 the prediction or now) pull it back - plus self-penetration. The wrist
 translation's gradient is scaled by beta_t (0 in DGTR: only the wrist rotation
 and the joints move), so the penetration loss cannot be "solved" by backing
-the hand away. It uses only the object's point cloud, no mesh.
+the hand away. It uses only the object's point cloud, no mesh, and, where the
+object stands on a table, the table's plane, which the hand must stay above.
 """
 
 from __future__ import annotations
@@ -47,6 +48,10 @@ class ABTTAConfig:
     """Steps between re-picks of those points: a set fixed at the start lets the moving hand sink into
     points outside it."""
     self_penetration_margin: float = 0.02
+    w_support: float = 50.0
+    support_clearance: float = 0.005
+    """m: with a support plane (the table the object stands on), hand surface points closer to it than this,
+    or under it, are pushed up: the whole-body IK refuses hands within 3 mm of the table."""
     penetration_margin: float = 0.003
     """m: object points closer than this to the hand's surface count as penetrating. The harness judges
     penetration on a 2,048-point surface sample, which finds fingers between the 512 cloud points. On the
@@ -64,16 +69,20 @@ class ABTTA:
         self.lower, self.upper = hand.kinematics.lower, hand.kinematics.upper
 
     def _loss(self, wrist: torch.Tensor, joints: torch.Tensor, touched: torch.Tensor, near_hand: torch.Tensor,
-              targets: torch.Tensor) -> torch.Tensor:
+              targets: torch.Tensor, support: torch.Tensor | None) -> torch.Tensor:
         """Per-grasp loss; `touched` (B, C): palmar points in contact in the coarse grasp; `near_hand` (B, M, 3):
         the cloud points the penetration term looks at; `targets` (B, C, 3): each palmar point's nearest cloud
-        point, whose distance carries the gradient."""
+        point, whose distance carries the gradient; `support` (4,): a plane the hand must stay above, or None."""
         cfg = self.config
         poses = self.hand.link_poses(joints, wrist)
         pen = (cfg.penetration_margin - self.hand.signed_distance(near_hand, poses)).clamp(min=0).sum(-1)
         distance = (self.hand.contact_candidates(poses) - targets).norm(dim=-1)  # (B, C)
         dist = (distance * ((distance < cfg.contact_threshold) | touched)).sum(-1)
-        return cfg.w_pen * pen + cfg.w_dist * dist + cfg.w_spen * self.self_penetration(poses)
+        loss = cfg.w_pen * pen + cfg.w_dist * dist + cfg.w_spen * self.self_penetration(poses)
+        if support is not None:
+            height = self.hand.surface_points(poses) @ support[:3] + support[3]
+            loss = loss + cfg.w_support * (cfg.support_clearance - height).clamp(min=0).sum(-1)
+        return loss
 
     def _pick(self, poses: torch.Tensor, cloud: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The cloud points the losses look at until the next re-pick: those nearest the hand (or deepest in
@@ -85,9 +94,13 @@ class ABTTA:
         targets = gather_points(cloud, torch.cdist(self.hand.contact_candidates(poses), cloud).argmin(-1))
         return near_hand, targets
 
-    def refine(self, wrist: torch.Tensor, joints: torch.Tensor, cloud: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """wrist (B, 4, 4), joints (B, n), cloud (N, 3) or (B, N, 3) in the object frame -> refined wrist, joints."""
+    def refine(self, wrist: torch.Tensor, joints: torch.Tensor, cloud: torch.Tensor,
+               support: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """wrist (B, 4, 4), joints (B, n), cloud (N, 3) or (B, N, 3) in the object frame -> refined wrist, joints.
+        `support`: (4,) plane a x + b y + c z + d = 0 in the object frame, unit normal up, that the hand must
+        stay above (the table), or None."""
         cfg, dtype = self.config, self.hand.dtype
+        support = None if support is None else torch.as_tensor(support, dtype=dtype)
         wrist, joints = wrist.to(dtype), joints.to(dtype)
         cloud = cloud.to(dtype)
         cloud = cloud.expand(len(wrist), -1, -1) if cloud.ndim == 2 else cloud
@@ -110,7 +123,7 @@ class ABTTA:
                 with torch.no_grad():
                     near_hand, targets = self._pick(self.hand.link_poses(q, posed()), cloud)
             optimiser.zero_grad()
-            self._loss(posed(), q, touched, near_hand, targets).sum().backward()
+            self._loss(posed(), q, touched, near_hand, targets, support).sum().backward()
             shift.grad *= cfg.translation_scale
             optimiser.step()
             with torch.no_grad():
