@@ -14,6 +14,7 @@ import json
 import os
 import platform
 import resource
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -59,7 +60,8 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
         timing["conditioned"] += [c.seconds for c in cond]
         rows["unconditioned"].append((object_id, shape, free))
         rows["conditioned"].append((object_id, shape, cond))
-    report = dict(hand=hand, objects=len(ids), grasps_per_object=grasps, refine=refine is not None, partial=partial)
+    report = dict(hand=hand, objects=len(ids), grasps_per_object=grasps, refine=None if refine is None else asdict(refine),
+                  partial=partial)
     for mode, entries in rows.items():
         grasp_list, quality, successes = [], [], []
         for object_id, shape, gen in entries:
@@ -108,10 +110,13 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--big-batch", type=int, default=128)
     parser.add_argument("--partial", action="store_true", help="each object as one camera sees it (T(R,O)'s partial setting)")
+    parser.add_argument("--penetration-margin", type=float, default=ABTTAConfig().penetration_margin,
+                        help="AB-TTA's clearance margin, m (the twin pipeline's grasp node uses 0)")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "grasp_models.json")
     args = parser.parse_args()
     common = (args.checkpoint, args.hand, args.objects, args.grasps, args.workers, args.big_batch)
-    report = {"model alone": run(*common, None, args.partial), "model + AB-TTA": run(*common, ABTTAConfig(), args.partial)}
+    refine = ABTTAConfig(penetration_margin=args.penetration_margin)
+    report = {"model alone": run(*common, None, args.partial), "model + AB-TTA": run(*common, refine, args.partial)}
     print(f"{'':<16} {'mode':<14} {'success':>8} {'Q1':>6} {'pen mm':>7} {'joint std':>9} {'s/call':>7}")
     for name, part in report.items():
         for mode in ("unconditioned", "conditioned"):

@@ -248,6 +248,12 @@ class GraspModelParams:
     approach_palm_rpy: tuple[float, float, float] | None = None
     """The approach's palm orientation in the base frame (roll, pitch, yaw; rad); default: the bringup_grasp's."""
     threads: int = 1
+    penetration_margin: float = 0.0
+    """AB-TTA's clearance margin (m; planner.grasp_models.refine.ABTTAConfig). The refinement's default, 3 mm,
+    passes the harness's penetration gate (5 mm on a denser sample than the cloud) far more often, but the
+    executor closes position-driven fingers onto the object and lifts it against gravity, and a hand refined
+    clear of the object dropped the standing cylinder in the twin (0 of 3 lifts with 1.5 mm and with 3 mm,
+    2-3 of 3 without; docs/benchmarks.md)."""
 
 
 class GraspModelNode(Node):
@@ -264,10 +270,12 @@ class GraspModelNode(Node):
 
         from planner.grasp_models import DEFAULT_CHECKPOINT
         from planner.grasp_models.inference import GraspGenerator
+        from planner.grasp_models.refine import ABTTAConfig
 
         if self.params.threads:
             torch.set_num_threads(self.params.threads)
-        self.generator = GraspGenerator.from_checkpoint(Path(self.params.checkpoint or DEFAULT_CHECKPOINT))
+        self.generator = GraspGenerator.from_checkpoint(Path(self.params.checkpoint or DEFAULT_CHECKPOINT),
+                                                        ABTTAConfig(penetration_margin=self.params.penetration_margin))
         self.previous: np.ndarray | None = None
         self.updates = 0
         self.approach_palm: np.ndarray | None = None

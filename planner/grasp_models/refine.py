@@ -59,7 +59,9 @@ class ABTTAConfig:
     (> 5 mm) from 31 % to 6 % and success from 64 to 79 % (w_pen 30: 72 %, 20: 68 %; w_dist 20: 72 %;
     45 steps: 78 %; a 2,048-point refinement cloud instead of the margin: 62 % on test objects). The
     price: a power grasp squeezed into a cylinder comes out clear but with its palm pushed off, and drops
-    it (tests/test_refine.py keeps contact there without the margin)."""
+    it (tests/test_refine.py keeps contact there without the margin), and the twin's executor, which lifts
+    against gravity, drops hands refined clear of the object: its grasp node runs without the margin
+    (planner.nodes.GraspModelParams.penetration_margin)."""
 
 
 class ABTTA:
