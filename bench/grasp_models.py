@@ -63,7 +63,7 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
     report = dict(hand=hand, objects=len(ids), grasps_per_object=grasps, refine=None if refine is None else asdict(refine),
                   partial=partial)
     for mode, entries in rows.items():
-        grasp_list, quality, successes = [], [], []
+        grasp_list, quality = [], []
         for object_id, shape, gen in entries:
             gens = gen if isinstance(gen, list) else [gen]
             wrist = np.concatenate([g.wrist_pose for g in gens])
