@@ -45,8 +45,9 @@ class ABTTAConfig:
     side of the object cannot be reached by a small refinement, and the hand's SDF backward pass over all
     512 points was ~90 % of the cost."""
     repick_every: int = 10
-    """Steps between re-picks of those points: a set fixed at the start lets the moving hand sink into
-    points outside it."""
+    """Steps between re-picks of those points (and of each palmar point's nearest cloud point): a set fixed
+    at the start lets the moving hand sink into points outside it; picking the nearest points at every step
+    instead took a quarter of the time for the same validation success."""
     self_penetration_margin: float = 0.02
     w_support: float = 50.0
     support_clearance: float = 0.005
