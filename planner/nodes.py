@@ -253,7 +253,7 @@ class GraspModelParams:
     passes the harness's penetration gate (5 mm on a denser sample than the cloud) far more often, but the
     executor closes position-driven fingers onto the object and lifts it against gravity, and a hand refined
     clear of the object dropped the standing cylinder in the twin (0 of 3 lifts with 1.5 mm and with 3 mm,
-    2-3 of 3 without; docs/benchmarks.md)."""
+    4 of 8 without; docs/benchmarks.md)."""
 
 
 class GraspModelNode(Node):

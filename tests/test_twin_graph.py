@@ -44,7 +44,7 @@ def test_twin_pipeline_with_the_grasp_model_runs_to_a_verdict(tmp_path):
     """The whole pipeline (`make demo`): twin depth -> perception -> the shipped T(R,O) model with AB-TTA
     (first update conditioned on the approach) -> whole-body IK ranking -> execution, to the motion node's
     verdict. The chain is what is asserted; whether the grasp holds is the model's quality (the standing
-    cylinder lifts in most runs, not all: bench/pipeline.py, docs/benchmarks.md). ~30 s on 2 cores."""
+    cylinder lifts in about half the runs: bench/pipeline.py, docs/benchmarks.md). ~30 s on 2 cores."""
     from deploy.cli import GRAPHS
 
     path = tmp_path / "run.mcap"

@@ -78,8 +78,7 @@ class GraspGenerator:
         model = self.hands[hand]
         wrist, joints = solved.wrist, solved.joints
         if hand in self.refiners:
-            wrist, joints = self.refiners[hand].refine(wrist, joints, torch.as_tensor(cloud),
-                                                       None if support is None else torch.as_tensor(support))
+            wrist, joints = self.refiners[hand].refine(wrist, joints, torch.as_tensor(cloud), support)
         with torch.no_grad():
             links = model.link_poses(joints.to(model.dtype), wrist.to(model.dtype))
         return GeneratedGrasps(

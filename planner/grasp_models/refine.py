@@ -56,7 +56,7 @@ class ABTTAConfig:
     penetration_margin: float = 0.003
     """m: object points closer than this to the hand's surface count as penetrating. The harness judges
     penetration on a 2,048-point surface sample, which finds fingers between the 512 cloud points. On the
-    validation objects (20 x 8 grasps of the shipped LEAP model) 3 mm took the grasps judged too deep
+    validation objects (20 x 8 grasps of the stage-1 LEAP model) 3 mm took the grasps judged too deep
     (> 5 mm) from 31 % to 6 % and success from 64 to 79 % (w_pen 30: 72 %, 20: 68 %; w_dist 20: 72 %;
     45 steps: 78 %; a 2,048-point refinement cloud instead of the margin: 62 % on test objects). The
     price: a power grasp squeezed into a cylinder comes out clear but with its palm pushed off, and drops
@@ -100,7 +100,7 @@ class ABTTA:
     def refine(self, wrist: torch.Tensor, joints: torch.Tensor, cloud: torch.Tensor,
                support: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """wrist (B, 4, 4), joints (B, n), cloud (N, 3) or (B, N, 3) in the object frame -> refined wrist, joints.
-        `support`: (4,) plane a x + b y + c z + d = 0 in the object frame, unit normal up, that the hand must
+        `support`: (4,) plane a x + b y + c z + d = 0 (tensor or array) in the object frame, unit normal up, that the hand must
         stay above (the table), or None."""
         cfg, dtype = self.config, self.hand.dtype
         support = None if support is None else torch.as_tensor(support, dtype=dtype)
