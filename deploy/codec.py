@@ -154,6 +154,31 @@ def _heartbeat_from(p) -> m.Heartbeat:
     return m.Heartbeat(_ns(p.timestamp), p.node, p.pid, p.sequence, {d.port: d.count for d in p.drops})
 
 
+def _clock_to(msg: m.ClockTick):
+    p = PROTO["ClockTick"](step=msg.step, acting=list(msg.acting), ticking=list(msg.ticking))
+    for name, count in sorted(msg.expected.items()):
+        p.expected.add(name=name, count=count)
+    _stamp(p.timestamp, msg.stamp_ns)
+    return p
+
+
+def _clock_from(p) -> m.ClockTick:
+    return m.ClockTick(_ns(p.timestamp), p.step, tuple(p.acting), tuple(p.ticking),
+                       {c.name: c.count for c in p.expected})
+
+
+def _step_done_to(msg: m.StepDone):
+    p = PROTO["StepDone"](node=msg.node, step=msg.step)
+    for name, count in sorted(msg.published.items()):
+        p.published.add(name=name, count=count)
+    _stamp(p.timestamp, msg.stamp_ns)
+    return p
+
+
+def _step_done_from(p) -> m.StepDone:
+    return m.StepDone(_ns(p.timestamp), p.node, p.step, {c.name: c.count for c in p.published})
+
+
 def _safe_stop_to(msg: m.SafeStop):
     p = PROTO["SafeStop"](reason=msg.reason)
     _stamp(p.timestamp, msg.stamp_ns)
@@ -283,6 +308,8 @@ CODECS: dict[type, Codec] = {c.message_type: c for c in [
     Codec(m.Status, PROTO["Status"], _status_to, _status_from),
     Codec(m.Heartbeat, PROTO["Heartbeat"], _heartbeat_to, _heartbeat_from),
     Codec(m.SafeStop, PROTO["SafeStop"], _safe_stop_to, _safe_stop_from),
+    Codec(m.ClockTick, PROTO["ClockTick"], _clock_to, _clock_from),
+    Codec(m.StepDone, PROTO["StepDone"], _step_done_to, _step_done_from),
     Codec(m.ObjectTrack, PROTO["ObjectTrack"], _track_to, _track_from),
     Codec(m.DepthImage, FoxRawImage, _depth_to, _depth_from),
     Codec(m.ColorImage, FoxRawImage, _color_to, _color_from),

@@ -21,6 +21,8 @@ SYSTEM_PREFIX = "/_graph/"
 HEARTBEAT_TOPIC = SYSTEM_PREFIX + "heartbeat"
 STATUS_TOPIC = "/status"
 SAFE_STOP_TOPIC = "/safety/stop"
+CLOCK_TOPIC = SYSTEM_PREFIX + "clock"
+STEP_DONE_TOPIC = SYSTEM_PREFIX + "step_done"
 END_OF_INPUT = "end_of_input"
 """Status event of a finite source (a replay) that is done: the supervisor stops the graph."""
 
@@ -70,6 +72,16 @@ class HostSpec:
 
 
 @dataclass(frozen=True)
+class ClockSpec:
+    mode: Literal["wall", "lockstep"] = "wall"
+    """wall: every node on the wall clock (hardware, and the twin in real time). lockstep: simulated time
+    from the supervisor, advanced one step once every node that had work in a step has done it, so load
+    cannot change what happens (deploy/lockstep.py; one host only)."""
+    step_hz: float = 120.0
+    """lockstep: steps per simulated second; a node's rate_hz is rounded to a whole number of steps."""
+
+
+@dataclass(frozen=True)
 class GraphConfig:
     name: str
     nodes: dict[str, NodeSpec]
@@ -84,6 +96,11 @@ class GraphConfig:
     """After a safe stop, time for drivers to hold and disable before the graph is taken down."""
     external_topics: dict[str, str] = field(default_factory=dict)
     """topic -> message type for topics fed from outside the graph (e.g. a replay)."""
+    clock: ClockSpec = field(default_factory=ClockSpec)
+
+    @property
+    def lockstep(self) -> bool:
+        return self.clock.mode == "lockstep"
 
     def heartbeat_timeout(self, node: str) -> float:
         return self.nodes[node].heartbeat_timeout_s or self.heartbeat_timeout_s
@@ -106,7 +123,7 @@ class GraphConfig:
     def topic_types(self) -> dict[str, str]:
         """topic -> message type name, for every topic in the graph (system topics included)."""
         types = {HEARTBEAT_TOPIC: "Heartbeat", STATUS_TOPIC: "Status", SAFE_STOP_TOPIC: "SafeStop",
-                 **self.external_topics}
+                 **({CLOCK_TOPIC: "ClockTick"} if self.lockstep else {}), **self.external_topics}
         for name, spec in self.nodes.items():
             outputs = node_class(spec.cls).outputs
             for port, topic in spec.publishes.items():
@@ -168,6 +185,12 @@ def validate(graph: GraphConfig, source: str | Path) -> None:
 
     if not graph.nodes:
         raise ConfigError(source, "nodes", "a graph needs at least one node")
+    if graph.lockstep:
+        if not graph.clock.step_hz > 0 or graph.clock.step_hz == float("inf"):
+            raise ConfigError(source, "clock.step_hz", f"must be a positive number, got {graph.clock.step_hz}")
+        if len({s.host for s in graph.nodes.values()}) > 1:
+            raise ConfigError(source, "clock.mode", "lockstep runs on one host; this graph spans "
+                              f"{sorted({s.host for s in graph.nodes.values()})}")
     for topic, type_name in graph.external_topics.items():
         if type_name not in MESSAGE_TYPES:
             raise ConfigError(source, f"external_topics.{topic}", f"unknown message type {type_name!r}")
@@ -182,6 +205,9 @@ def validate(graph: GraphConfig, source: str | Path) -> None:
             raise ConfigError(source, f"{where}.host", f"unknown host {spec.host!r} (hosts: {sorted(graph.hosts)})")
         if spec.rate_hz < 0:
             raise ConfigError(source, f"{where}.rate_hz", "must be >= 0")
+        if graph.lockstep and spec.rate_hz > graph.clock.step_hz:
+            raise ConfigError(source, f"{where}.rate_hz", f"{spec.rate_hz} Hz is faster than the lockstep clock's "
+                              f"{graph.clock.step_hz} steps/s")
         if not 0 <= spec.realtime_priority <= 98:
             raise ConfigError(source, f"{where}.realtime_priority", f"must be 0 (off) or 1-98, got {spec.realtime_priority}")
         if any(c < 0 for c in spec.cpus):

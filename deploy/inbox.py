@@ -19,6 +19,7 @@ class Inbox:
         self._order: deque[str] = deque()  # one token per pending message, by arrival
         self.drops: dict[str, int] = {p: 0 for p in policies}
         self._ready = threading.Condition()
+        self._woken = False
 
     def put(self, port: str, item: Any) -> None:
         policy, depth = self._policies[port]
@@ -44,10 +45,15 @@ class Inbox:
                     port = self._order.popleft()
                     if self._queues[port]:
                         return port, self._queues[port].popleft()
+                if self._woken:
+                    self._woken = False
+                    return None
                 if not self._ready.wait(timeout):
                     return None
                 timeout = 0.0  # woken: take what arrived, do not wait twice
 
     def wake(self) -> None:
+        """The next get() returns at once (None if nothing is queued), also when nobody waits yet."""
         with self._ready:
+            self._woken = True
             self._ready.notify_all()

@@ -8,7 +8,9 @@ nodes, on every host, have beaten,
 watches heartbeats, exits and node failures, and on any of them publishes a
 status event and a safe stop (drivers hold, then disable) before taking the
 graph down. Shutdown is bounded: SIGTERM, then SIGKILL after the grace time,
-in reverse start order, and every process is reaped.
+in reverse start order, and every process is reaped. In a lockstep graph the
+supervisor also owns the simulated clock (deploy/lockstep.py), and a run's
+duration is simulated time.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from typing import Protocol
 
 from deploy.codec import codec_for
 from deploy.graph import END_OF_INPUT, HEARTBEAT_TOPIC, SAFE_STOP_TOPIC, STATUS_TOPIC, GraphConfig, graph_to_json
+from deploy.lockstep import LockstepMaster
 from deploy.messages import Heartbeat, Level, SafeStop, Status
 from deploy.runner import SUPERVISOR_PREFIX, NodeRunner
 from deploy.transport import Bus, LocalBus, ZenohBus, free_loopback_endpoint
@@ -98,6 +101,12 @@ class Supervisor:
         safe_stop = codec_for(SafeStop)
         bus.subscribe(SAFE_STOP_TOPIC, lambda env: self._on_safe_stop(safe_stop.decode(env.payload)))
         self._stopping = False
+        self.clock = LockstepMaster(graph, bus) if graph.lockstep else None
+        self._halt_clock = threading.Event()
+
+    def now_ns(self) -> int:
+        """The graph's time: simulated in lockstep, else Unix time."""
+        return self.clock.sim_ns if self.clock is not None else time.time_ns()
 
     def _on_beat(self, beat: Heartbeat) -> None:
         if beat.node in self.graph.nodes:
@@ -122,7 +131,7 @@ class Supervisor:
         self._stop_requested.set()
 
     def _publish_status(self, level: int, event: str, node: str, message: str) -> Status:
-        status = Status(time.time_ns(), node, level, event, message)
+        status = Status(self.now_ns(), node, level, event, message)
         self._status.put(codec_for(Status).encode(status))
         log.log(logging.ERROR if level >= Level.ERROR else logging.INFO, "%s %s: %s", event, node, message)
         return status
@@ -166,14 +175,21 @@ class Supervisor:
             if failure is None and time.monotonic() > deadline:
                 failure = ("startup_timeout", ",".join(missing), f"not up after {self.graph.startup_timeout_s} s")
             time.sleep(period / 2)
-        end = None if duration_s is None else time.monotonic() + duration_s
+        end = None if duration_s is None or self.clock is not None else time.monotonic() + duration_s
+        stepper = None
         if failure is None and not self._beater.is_alive():
             self._beater.start()  # releases the nodes
+            if self.clock is not None:  # a lockstep run's duration is simulated time
+                until = None if duration_s is None else round(duration_s * 1e9)
+                stepper = threading.Thread(target=self.clock.run, args=(self._halt_clock, until),
+                                           name="lockstep-clock", daemon=True)
+                stepper.start()
         while failure is None and not self._stop_requested.is_set():
             failure = self._failure(workers)
-            if end is not None and time.monotonic() >= end:
+            if (end is not None and time.monotonic() >= end) or (stepper is not None and not stepper.is_alive()):
                 break
             self._stop_requested.wait(period)
+        self._halt_clock.set()
         if failure is None:
             self.stop(workers)
             return GraphResult("requested", self.events)
@@ -182,7 +198,7 @@ class Supervisor:
             self._stopping = True  # our own safe stop below is not another e-stop
         self._publish_status(Level.ERROR, event, node, message)
         self._publish_status(Level.ERROR, "safe_stop", f"{SUPERVISOR_PREFIX}:{self.host}", f"{event}: {node}")
-        self._safe_stop.put(codec_for(SafeStop).encode(SafeStop(time.time_ns(), f"{event}: {node}: {message}")))
+        self._safe_stop.put(codec_for(SafeStop).encode(SafeStop(self.now_ns(), f"{event}: {node}: {message}")))
         time.sleep(self.graph.safe_stop_grace_s)  # drivers hold and disable; the beat thread keeps beating
         self.stop(workers)
         return GraphResult(event, self.events)

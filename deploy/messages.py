@@ -186,6 +186,32 @@ class Heartbeat:
 
 
 @dataclass(frozen=True)
+class ClockTick:
+    """One step of a lockstep graph's simulated time (deploy/lockstep.py), from the supervisor."""
+
+    stamp_ns: int
+    """Simulated time of the step (ns since the run's start)."""
+    step: int
+    acting: tuple[str, ...]
+    """The nodes that act in this step: new inputs, a tick due, or the first step."""
+    ticking: tuple[str, ...]
+    """The nodes whose tick() is due."""
+    expected: dict[str, int]
+    """"node:port" -> messages that port must have received in all, for each acting node's gated ports."""
+
+
+@dataclass(frozen=True)
+class StepDone:
+    """A node's answer to a ClockTick: it has dispatched the step's inputs and ticked."""
+
+    stamp_ns: int
+    node: str
+    step: int
+    published: dict[str, int]
+    """topic -> messages this node has published on it in all."""
+
+
+@dataclass(frozen=True)
 class SafeStop:
     """Every driver holds, then disables."""
 

@@ -5,6 +5,10 @@ subscriptions and beats; it delivers messages and ticks only once its
 supervisor beats back, i.e. once every node of the graph is up - so no early
 message is lost to a subscriber that is not there yet. If the supervisor goes
 silent, the node stops itself (safe stop first): no orphans drive a robot.
+
+In a lockstep graph (deploy/lockstep.py) the node's clock is the
+supervisor's simulated time: its gated inputs are dispatched and its ticks
+run step by step, and `now_ns` is the step's time.
 """
 
 from __future__ import annotations
@@ -17,16 +21,19 @@ import traceback
 from typing import Any
 
 from deploy.codec import DecodeError, codec_for
-from deploy.graph import HEARTBEAT_TOPIC, SAFE_STOP_TOPIC, STATUS_TOPIC, GraphConfig, node_class
+from deploy.graph import (
+    CLOCK_TOPIC, HEARTBEAT_TOPIC, SAFE_STOP_TOPIC, STATUS_TOPIC, STEP_DONE_TOPIC, GraphConfig, node_class,
+)
 from deploy.inbox import Inbox
-from deploy.messages import Heartbeat, Level, SafeStop, Status
+from deploy.lockstep import StepGate, gated_ports, participants
+from deploy.messages import ClockTick, Heartbeat, Level, SafeStop, Status, StepDone
 from deploy.node import Node, RawMessage
 from deploy.transport import Bus, Envelope
 
 log = logging.getLogger(__name__)
 
 SUPERVISOR_PREFIX = "_supervisor"
-_SAFE_STOP_PORT, _RAW_PORT = "__safe_stop", "__raw"
+_SAFE_STOP_PORT, _RAW_PORT, _CLOCK_PORT = "__safe_stop", "__raw", "__clock"
 
 
 class NodeRunner:
@@ -41,8 +48,16 @@ class NodeRunner:
         self._beat = bus.publisher(HEARTBEAT_TOPIC)
         self._status = bus.publisher(STATUS_TOPIC)
         policies = {port: (sub.queue, sub.depth) for port, sub in self.spec.subscribes.items()}
-        policies.update({_SAFE_STOP_PORT: ("fifo", 10), _RAW_PORT: ("fifo", 100_000)})
+        policies.update({_SAFE_STOP_PORT: ("fifo", 10), _RAW_PORT: ("fifo", 100_000), _CLOCK_PORT: ("fifo", 100)})
         self.inbox = Inbox(policies)
+        self.gate: StepGate | None = None
+        if graph.lockstep and name in participants(graph):
+            self.gate = StepGate({p: policies[p] for p in gated_ports(graph, name)}, self.inbox.wake)
+            self._step_done = bus.publisher(STEP_DONE_TOPIC)
+        self._sim_ns = 0
+        self._published: dict[str, int] = {}
+        """topic -> messages published on it (lockstep answers carry it)."""
+        self._publish_lock = threading.Lock()
         self._stop = threading.Event()
         self._released = threading.Event()  # the supervisor is beating
         self._last_supervisor_beat = 0.0
@@ -57,18 +72,23 @@ class NodeRunner:
             raise KeyError(f"{self.name}: no output port {port!r}")
         if port in self._publishers:  # an output nobody wired is not an error
             publisher, codec = self._publishers[port]
-            publisher.put(codec.encode(message))
+            self._put(publisher, self.spec.publishes[port], codec.encode(message))
 
     def publish_raw(self, topic: str, payload: bytes) -> None:
         if topic not in self._raw_publishers:
             raise KeyError(f"{self.name}: {topic} is not among its raw outputs")
-        self._raw_publishers[topic].put(payload)
+        self._put(self._raw_publishers[topic], topic, payload)
+
+    def _put(self, publisher, topic: str, payload: bytes) -> None:
+        with self._publish_lock:
+            publisher.put(payload)
+            self._published[topic] = self._published.get(topic, 0) + 1
 
     def now_ns(self) -> int:
-        return time.time_ns()
+        return self._sim_ns if self.graph.lockstep else time.time_ns()
 
     def report(self, level: int, event: str, message: str) -> None:
-        self._status.put(codec_for(Status).encode(Status(time.time_ns(), self.name, level, event, message)))
+        self._status.put(codec_for(Status).encode(Status(self.now_ns(), self.name, level, event, message)))
 
     # --- lifecycle ---
     def start(self) -> None:
@@ -83,8 +103,11 @@ class NodeRunner:
 
     def _subscribe(self) -> None:
         for port, sub in self.spec.subscribes.items():
-            self.bus.subscribe(sub.topic, lambda env, port=port: self.inbox.put(port, env))
+            queue = self.gate if self.gate is not None and port in self.gate else self.inbox
+            self.bus.subscribe(sub.topic, lambda env, port=port, queue=queue: queue.put(port, env))
         self.bus.subscribe(SAFE_STOP_TOPIC, lambda env: self.inbox.put(_SAFE_STOP_PORT, env))
+        if self.graph.lockstep:
+            self.bus.subscribe(CLOCK_TOPIC, lambda env: self.inbox.put(_CLOCK_PORT, env))
         beat = codec_for(Heartbeat)
 
         def on_beat(env: Envelope) -> None:
@@ -100,6 +123,8 @@ class NodeRunner:
     def _heartbeat(self) -> None:
         self._sequence += 1
         drops = {p: n for p, n in self.inbox.drops.items() if not p.startswith("__")}
+        if self.gate is not None:
+            drops.update({p: drops.get(p, 0) + n for p, n in self.gate.drops.items()})
         self._beat.put(codec_for(Heartbeat).encode(Heartbeat(time.time_ns(), self.name, os.getpid(), self._sequence, drops)))
 
     def _dispatch(self, port: str, item: Any) -> None:
@@ -154,7 +179,8 @@ class NodeRunner:
                 return
             self._heartbeat()
             self._released.wait(beat_period)
-        tick_period = 1.0 / self.spec.rate_hz if self.spec.rate_hz > 0 else None
+        tick_period = 1.0 / self.spec.rate_hz if self.spec.rate_hz > 0 and not self.graph.lockstep else None
+        step: ClockTick | None = None  # lockstep: the step this node acts in, until its inputs are in
         next_beat = next_tick = time.monotonic()
         while not self._stop.is_set():
             now = time.monotonic()
@@ -169,8 +195,33 @@ class NodeRunner:
                 next_tick += tick_period
                 if next_tick <= time.monotonic():  # overran: skip the missed ticks rather than burst to catch up
                     next_tick = time.monotonic() + tick_period
+            if step is not None and self.gate.ready(self._expected(step)):
+                self._step(step)
+                step = None
+                continue
             deadline = min(next_beat, next_tick) if tick_period is not None else next_beat
             while (item := self.inbox.get(max(0.0, deadline - time.monotonic()))) is not None:
+                if item[0] == _CLOCK_PORT:
+                    clock = codec_for(ClockTick).decode(item[1].payload)
+                    self._sim_ns = clock.stamp_ns
+                    if self.gate is not None and self.name in clock.acting:
+                        step = clock
+                        break
+                    continue
                 self._dispatch(*item)
                 if self._stop.is_set() or time.monotonic() >= deadline:
                     break
+
+    def _expected(self, clock: ClockTick) -> dict[str, int]:
+        prefix = f"{self.name}:"
+        return {k[len(prefix):]: v for k, v in clock.expected.items() if k.startswith(prefix)}
+
+    def _step(self, clock: ClockTick) -> None:
+        """One lockstep step: the step's inputs in port order, the tick if due, then the answer."""
+        for port, envelope in self.gate.take(self._expected(clock)):
+            self._dispatch(port, envelope)
+        if self.name in clock.ticking:
+            self.node.tick(clock.stamp_ns)
+        with self._publish_lock:
+            published = dict(self._published)
+        self._step_done.put(codec_for(StepDone).encode(StepDone(clock.stamp_ns, self.name, clock.step, published)))

@@ -53,7 +53,8 @@ class PerceptionNode(Node):
         self.info: CameraInfo | None = None
         self.extrinsics: dict[str, np.ndarray] = {}
         self.joints: dict[str, np.ndarray] = {}
-        self.last_frame: float | None = None  # silence counts from the first tick (the graph is up by then)
+        self.last_frame: float | None = None
+        """s on the node's clock (simulated time in a lockstep graph); silence counts from the first tick."""
         self.silent = False
         self.table: np.ndarray | None = None
         """The last table plane seen (base frame): it does not move, and the arm may hide it later."""
@@ -68,7 +69,7 @@ class PerceptionNode(Node):
         elif port in ("arm_state", "hand_state"):
             self.joints[port] = np.asarray(message.position)
         elif port == "depth":
-            self.last_frame = time.monotonic()
+            self.last_frame = self.io.now_ns() / 1e9
             if self.silent:
                 self.silent = False
                 self.io.report(Level.INFO, "camera_back", "depth frames arrive again")
@@ -85,7 +86,7 @@ class PerceptionNode(Node):
 
     def _status(self, frame: DepthImage, state: str, detail: str) -> ObjectTrack:
         return ObjectTrack(frame.stamp_ns, self.assembly.root_link, state, detail, self.tracker.pose, None,
-                           publish_ns=time.time_ns(), support_plane=self.table)
+                           publish_ns=self.io.now_ns(), support_plane=self.table)
 
     def _process(self, frame: DepthImage) -> None:
         from perception.cloud import farthest_point_sample, segment_object
@@ -110,12 +111,12 @@ class PerceptionNode(Node):
         if result.object_points is not None and len(result.object_points):
             points = farthest_point_sample(result.object_points, self.params.points)
         self._publish(ObjectTrack(frame.stamp_ns, self.assembly.root_link, result.state, detail, result.pose, points,
-                                  result.fitness, result.inlier_rmse, time.time_ns(), self.table))
+                                  result.fitness, result.inlier_rmse, self.io.now_ns(), self.table))
 
     def tick(self, now_ns: int) -> None:
         if self.last_frame is None:
-            self.last_frame = time.monotonic()
-        silence = time.monotonic() - self.last_frame
+            self.last_frame = now_ns / 1e9
+        silence = now_ns / 1e9 - self.last_frame
         if silence > self.params.camera_timeout_s and not self.silent:
             self.silent = True
             self.io.report(Level.ERROR, "camera_silent", f"no depth frame for {silence:.1f} s")

@@ -248,6 +248,9 @@ class GraspModelParams:
     approach_palm_rpy: tuple[float, float, float] | None = None
     """The approach's palm orientation in the base frame (roll, pitch, yaw; rad); default: the bringup_grasp's."""
     threads: int = 1
+    period_s: float = 0.0
+    """At least this long between updates on the node's clock (0: one per track). In a lockstep graph
+    sampling costs no simulated time; this stands in for what an update takes on the robot's computer."""
     penetration_margin: float = 0.0
     """AB-TTA's clearance margin (m; planner.grasp_models.refine.ABTTAConfig). The refinement's default, 3 mm,
     passes the harness's penetration gate (5 mm on a denser sample than the cloud) far more often, but the
@@ -278,6 +281,7 @@ class GraspModelNode(Node):
                                                         ABTTAConfig(penetration_margin=self.params.penetration_margin))
         self.previous: np.ndarray | None = None
         self.updates = 0
+        self.last_update_ns: int | None = None
         self.approach_palm: np.ndarray | None = None
         """Palm pose of the approach relative to the object's centre, base-frame axes."""
         p = self.params
@@ -314,6 +318,10 @@ class GraspModelNode(Node):
     def on_message(self, port: str, track: ObjectTrack) -> None:
         if track.state not in ("initialised", "tracking", "redetected") or track.points is None:
             return
+        now = self.io.now_ns()
+        if self.last_update_ns is not None and now - self.last_update_ns < self.params.period_s * 1e9:
+            return
+        self.last_update_ns = now
         condition = self.previous if self.params.closed_loop else None
         if condition is None and self.approach_palm is not None and track.pose is not None:
             condition = self.approach_condition(track.pose)

@@ -49,6 +49,8 @@ class Doubler(Node):
 class SinkParams:
     path: str
     delay_s: float = 0.0
+    with_time: bool = False
+    """Write the node's clock (io.now_ns) beside each value."""
 
 
 class FileSink(Node):
@@ -62,7 +64,7 @@ class FileSink(Node):
 
         time.sleep(self.params.delay_s)
         with Path(self.params.path).open("a") as f:
-            f.write(f"{message.position[0]:g}\n")
+            f.write(f"{message.position[0]:g} {self.io.now_ns()}\n" if self.params.with_time else f"{message.position[0]:g}\n")
 
     def on_safe_stop(self, reason: str) -> None:
         with Path(self.params.path).open("a") as f:

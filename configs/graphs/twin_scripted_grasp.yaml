@@ -7,6 +7,8 @@
 #   deploy run --graph configs/graphs/twin_scripted_grasp.yaml --duration 20
 name: twin_scripted_grasp
 heartbeat_timeout_s: 3.0
+# simulated time, in lockstep (deploy/lockstep.py): the same episode on any machine, however loaded
+clock: {mode: lockstep, step_hz: 120}
 nodes:
   twin:
     class: sim_twin.nodes.TwinNode
@@ -37,9 +39,9 @@ nodes:
     class: planner.nodes.MotionNode   # clocked by /arm/state (120 Hz from the twin)
     heartbeat_timeout_s: 10.0   # ranking solves IK for every candidate in one callback
     params: {robot: xarm7, hand: leap, control_hz: 120, object_frame: cylinder_truth}
-    subscribes:
-      arm_state: {topic: /arm/state, queue: fifo, depth: 10}   # every state is a control cycle
+    subscribes:   # in lockstep a step's messages are dispatched in this order: the clock (arm state) last
       hand_state: /hand/state
       grasps: /grasp/candidates
       object_pose: /twin/object_truth
+      arm_state: {topic: /arm/state, queue: fifo, depth: 10}   # every state is a control cycle
     publishes: {arm_targets: /arm/targets, hand_targets: /hand/targets}

@@ -6,6 +6,8 @@
 #   deploy run --graph configs/graphs/twin_scripted_grasp.yaml --duration 20
 name: twin_tro_grasp
 heartbeat_timeout_s: 3.0
+# simulated time, in lockstep (deploy/lockstep.py): the same episode on any machine, however loaded
+clock: {mode: lockstep, step_hz: 120}
 nodes:
   twin:
     class: sim_twin.nodes.TwinNode
@@ -32,7 +34,7 @@ nodes:
     heartbeat_timeout_s: 30.0   # a sampling run on a CPU takes seconds
     # the first update is conditioned on the bringup grasp's side approach pitched 30 deg down (about the
     # base's y axis), so the forearm stays clear of the table; later updates on the previous best grasp
-    params: {hand: leap, count: 16, closed_loop: true, approach: true,
+    params: {hand: leap, count: 16, closed_loop: true, approach: true, period_s: 1.0,
              approach_palm_rpy: [1.0472, 0.0, -1.5708]}
     subscribes: {track: /object/track}
     publishes: {grasps: /grasp/candidates}
@@ -40,9 +42,9 @@ nodes:
     class: planner.nodes.MotionNode   # clocked by /arm/state (120 Hz from the twin)
     heartbeat_timeout_s: 10.0   # ranking solves IK for every candidate in one callback
     params: {robot: xarm7, hand: leap, control_hz: 120, object_frame: object, attempts: 3}
-    subscribes:
-      arm_state: {topic: /arm/state, queue: fifo, depth: 10}   # every state is a control cycle
+    subscribes:   # in lockstep a step's messages are dispatched in this order: the clock (arm state) last
       hand_state: /hand/state
       grasps: /grasp/candidates
       object_pose: /object/pose
+      arm_state: {topic: /arm/state, queue: fifo, depth: 10}   # every state is a control cycle
     publishes: {arm_targets: /arm/targets, hand_targets: /hand/targets}
