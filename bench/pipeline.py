@@ -1,21 +1,25 @@
 """The whole pipeline on the twin, episode by episode: twin depth -> perception ->
 T(R,O) + AB-TTA (first update conditioned on the approach) -> whole-body IK
-ranking -> execution, each node its own OS process. Objects: the named cylinder
-and the object set's test objects (never trained on), placed at random in front
-of the robot and turned at random about z. Reports per episode the verdict,
-attempts, time to the verdict and how far the object rose and stayed up.
+ranking -> execution, each node its own OS process, in lockstep (simulated
+time: the same episode gives the same verdict on any machine). Objects: the
+named cylinder and the object set's 30 test objects (never trained on), in
+turn, each placed at random in front of the robot and turned at random about z.
 
-    python bench/pipeline.py --episodes 10 [--graph configs/graphs/twin_tro_grasp.yaml]
+Reports per episode the verdict and its reason, attempts, the simulated time
+from the first depth frame to the lift, the wall time it cost, the feasible
+share of the first ranking and how far the object rose and stayed up; then the
+lift rate and the failure reasons (table, bar chart PNG).
+
+    python bench/pipeline.py --episodes 50 [--seed 0] [--graph configs/graphs/twin_tro_grasp.yaml]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 import tempfile
+from collections import Counter
 from dataclasses import replace
 from pathlib import Path
 
@@ -27,25 +31,66 @@ import numpy as np  # noqa: E402
 
 from deploy.graph import load_graph  # noqa: E402
 from deploy.mcap_log import read_log  # noqa: E402
+from deploy.provenance import provenance  # noqa: E402
 from planner.grasp_data.object_set import load_object_set  # noqa: E402
+from planner.grasp_models import DEFAULT_CHECKPOINT  # noqa: E402
 from sim_twin.episodes import run_episode  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
+PLACEMENT = dict(x=(0.40, 0.60), y=(-0.15, 0.15))
+"""Where objects are put (m, base frame); yaw is uniform over the circle."""
 
 
 def episode_objects(count: int, seed: int) -> list[dict]:
+    """The cylinder, then the test objects in a seeded order, repeated as needed; one placement each."""
     rng = np.random.default_rng(seed)
     test = [r.id for r in load_object_set().recipes("test")]
-    names = ["cylinder"] + [str(n) for n in rng.choice(test, count - 1, replace=False)]
-    return [dict(name=n, x=float(rng.uniform(0.45, 0.55)), y=float(rng.uniform(-0.08, 0.08)),
-                 yaw=float(rng.uniform(-np.pi, np.pi))) for n in names]
+    names = ["cylinder"] + [str(n) for n in rng.permutation(test)]
+    return [dict(name=names[k % len(names)], x=float(rng.uniform(*PLACEMENT["x"])),
+                 y=float(rng.uniform(*PLACEMENT["y"])), yaw=float(rng.uniform(-np.pi, np.pi))) for k in range(count)]
 
 
-def rise(log_path: Path) -> float:
-    """How far the object's centre rose by the end of the run (m): lifted and still held."""
+def measure(log_path: Path) -> dict:
+    """From an episode's log: how far the object rose by the end (lifted and still held), the simulated time
+    from the first depth frame to the lift, and the feasible share of each ranking."""
     log = read_log(log_path)
     heights = [log.decode(m).transforms[0].matrix[2, 3] for m in log.topic("/twin/object_truth")]
-    return float(heights[-1] - heights[0]) if heights else float("nan")
+    depth = log.topic("/camera/depth")
+    events = [log.decode(m) for m in log.topic("/status")]
+    first_depth = log.decode(depth[0]).stamp_ns if depth else None
+    lift = next((e.stamp_ns for e in events if e.node == "motion" and e.event == "grasp_lift"), None)
+    rankings = Counter()
+    for e in events:
+        if e.node == "motion" and e.event == "grasp_ranking":
+            rankings["feasible" if ": score inf:" not in e.message else "infeasible"] += 1
+    return dict(rise_m=float(heights[-1] - heights[0]) if heights else float("nan"),
+                depth_to_lift_s=(lift - first_depth) / 1e9 if lift is not None and first_depth is not None else None,
+                candidates_ranked=sum(rankings.values()), candidates_feasible=rankings["feasible"])
+
+
+def reason_class(verdict: str, rise_m: float) -> str:
+    """The motion node's outcome, checked against the twin's truth: "lifted" only if the object is up."""
+    if verdict == "lifted" and not rise_m > 0.05:
+        return "lifted (truth: not up)"
+    return verdict
+
+
+def plot_reasons(path: Path, counts: Counter, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = sorted(counts, key=lambda k: (k != "lifted", -counts[k], k))
+    fig, ax = plt.subplots(figsize=(7, 0.5 + 0.45 * len(labels)))
+    bars = ax.barh(labels, [counts[k] for k in labels], color=["tab:green" if k == "lifted" else "tab:red" for k in labels])
+    ax.bar_label(bars, padding=3)
+    ax.invert_yaxis()
+    ax.set_xlabel("episodes")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def main() -> None:
@@ -53,28 +98,55 @@ def main() -> None:
     parser.add_argument("--graph", type=Path, default=REPO / "configs" / "graphs" / "twin_tro_grasp.yaml")
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--first", type=int, default=0, help="skip the episodes before this one (resume a run)")
+    parser.add_argument("--keep-logs", type=Path, help="keep each episode's MCAP log in this folder")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "pipeline.json")
     args = parser.parse_args()
     graph = load_graph(args.graph)
+    model = graph.nodes.get("grasps")
+    checkpoint = Path(model.params.get("checkpoint") or DEFAULT_CHECKPOINT) \
+        if model is not None and model.cls == "planner.nodes.GraspModelNode" else None
     rows = []
-    print(f"{'#':>2} {'object':<16} {'x':>5} {'y':>6} {'yaw':>6} {'verdict':<18} {'tries':>5} {'s':>6} {'rise cm':>7}")
+    header = (f"{'#':>2} {'object':<16} {'x':>5} {'y':>6} {'yaw':>6} {'reason':<24} {'tries':>5} {'lift s':>6} "
+              f"{'wall s':>6} {'feasible':>8} {'rise cm':>7}")
+    print(header)
     with tempfile.TemporaryDirectory() as tmp:
-        for k, obj in enumerate(episode_objects(args.episodes, args.seed)):
+        logs = args.keep_logs or Path(tmp)
+        logs.mkdir(parents=True, exist_ok=True)
+        for k, obj in list(enumerate(episode_objects(args.episodes, args.seed)))[args.first:]:
             twin = graph.nodes["twin"]
             trial = replace(graph, nodes={**graph.nodes, "twin": replace(twin, params={**twin.params, "objects": [obj]})})
-            log_path = Path(tmp) / f"episode_{k}.mcap"
+            log_path = logs / f"episode_{k:03d}.mcap"
             episode = run_episode(trial, log_path)
-            row = dict(obj, verdict=episode.verdict, attempts=episode.attempts, seconds=episode.seconds,
-                       rise_m=rise(log_path), graph_ok=episode.result.ok)
+            row = dict(obj, episode=k, verdict=episode.verdict, reason=episode.reason, attempts=episode.attempts,
+                       seconds=episode.seconds, wall_seconds=episode.wall_seconds, graph_ok=episode.result.ok,
+                       **measure(log_path))
+            row["reason_class"] = reason_class(row["verdict"], row["rise_m"])
             rows.append(row)
-            print(f"{k:>2} {obj['name']:<16} {obj['x']:>5.2f} {obj['y']:>6.2f} {obj['yaw']:>6.2f} {episode.verdict:<18} "
-                  f"{episode.attempts:>5} {episode.seconds:>6.1f} {row['rise_m'] * 100:>7.1f}", flush=True)
-    lifted = [r["verdict"] == "grasp_done" and r["rise_m"] > 0.05 for r in rows]
-    print(f"lifted and held: {sum(lifted)} of {len(rows)} ({np.mean(lifted):.0%})")
+            lift = f"{row['depth_to_lift_s']:.1f}" if row["depth_to_lift_s"] is not None else "-"
+            print(f"{k:>2} {obj['name']:<16} {obj['x']:>5.2f} {obj['y']:>6.2f} {obj['yaw']:>6.2f} "
+                  f"{row['reason_class']:<24} {episode.attempts:>5} {lift:>6} {episode.wall_seconds:>6.0f} "
+                  f"{row['candidates_feasible']:>3}/{row['candidates_ranked']:<4} {row['rise_m'] * 100:>7.1f}", flush=True)
+            if row["reason_class"] != "lifted":
+                print(f"   {episode.verdict}: {episode.reason}", flush=True)
+    lifted = [r["reason_class"] == "lifted" for r in rows]
+    reasons = Counter(r["reason_class"] for r in rows)
+    to_lift = [r["depth_to_lift_s"] for r in rows if r["reason_class"] == "lifted" and r["depth_to_lift_s"] is not None]
+    print(f"lifted and held: {sum(lifted)} of {len(rows)} ({np.mean(lifted):.0%}); reasons: {dict(reasons)}")
+    if to_lift:
+        print(f"first depth frame to the lift (simulated): median {np.median(to_lift):.1f} s; wall time per episode: "
+              f"median {np.median([r['wall_seconds'] for r in rows]):.0f} s")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(dict(graph=str(args.graph), episodes=rows, lifted_rate=float(np.mean(lifted)),
-                                        machine=dict(platform=platform.platform(), cpus=os.cpu_count())), indent=2))
-    print(f"wrote {args.out}")
+    record = provenance(checkpoint, graph=str(args.graph), episodes=args.episodes, seed=args.seed,
+                        placement=PLACEMENT, clock=graph.clock.mode)
+    args.out.write_text(json.dumps(dict(record, episodes=rows, lifted_rate=float(np.mean(lifted)),
+                                        reasons=dict(reasons),
+                                        depth_to_lift_s_median=float(np.median(to_lift)) if to_lift else None),
+                                   indent=2))
+    png = args.out.with_name(args.out.stem + "_reasons.png")
+    plot_reasons(png, reasons, f"{args.graph.name}, {len(rows)} episodes, seed {args.seed}: "
+                               f"{sum(lifted)} lifted and held")
+    print(f"wrote {args.out} and {png}")
 
 
 if __name__ == "__main__":

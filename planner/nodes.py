@@ -102,16 +102,27 @@ class MotionParams:
     squeeze: float = 0.5
     lift_height: float = 0.10
     attempts: int = 1
-    """Grasps to try before giving up (each a fresh ranking of the newest candidates)."""
+    """Grasps to execute before giving up."""
+    replans: int = 4
+    """Candidate sets in a row with nothing executable before giving up (each a new sampling of a new view)."""
+    settle_s: float = 1.0
+    """After a failed attempt: plan again only on candidates from a depth frame taken this long after it, when
+    the disturbed object has come to rest and been seen again."""
+    end_run: bool = False
+    """Declare the run over after the verdict (the supervisor stops the graph): a twin episode ends by itself."""
 
 
 class MotionNode(Node):
+    """The final verdict goes to /status as event `verdict`, "<outcome>: <why>", outcome one of lifted,
+    no_feasible_grasp, no_contact, slipped, timeout, fault."""
+
     Params = MotionParams
     inputs = {"arm_state": JointState, "hand_state": JointState, "grasps": GraspCandidates, "object_pose": Transforms}
     outputs = {"arm_targets": JointTargets, "hand_targets": JointTargets}
 
     def start(self) -> None:
         from drivers.safety import CommandGuard, SafetyConfig, palm_workspace_check
+        from planner.motion.grasp_execution import finger_of_joints
         from planner.motion.whole_body_ik import WholeBodyIK
         from planner.robots.description import load_assembly
         from planner.robots.limits import JointLimits
@@ -119,6 +130,7 @@ class MotionNode(Node):
         p = self.params
         self.assembly = load_assembly(p.hand, p.robot)
         self.ik = WholeBodyIK(self.assembly)
+        self.fingers = finger_of_joints(self.ik)
         self.limits = JointLimits.from_joints(self.assembly.joints)
         self.guard = CommandGuard(self.limits, SafetyConfig(), palm_workspace_check(self.assembly, SafetyConfig().workspace))
         self.arm_names = tuple(self.assembly.arm.config.joint_names)
@@ -128,6 +140,11 @@ class MotionNode(Node):
         self.object_pose: np.ndarray | None = None
         self.executor = None
         self.attempts = 0
+        self.unplannable = 0
+        """Candidate sets in a row with nothing executable."""
+        self.fresh_after_ns = 0
+        """Plan only on candidates stamped at or after this."""
+        self.verdict: str | None = None
         self.reported = 0
         self.cycles = 0
         """Control cycles since start: the node's clock (cycles / control_hz), the driver's pace rather than the
@@ -158,19 +175,37 @@ class MotionNode(Node):
         return [hand_target(self.ik, pose @ grasps.link_poses[k, palm], grasps.joints[k][order])
                 for k in range(len(grasps.joints))]
 
-    def _begin(self, now: float, q: np.ndarray) -> None:
+    def _ready_to_plan(self) -> bool:
+        from planner.motion.grasp_execution import Phase
+
+        idle = self.executor is None or self.executor.phase == Phase.FAILED
+        return (self.verdict is None and idle and self.grasps is not None and self.object_pose is not None
+                and self.grasps.stamp_ns >= self.fresh_after_ns)
+
+    def _final(self, outcome: str, why: str) -> None:
+        from deploy.graph import END_OF_INPUT
+
+        self.verdict = outcome
+        self.io.report(Level.INFO if outcome == "lifted" else Level.ERROR, "verdict", f"{outcome}: {why}")
+        if self.params.end_run:
+            self.io.report(Level.INFO, END_OF_INPUT, f"verdict {outcome}: the run is over")
+
+    def _plan(self, now: float, q: np.ndarray) -> None:
+        """Rank the newest candidates and start executing the best plannable one."""
+        from collections import Counter
+
         from planner.motion.grasp_execution import GraspExecutor, GraspPlanConfig, PlanningError, plan_grasp
         from planner.motion.trajectory import OnlineTrajectory
         from planner.motion.whole_body_ik import rank_grasps
 
-        p = self.params
-        self.attempts += 1
-        targets = self._targets(self.grasps, self.object_pose)
+        p, grasps = self.params, self.grasps
+        targets = self._targets(grasps, self.object_pose)
         ranked = rank_grasps(self.ik, targets, q)
         for r in ranked:
             self.io.report(Level.INFO, "grasp_ranking", f"candidate {r.index}: score {r.score:.3f}: {r.why}")
         config = GraspPlanConfig(backoff=p.backoff, open_fraction=p.open_fraction, squeeze=p.squeeze,
                                  lift_height=p.lift_height)
+        why = Counter(r.why.split(":")[1].strip() if r.why.startswith("infeasible") else "" for r in ranked)
         for r in ranked:
             if not np.isfinite(r.score):
                 break
@@ -178,38 +213,50 @@ class MotionNode(Node):
                 plan = plan_grasp(self.ik, targets[r.index], q, config)
             except PlanningError as exc:
                 self.io.report(Level.WARNING, "grasp_unplannable", f"candidate {r.index}: {exc}")
+                why[f"{exc.stage} {exc.result.reason.split(':')[0]}"] += 1
                 continue
+            self.attempts += 1
+            self.unplannable = 0
             trajectory = OnlineTrajectory(self.limits, 1.0 / p.control_hz, q)
-            self.executor = GraspExecutor(plan, trajectory, len(self.arm_names), p.lift_height)
+            self.executor = GraspExecutor(plan, trajectory, len(self.arm_names), self.fingers, p.lift_height)
             self.reported = 0  # a retry's executor starts its own transition list: report its approach too
             self.executor.start(now, float(self.object_pose[2, 3]))
             self.stamp0, self.cycle = self.io.now_ns(), 0
             self.guard.reset(self.arm_names + self.hand_names, q, self.stamp0 / 1e9)
-            self.io.report(Level.INFO, "grasp_selected", f"candidate {r.index} (seed {r.result.seed})")
+            self.io.report(Level.INFO, "grasp_selected", f"candidate {r.index} (seed {r.result.seed}), "
+                                                         f"attempt {self.attempts} of {p.attempts}")
             return
-        self.io.report(Level.ERROR, "no_feasible_grasp", f"none of {len(ranked)} candidates can be executed")
+        self.unplannable += 1
+        summary = ", ".join(f"{n} {k or 'other'}" for k, n in why.most_common() if k)
+        self.io.report(Level.WARNING, "no_feasible_grasp", f"none of {len(ranked)} candidates can be executed "
+                                                           f"({summary}); set {self.unplannable} of {p.replans}")
+        self.fresh_after_ns = grasps.stamp_ns + 1  # wait for the next sampling
+        if self.unplannable >= p.replans:
+            self._final("no_feasible_grasp", f"{p.replans} candidate sets in a row, none executable (last: {summary})")
 
     def _control(self) -> None:
         from drivers.safety import CommandError
+        from planner.motion.grasp_execution import Phase
 
         q = self._q()
         if q is None:
             return
         self.cycles += 1
         now = self.cycles / self.params.control_hz
-        if self.executor is None or (self.executor.phase.value == "failed" and self.attempts < self.params.attempts):
-            if self.grasps is None or self.object_pose is None or self.attempts >= self.params.attempts:
-                return
-            self._begin(now, q)
-            if self.executor is None:
-                return
+        if self._ready_to_plan():
+            self._plan(now, q)
+        if self.executor is None:
+            return
         height = float(self.object_pose[2, 3]) if self.object_pose is not None else None
+        before = self.executor.phase
         target = self.executor.update(now, q, height)
         self.cycle += 1
         for tr in self.executor.transitions[self.reported:]:
             level = Level.ERROR if tr.target.value in ("failed", "aborted") else Level.INFO
             self.io.report(level, f"grasp_{tr.target.value}", f"{tr.source.value} -> {tr.target.value}: {tr.reason}")
         self.reported = len(self.executor.transitions)
+        if self.executor.phase != before and self.verdict is None:
+            self._after(self.executor.phase)
         # in a terminal phase the trajectory rests at its last target, which keeps streaming: the drivers'
         # watchdogs see a live controller, and a hand keeps squeezing what it lifted
         # stamps on the trajectory's clock: one control period apart, whatever the scheduling jitter
@@ -220,10 +267,30 @@ class MotionNode(Node):
         except CommandError as exc:
             self.io.report(Level.ERROR, f"command_rejected:{exc.reason}", str(exc))
             self.executor.update(now, q, height, fault=f"command rejected: {exc}")
+            if self.verdict is None:
+                self._after(Phase.ABORTED)
             return
         n = len(self.arm_names)
         self.io.publish("arm_targets", JointTargets(stamp, self.assembly.root_link, self.arm_names, checked.position[:n]))
         self.io.publish("hand_targets", JointTargets(stamp, self.assembly.root_link, self.hand_names, checked.position[n:]))
+
+    def _after(self, phase) -> None:
+        """The verdict once an attempt ends for good; after a failure with attempts left, wait for the object to
+        settle and be seen again."""
+        from planner.motion.grasp_execution import Phase
+
+        last = self.executor.transitions[-1].reason
+        if phase == Phase.DONE:
+            self._final("lifted", last)
+        elif phase == Phase.ABORTED:
+            self._final("fault", last)
+        elif phase == Phase.FAILED:
+            failure = self.executor.failure
+            reason = next((t.reason for t in reversed(self.executor.transitions) if t.target.value == "retreat"), last)
+            if self.attempts >= self.params.attempts:
+                self._final(failure, f"{reason} (attempt {self.attempts} of {self.params.attempts})")
+            else:
+                self.fresh_after_ns = self.io.now_ns() + round(self.params.settle_s * 1e9)
 
     def on_safe_stop(self, reason: str) -> None:
         if self.executor is not None:

@@ -59,6 +59,11 @@ def test_config_errors_name_the_field(tmp_path):
         (lambda g: g["nodes"]["sink"]["subscribes"].update({"in": "/_graph/heartbeat"}), "carries Heartbeat"),
         (lambda g: g["nodes"]["src"].update({"realtime_priority": 99}), "nodes.src.realtime_priority"),
         (lambda g: g["nodes"]["src"].update({"cpus": [-1]}), "nodes.src.cpus"),
+        (lambda g: g.update({"clock": {"mode": "lockstep", "step_hz": 50}}), "nodes.src.rate_hz"),
+        (lambda g: g.update({"clock": {"mode": "lockstep", "step_hz": 0}}), "clock.step_hz"),
+        (lambda g: g.update({"clock": {"mode": "lockstep"}, "hosts": {"a": {}, "b": {}}})
+         or [n.update({"host": h}) for n, h in zip(g["nodes"].values(), "aab")], "lockstep runs on one host"),
+        (lambda g: g.update({"clock": {"mode": "sometimes"}}), "clock.mode"),
     ]
     for mutate, expected in cases:
         data = yaml.safe_load(yaml.safe_dump(good))
@@ -111,6 +116,47 @@ def test_processes_over_zenoh_deliver_in_order(tmp_path):
     assert result.ok
     assert values(sink) == [f"{2 * i}" for i in range(1, 51)]
     assert all(w.popen.returncode is not None for w in launcher.workers)  # every process reaped
+
+
+@pytest.mark.parametrize("launcher", [ThreadLauncher, ProcessLauncher])
+def test_lockstep_delivers_every_message_at_its_step_whatever_the_load(tmp_path, launcher):
+    """A sink 20x slower than the source's rate on a latest-only queue: on the wall clock it skips most
+    messages; in lockstep simulated time waits for it, so it gets all 50, each one step per hop after it
+    was sent (source tick at step k-1 -> doubler at k -> sink at k+1), and the run's duration is simulated."""
+    sink = tmp_path / "sink.txt"
+    data = chain(sink)
+    data["clock"] = {"mode": "lockstep", "step_hz": 100}
+    for name in ("dbl", "sink"):
+        data["nodes"][name]["subscribes"]["in"]["queue"] = "latest"
+    data["nodes"]["sink"]["params"].update(delay_s=0.02, with_time=True)
+    start = time.monotonic()
+    result = launcher(graph_from_dict(data)).run(duration_s=0.6)
+    assert result.ok
+    assert time.monotonic() - start > 50 * 0.02  # simulated time waited for the slow sink
+    lines = [line.split() for line in values(sink)]
+    assert [(v, int(t)) for v, t in lines] == [(f"{2 * i}", (i + 1) * 10_000_000) for i in range(1, 51)]
+
+
+def test_lockstep_clock_counts_only_what_a_step_published():
+    """The supervisor's side of the protocol: who acts in a step, and how many messages each port waits for."""
+    from deploy.lockstep import LockstepMaster
+    from deploy.transport import LocalBus
+
+    graph = graph_from_dict({**chain(Path("unused")), "clock": {"mode": "lockstep", "step_hz": 100}})
+    master = LockstepMaster(graph, LocalBus())
+    first = master.next_tick()
+    assert first.acting == ("src", "dbl", "sink") and first.ticking == ("src",)  # every node answers step 0
+    master.published, master.delivered = {"/a": 1}, {"dbl:in": 0, "sink:in": 0}
+    master.step = 1
+    second = master.next_tick()
+    assert second.acting == ("src", "dbl") and second.expected == {"dbl:in": 1}  # the sink has nothing new
+    graph = graph_from_dict({**chain(Path("unused"), rate=30.0), "clock": {"mode": "lockstep", "step_hz": 100}})
+    master = LockstepMaster(graph, LocalBus())
+    ticks = []
+    for step in range(10):
+        master.step = step
+        ticks.append("src" in master.next_tick().ticking)
+    assert ticks == [True, False, False, True, False, False, True, False, False, True]  # 30 Hz: every 3rd step
 
 
 def test_two_hosts_with_explicit_endpoints(tmp_path):

@@ -3,6 +3,7 @@ ranked, planned, executed and verified; the run log holds the whole story."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from deploy.cli import TWIN_GRAPH, main as deploy
@@ -11,16 +12,26 @@ from deploy.mcap_log import read_log, status_events, summarise
 from sim_twin.episodes import run_episode
 
 
-def test_twin_graph_grasps_and_lifts(tmp_path):
-    path = tmp_path / "run.mcap"
-    episode = run_episode(load_graph(TWIN_GRAPH), path)
+def test_twin_graph_grasps_and_lifts_the_same_way_every_time(tmp_path):
+    """In lockstep the episode is reproducible: run twice, the same phases at the same simulated times and
+    the object on the same trajectory (within 1 mm; in practice identical)."""
+    runs = [run_episode(load_graph(TWIN_GRAPH), tmp_path / f"run{k}.mcap") for k in range(2)]
+    phases = [[(e.stamp_ns, e.event) for e in r.result.events if e.node == "motion"] for r in runs]
+    assert phases[0] == phases[1] and runs[0].verdict == runs[1].verdict
+    logs = [read_log(tmp_path / f"run{k}.mcap") for k in range(2)]
+    truth = [{m.stamp_ns: m.transforms[0].matrix[:3, 3] for m in map(log.decode, log.topic("/twin/object_truth"))}
+             for log in logs]
+    common = sorted(set(truth[0]) & set(truth[1]))
+    assert len(common) > 0.9 * max(map(len, truth))
+    assert max(float(np.linalg.norm(truth[0][t] - truth[1][t])) for t in common) < 1e-3
+
+    episode, log = runs[0], logs[0]
     result = episode.result
     assert result.ok and episode.verdict == "grasp_done" and episode.attempts == 1
     phases = [e.event for e in result.events if e.node == "motion" and e.event.startswith("grasp_")]
     assert phases[-6:] == ["grasp_approach", "grasp_grasp", "grasp_close", "grasp_lift", "grasp_verify", "grasp_done"]
     assert not [e for e in result.events if e.event.startswith("command_rejected")]
 
-    log = read_log(path)
     assert log.complete and not log.errors
     topics = {s.topic: s for s in summarise(log)}
     for topic in ("/arm/state", "/hand/state", "/arm/targets", "/hand/targets", "/camera/depth", "/tf",

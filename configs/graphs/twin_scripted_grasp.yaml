@@ -38,7 +38,8 @@ nodes:
   motion:
     class: planner.nodes.MotionNode   # clocked by /arm/state (120 Hz from the twin)
     heartbeat_timeout_s: 10.0   # ranking solves IK for every candidate in one callback
-    params: {robot: xarm7, hand: leap, control_hz: 120, object_frame: cylinder_truth}
+    params: {robot: xarm7, hand: leap, control_hz: 120, object_frame: cylinder_truth,
+             end_run: true}   # the run ends at the verdict
     subscribes:   # in lockstep a step's messages are dispatched in this order: the clock (arm state) last
       hand_state: /hand/state
       grasps: /grasp/candidates

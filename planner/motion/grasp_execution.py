@@ -1,13 +1,24 @@
-"""Grasp execution: the plan (pre-grasp, grasp, lift configurations from the
-whole-body IK) and a small, explicit state machine that runs it through the
-online trajectory at control rate:
+"""Grasp execution: the plan (pre-grasp, grasp, lift and retreat
+configurations from the whole-body IK) and a small, explicit state machine
+that runs it through the online trajectory at control rate:
 
-    approach -> pregrasp -> grasp -> close -> lift -> verify -> done
-                                       any failure -> retreat -> failed
-                                       any fault -> aborted (hold)
+    approach (to the pre-grasp) -> grasp (in along the approach direction)
+      -> close (until enough fingers are blocked by the object, then squeeze)
+      -> lift (slowly) -> hold (the fingers still blocked for hold_seconds) -> done
+    a failure after contact -> retreat (hand open, backed off and raised)
+      -> return (to where the attempt started) -> failed
+    any fault -> aborted (hold)
+
+Whether the hand holds the object is judged by the hand itself, as a
+current-limited hand reports it: a flexing joint held well short of its
+target is blocked by something, and a grasp needs blocked joints on at least
+`min_fingers` fingers through the close, the lift and the hold. (Vision is
+occluded by the hand exactly then: in the twin the tracked height after the
+lift was off by up to 9 cm.) A grasp that loses its blocked fingers slipped.
 
 Every transition is recorded with its time and reason (the graph publishes
-them on /status, so they are in the run log).
+them on /status, so they are in the run log), and a failed attempt names its
+cause (`GraspExecutor.failure`).
 """
 
 from __future__ import annotations
@@ -38,6 +49,8 @@ class GraspPlanConfig:
 class GraspPlan:
     """Whole-body configurations, in the order they are executed."""
 
+    start: np.ndarray
+    """Where the attempt starts (and a failed one returns to)."""
     pregrasp: np.ndarray
     """Palm backed off, hand in the open pre-shape."""
     reach: np.ndarray
@@ -45,6 +58,8 @@ class GraspPlan:
     closed: np.ndarray
     """Arm at the grasp, hand at the grasp joints plus the squeeze."""
     lift: np.ndarray
+    retreat: np.ndarray
+    """Palm backed off and raised by the lift height, hand in the pre-shape: clear of a dropped object."""
     solves: dict[str, IKResult]
 
 
@@ -101,11 +116,33 @@ def plan_grasp(ik: WholeBodyIK, grasp: IKTarget, current: np.ndarray, config: Gr
         raise PlanningError("lift", solves["lift"])
     lift = solves["lift"].joints.copy()
     lift[hand_idx] = closed[hand_idx]
+    retreat_palm = pre_palm.copy()
+    retreat_palm[2, 3] += config.lift_height
+    solves["retreat"] = ik.solve(hand_target(ik, retreat_palm, preshape), solves["lift"].joints)
+    if not solves["retreat"].converged:
+        raise PlanningError("retreat", solves["retreat"])
+    retreat = solves["retreat"].joints.copy()
+    retreat[hand_idx] = preshape
     pregrasp = solves["pregrasp"].joints.copy()
     pregrasp[hand_idx] = preshape
     reach = solves["grasp"].joints.copy()
     reach[hand_idx] = preshape
-    return GraspPlan(pregrasp, reach, closed, lift, solves)
+    return GraspPlan(np.asarray(current, dtype=float).copy(), pregrasp, reach, closed, lift, retreat, solves)
+
+
+def finger_of_joints(ik: WholeBodyIK) -> np.ndarray:
+    """Per joint (whole-body order): the index of the finger (fingertip link) a flexing hand joint moves, -1 for
+    every other joint. Blocked joints on two fingers are a grasp; on one finger, a finger on an edge."""
+    hand_idx = np.array([ik.joint_names.index(n) for n in ik.hand_joints])
+    flexing = flexing_joints(ik.lower[hand_idx], ik.upper[hand_idx], ik.home[hand_idx])
+    tips = list(ik.assembly.hand.config.fingertip_links)
+    finger = np.full(len(ik.joint_names), -1)
+    for i, name, flexes in zip(hand_idx, ik.hand_joints, flexing):
+        moved = set(ik.assembly.moved_links(name))
+        on = [k for k, tip in enumerate(tips) if tip in moved]
+        if flexes and len(on) == 1:
+            finger[i] = on[0]
+    return finger
 
 
 class Phase(str, Enum):
@@ -114,9 +151,10 @@ class Phase(str, Enum):
     GRASP = "grasp"
     CLOSE = "close"
     LIFT = "lift"
-    VERIFY = "verify"
+    HOLD = "hold"
     DONE = "done"
     RETREAT = "retreat"
+    RETURN = "return"
     FAILED = "failed"
     ABORTED = "aborted"
 
@@ -136,35 +174,58 @@ class Transition:
 class ExecutionConfig:
     arm_tolerance: float = 0.02
     """rad: a motion phase ends when the trajectory is done and the arm is this close."""
-    close_seconds: float = 1.0
-    """Time for the fingers to close and the squeeze to build up."""
-    settle_seconds: float = 0.5
+    settle_seconds: float = 0.3
+    """After each closing step, time for the fingers to stop against the object."""
+    close_step: float = 0.25
+    """rad: a closing step moves the flexing joints of fingers without contact this much further."""
+    max_close_steps: int = 3
+    blocked_error: float = 0.12
+    """rad: a flexing joint this far short of its target is blocked (the twin's drive saturates its effort
+    0.095 rad short; a finger squeezing an object is 0.3-0.5 rad short)."""
+    min_fingers: int = 2
+    """Fingers with a blocked joint that make a grasp (the thumb against one finger, at the least)."""
+    lift_speed: float = 0.25
+    """Fraction of the joints' velocity limits during the lift: a slow lift does not shake the object loose."""
+    hold_seconds: float = 2.0
+    """Held this long after the lift, the fingers still blocked: the grasp is done."""
+    slip_seconds: float = 0.25
+    """Fewer than min_fingers blocked for this long, during the lift or the hold: the object slipped."""
     phase_timeout: float = 15.0
-    min_rise_fraction: float = 0.5
-    """The object must rise by this fraction of the lift height (or the grasp is lost)."""
 
 
 class GraspExecutor:
     """One grasp. Call `update` once per control cycle with the measured state; it
     returns the joint targets to send."""
 
-    def __init__(self, plan: GraspPlan, trajectory: OnlineTrajectory, arm_joints: int, lift_height: float,
-                 config: ExecutionConfig = ExecutionConfig()):
+    def __init__(self, plan: GraspPlan, trajectory: OnlineTrajectory, arm_joints: int, fingers: np.ndarray,
+                 lift_height: float, config: ExecutionConfig = ExecutionConfig()):
+        """Joints in whole-body order, the arm's first; fingers: `finger_of_joints` (which joints tell contact)."""
         self.plan, self.trajectory, self.config = plan, trajectory, config
-        self.arm = slice(0, arm_joints)
+        self.arm, self.hand = slice(0, arm_joints), slice(arm_joints, None)
+        self.fingers = np.asarray(fingers)
         self.lift_height = lift_height
         self.phase = Phase.IDLE
         self.transitions: list[Transition] = []
+        self.failure = ""
+        """Why the attempt failed, one of: timeout, no_contact, slipped, fault; empty while it has not."""
         self._entered = 0.0
+        self._closing = self.plan.closed.copy()
+        self._steps = 0
+        self._slipping_since: float | None = None
         self._object_start: float | None = None
 
-    def _go(self, now: float, phase: Phase, reason: str, target: np.ndarray | None = None) -> None:
+    def _go(self, now: float, phase: Phase, reason: str, target: np.ndarray | None = None, speed: float = 1.0) -> None:
         self.transitions.append(Transition(now, self.phase, phase, reason))
         self.phase, self._entered = phase, now
         if target is not None:
-            self.trajectory.set_target(target)
+            self.trajectory.set_target(target, speed)
         elif phase in (Phase.ABORTED,):
             self.trajectory.stop()
+
+    def _fail(self, now: float, cause: str, reason: str) -> None:
+        """A failure with the fingers on or near the object: open the hand away from it, then go back."""
+        self.failure = cause
+        self._go(now, Phase.RETREAT, reason, self.plan.retreat)
 
     def start(self, now: float, object_height: float | None = None) -> None:
         self._object_start = object_height
@@ -174,34 +235,82 @@ class GraspExecutor:
         s = self.trajectory.state
         return s.finished and float(np.abs(measured[self.arm] - self.trajectory.target[self.arm]).max()) < self.config.arm_tolerance
 
+    def blocked_fingers(self, measured: np.ndarray) -> set[int]:
+        """Fingers with a flexing joint held short of its commanded position by more than blocked_error."""
+        short = self.trajectory.state.position - measured
+        return {int(f) for f, d in zip(self.fingers, short) if f >= 0 and d > self.config.blocked_error}
+
+    def _rise(self, object_height: float | None) -> str:
+        if object_height is None or self._object_start is None:
+            return ""
+        return f"; tracked object {100 * (object_height - self._object_start):+.1f} cm"
+
     def update(self, now: float, measured: np.ndarray, object_height: float | None = None,
                fault: str = "") -> np.ndarray:
+        c = self.config
         if fault and self.phase not in TERMINAL:
+            self.failure = "fault"
             self._go(now, Phase.ABORTED, f"fault: {fault}")
         state = self.trajectory.step()
         if self.phase in TERMINAL or self.phase == Phase.IDLE:
             return state.position
         elapsed = now - self._entered
-        if elapsed > self.config.phase_timeout and self.phase != Phase.RETREAT:
-            self._go(now, Phase.RETREAT, f"{self.phase.value} timed out after {elapsed:.1f} s", self.plan.pregrasp)
+        if elapsed > c.phase_timeout:
+            if self.phase in (Phase.RETREAT, Phase.RETURN):
+                self._go(now, Phase.FAILED, f"{self.phase.value} timed out after {elapsed:.1f} s ({self.failure})")
+            else:
+                self._fail(now, "timeout", f"{self.phase.value} timed out after {elapsed:.1f} s")
             return state.position
         if self.phase == Phase.APPROACH and self._arrived(measured):
             self._go(now, Phase.GRASP, "at the pre-grasp", self.plan.reach)
         elif self.phase == Phase.GRASP and self._arrived(measured):
-            self._go(now, Phase.CLOSE, "at the grasp pose: closing", self.plan.closed)
-        elif self.phase == Phase.CLOSE and state.finished and elapsed >= self.config.close_seconds:
-            self._go(now, Phase.LIFT, "closed: lifting", self.plan.lift)
-        elif self.phase == Phase.LIFT and self._arrived(measured):
-            self._go(now, Phase.VERIFY, "lifted: verifying")
-        elif self.phase == Phase.VERIFY and elapsed >= self.config.settle_seconds:
-            if object_height is None or self._object_start is None:
-                self._go(now, Phase.DONE, "lifted (no object height to verify)")
+            self._go(now, Phase.CLOSE, "at the grasp pose: closing", self._closing)
+        elif self.phase == Phase.CLOSE and state.finished and elapsed >= c.settle_seconds:
+            self._close_step(now, measured)
+        elif self.phase in (Phase.LIFT, Phase.HOLD):
+            blocked = self.blocked_fingers(measured)
+            if len(blocked) < c.min_fingers:
+                self._slipping_since = now if self._slipping_since is None else self._slipping_since
+                if now - self._slipping_since >= c.slip_seconds:
+                    self._fail(now, "slipped", f"object slipped during the {self.phase.value}: {len(blocked)} "
+                               f"finger(s) blocked after {now - self._entered:.1f} s{self._rise(object_height)}")
+                    return self.trajectory.state.position
             else:
-                rise = object_height - self._object_start
-                if rise >= self.config.min_rise_fraction * self.lift_height:
-                    self._go(now, Phase.DONE, f"object rose {rise * 100:.1f} cm with the hand")
-                else:
-                    self._go(now, Phase.RETREAT, f"object rose only {rise * 100:.1f} cm: grasp lost", self.plan.pregrasp)
+                self._slipping_since = None
+            if self.phase == Phase.LIFT and self._arrived(measured):
+                self._go(now, Phase.HOLD, f"lifted {100 * self.lift_height:.0f} cm: holding")
+            elif self.phase == Phase.HOLD and elapsed >= c.hold_seconds:
+                self._go(now, Phase.DONE, f"held {elapsed:.1f} s with {len(blocked)} fingers blocked"
+                                          f"{self._rise(object_height)}")
         elif self.phase == Phase.RETREAT and self._arrived(measured):
-            self._go(now, Phase.FAILED, "retreated")
+            self._go(now, Phase.RETURN, "clear of the object: back to the start", self.plan.start)
+        elif self.phase == Phase.RETURN and self._arrived(measured):
+            self._go(now, Phase.FAILED, f"back at the start ({self.failure})")
         return self.trajectory.state.position
+
+    def _close_step(self, now: float, measured: np.ndarray) -> None:
+        """Contact-seeking close: fingers that nothing blocks close further, a step at a time, until enough
+        fingers are blocked (then lift) or the steps or the joint ranges run out (then no grasp)."""
+        c = self.config
+        blocked = self.blocked_fingers(measured)
+        if len(blocked) >= c.min_fingers:
+            self._go(now, Phase.LIFT, f"closed: {len(blocked)} fingers blocked after {self._steps} extra "
+                                      "step(s): lifting", self._lift_target(), c.lift_speed)
+            return
+        free = np.array([f >= 0 and int(f) not in blocked for f in self.fingers])
+        upper = self.trajectory.limits.upper
+        room = free & (self._closing < upper - 1e-6)
+        if self._steps >= c.max_close_steps or not room.any():
+            self._fail(now, "no_contact", f"the close found {len(blocked)} of {c.min_fingers} fingers blocked "
+                                          f"after {self._steps} extra step(s)")
+            return
+        self._steps += 1
+        self._closing = np.where(room, np.minimum(self._closing + c.close_step, upper), self._closing)
+        self._go(now, Phase.CLOSE, f"{len(blocked)} finger(s) blocked: closing the others {c.close_step} rad "
+                                   f"further (step {self._steps})", self._closing)
+
+    def _lift_target(self) -> np.ndarray:
+        """The lift with the hand as the close left it (the extra steps included)."""
+        lift = self.plan.lift.copy()
+        lift[self.hand] = self._closing[self.hand]
+        return lift

@@ -89,10 +89,14 @@ class OnlineTrajectory:
     def state(self) -> TrajectoryState:
         return self._state
 
-    def set_target(self, target: np.ndarray) -> None:
-        """Re-plan towards `target` from the current motion state (continuous in position, velocity, acceleration)."""
+    def set_target(self, target: np.ndarray, speed: float = 1.0) -> None:
+        """Re-plan towards `target` from the current motion state (continuous in position, velocity, acceleration),
+        at `speed` (0-1] of the velocity limits (a slow lift)."""
+        if not 0.0 < speed <= 1.0:
+            raise TrajectoryError(f"speed must be in (0, 1], got {speed}")
         self.target = _check_target(self.limits, target).copy()
         self._input.target_position = self.target.tolist()
+        self._input.max_velocity = (speed * self.limits.velocity).tolist()
 
     def step(self) -> TrajectoryState:
         """Advance one control period."""
