@@ -11,12 +11,13 @@ $(STAMP): pyproject.toml scripts/setup.sh
 	touch $(STAMP)
 
 # Main job on the twin (no robot, no GPU): twin depth -> perception -> the
-# T(R,O) grasp model -> motion grasps and lifts a cylinder, recorded to MCAP;
-# then the log's summary.
+# T(R,O) grasp model -> motion grasps, lifts and holds a cylinder, recorded to
+# MCAP; then the log's summary. The run ends at the motion node's verdict (at
+# most 60 s of simulated time) and the exit status says whether it lifted.
 demo: setup
 	$(VENV)/bin/deploy robot info --robot xarm7 --hand leap
-	$(VENV)/bin/deploy run --graph configs/graphs/twin_tro_grasp.yaml --duration 45 --log runs/demo/run.mcap
-	$(VENV)/bin/deploy log info runs/demo/run.mcap
+	$(VENV)/bin/deploy run --graph configs/graphs/twin_tro_grasp.yaml --duration 60 --log runs/demo/run.mcap; \
+	  status=$$?; $(VENV)/bin/deploy log info runs/demo/run.mcap; exit $$status
 
 test: setup
 	$(PY) -m pytest

@@ -301,7 +301,19 @@ def cmd_run(args) -> int:
             return 2
         result = launcher.run(args.duration)
     print(f"graph {graph.name} stopped: {result.reason}")
-    return 0 if result.ok else 1
+    return _verdict(graph, result)
+
+
+def _verdict(graph, result) -> int:
+    """A graph with a motion node succeeds when it lifted and held the object: one line says so."""
+    if not any(s.cls == "planner.nodes.MotionNode" for s in graph.nodes.values()):
+        return 0 if result.ok else 1
+    verdict = next((e for e in result.events if e.event == "verdict"), None)
+    if verdict is None:
+        print(f"verdict: none - the run ended ({result.reason}) before the motion node decided")
+        return 1
+    print(f"verdict: {verdict.message}")
+    return 0 if result.ok and verdict.message.startswith("lifted:") else 1
 
 
 def cmd_log_info(args) -> int:

@@ -181,6 +181,10 @@ def format_info(log: RunLog) -> str:
         lines.append("dropped by subscribers (queue policy):")
         lines += [f"  {node}.{port}: {n}" for node, ports in sorted(drops.items()) for port, n in sorted(ports.items())]
     events = status_events(log)
+    verdicts = [e for e in events if e.event == "verdict"]
+    if verdicts:
+        v = verdicts[-1]
+        lines.insert(1, f"verdict ({v.node}, at {v.stamp_ns / 1e9:.2f} s): {v.message}")
     if events:
         lines.append("status events:")
         lines += [f"  {e.stamp_ns} level {e.level} {e.event} {e.node}: {e.message}" for e in events]

@@ -105,9 +105,10 @@ class MotionParams:
     """Grasps to execute before giving up."""
     replans: int = 4
     """Candidate sets in a row with nothing executable before giving up (each a new sampling of a new view)."""
-    settle_s: float = 1.0
-    """After a failed attempt: plan again only on candidates from a depth frame taken this long after it, when
-    the disturbed object has come to rest and been seen again."""
+    rest_s: float = 0.4
+    """Plan only once the tracked object has stayed within rest_tolerance for this long, on candidates from a
+    frame taken since: after a failed attempt, the disturbed object has come to rest and been seen again."""
+    rest_tolerance: float = 0.005
     end_run: bool = False
     """Declare the run over after the verdict (the supervisor stops the graph): a twin episode ends by itself."""
 
@@ -138,6 +139,9 @@ class MotionNode(Node):
         self.measured: dict[str, np.ndarray] = {}
         self.grasps: GraspCandidates | None = None
         self.object_pose: np.ndarray | None = None
+        self.object_stamp_ns = 0
+        self.rest: tuple[int, np.ndarray] | None = None
+        """(since when, where) the tracked object has stayed within rest_tolerance."""
         self.executor = None
         self.attempts = 0
         self.unplannable = 0
@@ -160,7 +164,10 @@ class MotionNode(Node):
         elif port == "object_pose":
             for t in message.transforms:
                 if t.child == self.params.object_frame:
-                    self.object_pose = np.asarray(t.matrix)
+                    self.object_pose, self.object_stamp_ns = np.asarray(t.matrix), message.stamp_ns
+                    where = self.object_pose[:3, 3]
+                    if self.rest is None or np.linalg.norm(where - self.rest[1]) > self.params.rest_tolerance:
+                        self.rest = (message.stamp_ns, where.copy())
 
     def _q(self) -> np.ndarray | None:
         if "arm_state" not in self.measured or "hand_state" not in self.measured:
@@ -179,8 +186,10 @@ class MotionNode(Node):
         from planner.motion.grasp_execution import Phase
 
         idle = self.executor is None or self.executor.phase == Phase.FAILED
-        return (self.verdict is None and idle and self.grasps is not None and self.object_pose is not None
-                and self.grasps.stamp_ns >= self.fresh_after_ns)
+        if self.verdict is not None or not idle or self.grasps is None or self.rest is None:
+            return False
+        at_rest = self.object_stamp_ns - self.rest[0] >= self.params.rest_s * 1e9
+        return at_rest and self.grasps.stamp_ns >= max(self.fresh_after_ns, self.rest[0])
 
     def _final(self, outcome: str, why: str) -> None:
         from deploy.graph import END_OF_INPUT
@@ -290,7 +299,7 @@ class MotionNode(Node):
             if self.attempts >= self.params.attempts:
                 self._final(failure, f"{reason} (attempt {self.attempts} of {self.params.attempts})")
             else:
-                self.fresh_after_ns = self.io.now_ns() + round(self.params.settle_s * 1e9)
+                self.fresh_after_ns = self.io.now_ns()  # candidates from a frame taken after the attempt
 
     def on_safe_stop(self, reason: str) -> None:
         if self.executor is not None:

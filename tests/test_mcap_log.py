@@ -44,6 +44,8 @@ def examples() -> list:
         m.ObjectTrack(16, "base", "tracking", "", pose, np.random.default_rng(1).normal(size=(64, 3)), 0.93, 0.0012, 17,
                       np.array([0.0, 0.01, 1.0, -0.02])),
         m.ObjectTrack(18, "base", "lost", "fitness 0.1", None, None),
+        m.ClockTick(19, 42, ("twin", "motion"), ("twin",), {"motion:arm_state": 41, "twin:arm_targets": 40}),
+        m.StepDone(20, "motion", 42, {"/arm/targets": 41, "/hand/targets": 41}),
     ]
 
 

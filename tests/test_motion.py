@@ -8,7 +8,7 @@ import pytest
 from deploy.messages import JointTargets
 from drivers.safety import CommandError, CommandGuard, SafetyConfig
 from planner.motion.grasp_execution import (
-    TERMINAL, GraspExecutor, GraspPlanConfig, Phase, approach_direction, hand_target, plan_grasp,
+    TERMINAL, GraspExecutor, GraspPlanConfig, Phase, approach_direction, finger_of_joints, hand_target, plan_grasp,
 )
 from planner.motion.trajectory import OnlineTrajectory, TrajectoryError, plan
 from planner.motion.whole_body_ik import IKTarget, WholeBodyIK, rank_grasps
@@ -176,37 +176,85 @@ def side_grasp(ik: WholeBodyIK, xy: tuple[float, float]) -> IKTarget:
     return hand_target(ik, palm, np.array([q[n] for n in names]))
 
 
-def test_twin_grasps_and_lifts_a_cylinder(assembly, ik):
+def test_fingers_of_the_joints(ik):
+    fingers = finger_of_joints(ik)
+    names = ik.joint_names
+    assert (fingers[:7] == -1).all()  # the arm tells no contact
+    assert all(fingers[names.index(side)] == -1 for side in ("0", "4", "8"))  # side-to-side joints neither
+    assert all(fingers[names.index(j)] == fingers[names.index("1")] for j in ("2", "3"))  # one finger's flexion
+    assert len({fingers[names.index(j)] for j in ("1", "5", "9", "12")}) == 4  # index, middle, ring, thumb
+
+
+def run_in_twin(assembly, ik, xy, object_xy=None, scripted=False, until=30.0, each_cycle=None):
+    """The executor on the twin's arm and hand drivers, cycle by cycle, for a side grasp of a cylinder
+    standing at `xy` (the cylinder put at `object_xy`, default there too); returns (executor, scene, the
+    cylinder's start height)."""
     from sim_twin.drivers import SimJointDriver
     from sim_twin.scene import TwinScene
 
-    xy = (0.5, 0.0)
     grasp = side_grasp(ik, xy)
-    assert approach_direction(ik, grasp.palm) == pytest.approx([1.0, 0.0, 0.0], abs=1e-9)
-    plan_ = plan_grasp(ik, grasp, ik.home, GraspPlanConfig(squeeze=0.5, open_fraction=0.8, lift_height=0.10))
+    plan_ = plan_grasp(ik, grasp, ik.home, GraspPlanConfig(lift_height=0.10))
     assert all(r.converged for r in plan_.solves.values())
     scene = TwinScene(assembly)
-    cylinder = named_object("cylinder")
-    assert cylinder.size == (0.03, 0.12)
-    scene.add_object(cylinder, xy)
+    scene.add_object(named_object("cylinder"), xy if object_xy is None else object_xy, scripted=scripted)
     arm, hand = SimJointDriver(scene, assembly.arm.config), SimJointDriver(scene, assembly.hand.config)
     arm.connect()
     hand.connect()
     control_dt = 1.0 / 120.0
     steps = round(control_dt / scene.config.timestep)
     executor = GraspExecutor(plan_, OnlineTrajectory(JointLimits.from_joints(assembly.joints), control_dt, scene.qpos()),
-                             arm_joints=7, lift_height=0.10)
+                             7, finger_of_joints(ik), lift_height=0.10)
     z0 = scene.object_pose("cylinder")[2, 3]
     executor.start(0.0, z0)
     names, t = assembly.joint_names, 0.0
-    while executor.phase not in TERMINAL and t < 30.0:
+    while executor.phase not in TERMINAL and t < until:
         q = executor.update(t, scene.qpos(), scene.object_pose("cylinder")[2, 3])
         arm.command(JointTargets(scene.clock.now_ns(), "base", tuple(names[:7]), q[:7]))
         hand.command(JointTargets(scene.clock.now_ns(), "base", tuple(names[7:]), q[7:]))
         scene.step(steps)
         t += control_dt
+        if each_cycle is not None:
+            each_cycle(executor, scene)
+    assert arm.guard.rejections == {} and hand.guard.rejections == {}
+    return executor, scene, z0
+
+
+def test_twin_grasps_lifts_and_holds_a_cylinder(assembly, ik):
+    grasp = side_grasp(ik, (0.5, 0.0))
+    assert approach_direction(ik, grasp.palm) == pytest.approx([1.0, 0.0, 0.0], abs=1e-9)
+    assert named_object("cylinder").size == (0.03, 0.12)
+    executor, scene, z0 = run_in_twin(assembly, ik, (0.5, 0.0))
     phases = [tr.target for tr in executor.transitions]
-    assert phases == [Phase.APPROACH, Phase.GRASP, Phase.CLOSE, Phase.LIFT, Phase.VERIFY, Phase.DONE], executor.transitions
+    assert phases == [Phase.APPROACH, Phase.GRASP, Phase.CLOSE, Phase.LIFT, Phase.HOLD, Phase.DONE], executor.transitions
+    assert executor.transitions[-1].time_s - executor.transitions[-2].time_s >= 2.0  # held 2 s before done
+    assert "fingers blocked" in executor.transitions[-1].reason
     scene.step(240)  # held for another second: not dropped
     assert scene.object_pose("cylinder")[2, 3] - z0 > 0.09
-    assert arm.guard.rejections == {} and hand.guard.rejections == {}
+
+
+def test_a_close_on_nothing_closes_further_then_gives_up_without_lifting(assembly, ik):
+    """The cylinder 20 cm to the side of the grasp: no finger meets anything, so the close steps the fingers
+    further, finds no contact and backs away; the object is never touched."""
+    executor, scene, z0 = run_in_twin(assembly, ik, (0.5, 0.0), object_xy=(0.5, -0.2))
+    assert np.allclose(scene.object_pose("cylinder")[:3, 3], [0.5, -0.2, z0], atol=1e-3)
+    phases = [tr.target for tr in executor.transitions]
+    assert Phase.LIFT not in phases and phases[-3:] == [Phase.RETREAT, Phase.RETURN, Phase.FAILED], executor.transitions
+    assert phases.count(Phase.CLOSE) == 1 + executor.config.max_close_steps
+    assert executor.failure == "no_contact"
+
+
+def test_an_object_taken_out_of_the_hand_is_a_slip(assembly, ik):
+    """A kinematic cylinder the hand closes on and lifts; half a second into the hold it is teleported away:
+    the fingers close on nothing, and the executor calls it a slip and retreats."""
+
+    def take_away(executor, scene):
+        if executor.phase == Phase.HOLD and not hasattr(scene, "taken"):
+            scene.taken = True
+            away = np.eye(4)
+            away[:3, 3] = [0.2, 0.5, 0.06]
+            scene.move_object("cylinder", away)
+
+    executor, _, _ = run_in_twin(assembly, ik, (0.5, 0.0), scripted=True, each_cycle=take_away)
+    phases = [tr.target for tr in executor.transitions]
+    assert Phase.HOLD in phases and phases[-3:] == [Phase.RETREAT, Phase.RETURN, Phase.FAILED], executor.transitions
+    assert executor.failure == "slipped" and "slipped during the hold" in executor.transitions[-3].reason

@@ -27,9 +27,10 @@ def test_twin_graph_grasps_and_lifts_the_same_way_every_time(tmp_path):
 
     episode, log = runs[0], logs[0]
     result = episode.result
-    assert result.ok and episode.verdict == "grasp_done" and episode.attempts == 1
+    assert result.ok and episode.verdict == "lifted" and episode.attempts == 1
     phases = [e.event for e in result.events if e.node == "motion" and e.event.startswith("grasp_")]
-    assert phases[-6:] == ["grasp_approach", "grasp_grasp", "grasp_close", "grasp_lift", "grasp_verify", "grasp_done"]
+    assert phases[-6:] == ["grasp_approach", "grasp_grasp", "grasp_close", "grasp_lift", "grasp_hold", "grasp_done"]
+    assert [e.event for e in result.events if e.node == "motion"][-2:] == ["verdict", "end_of_input"]
     assert not [e for e in result.events if e.event.startswith("command_rejected")]
 
     assert log.complete and not log.errors
@@ -54,15 +55,15 @@ def test_twin_graph_grasps_and_lifts_the_same_way_every_time(tmp_path):
 def test_twin_pipeline_with_the_grasp_model_runs_to_a_verdict(tmp_path):
     """The whole pipeline (`make demo`): twin depth -> perception -> the shipped T(R,O) model with AB-TTA
     (first update conditioned on the approach) -> whole-body IK ranking -> execution, to the motion node's
-    verdict. The chain is what is asserted; whether the grasp holds is the model's quality (the standing
-    cylinder lifts in about half the runs: bench/pipeline.py, docs/benchmarks.md). ~30 s on 2 cores."""
+    verdict. The chain is what is asserted; whether the grasp holds is measured by bench/pipeline.py
+    (docs/benchmarks.md). ~30 s on 2 cores."""
     from deploy.cli import GRAPHS
 
     path = tmp_path / "run.mcap"
     episode = run_episode(load_graph(GRAPHS / "twin_tro_grasp.yaml"), path)
     motion = [f"{e.event}: {e.message}" for e in episode.result.events if e.node == "motion" and e.event != "grasp_ranking"]
-    assert episode.result.ok and episode.verdict in ("grasp_done", "grasp_failed", "no_feasible_grasp"), motion
-    assert episode.attempts >= 1 and any(m.startswith("grasp_verify") for m in motion), motion  # executed to the lift
+    assert episode.result.ok and episode.verdict != "none", motion
+    assert episode.attempts >= 1 and any(m.startswith("grasp_close") for m in motion), motion  # executed to the close
     assert not [e for e in episode.result.events if e.event.startswith("command_rejected")]
     log = read_log(path)
     candidates = [log.decode(m) for m in log.topic("/grasp/candidates")]

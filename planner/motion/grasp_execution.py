@@ -11,8 +11,9 @@ that runs it through the online trajectory at control rate:
 
 Whether the hand holds the object is judged by the hand itself, as a
 current-limited hand reports it: a flexing joint held well short of its
-target is blocked by something, and a grasp needs blocked joints on at least
-`min_fingers` fingers through the close, the lift and the hold. (Vision is
+target is blocked by something: a grasp needs blocked joints on `min_fingers`
+fingers at the close and keeps at least `hold_fingers` blocked through the
+lift and the hold. (Vision is
 occluded by the hand exactly then: in the twin the tracked height after the
 lift was off by up to 9 cm.) A grasp that loses its blocked fingers slipped.
 
@@ -37,10 +38,10 @@ from planner.robots.hand_model import flexing_joints
 class GraspPlanConfig:
     backoff: float = 0.08
     """m: the pre-grasp palm, backed off against the approach direction."""
-    open_fraction: float = 0.5
+    open_fraction: float = 0.8
     """Pre-shape: the grasp's hand joints opened this fraction of the way to the hand's home (open) pose;
     a fully open hand at the grasp pose would sweep through the object."""
-    squeeze: float = 0.3
+    squeeze: float = 0.5
     """rad beyond the grasp joints, flexing the fingers further (the finger-flexion joints only)."""
     lift_height: float = 0.10
 
@@ -183,13 +184,15 @@ class ExecutionConfig:
     """rad: a flexing joint this far short of its target is blocked (the twin's drive saturates its effort
     0.095 rad short; a finger squeezing an object is 0.3-0.5 rad short)."""
     min_fingers: int = 2
-    """Fingers with a blocked joint that make a grasp (the thumb against one finger, at the least)."""
+    """Fingers with a blocked joint that make a grasp at the close (the thumb against one finger, at the least)."""
+    hold_fingers: int = 1
+    """Fingers that must stay blocked through the lift and the hold (with the palm, one finger can hold)."""
     lift_speed: float = 0.25
     """Fraction of the joints' velocity limits during the lift: a slow lift does not shake the object loose."""
     hold_seconds: float = 2.0
     """Held this long after the lift, the fingers still blocked: the grasp is done."""
     slip_seconds: float = 0.25
-    """Fewer than min_fingers blocked for this long, during the lift or the hold: the object slipped."""
+    """Fewer than hold_fingers blocked for this long, during the lift or the hold: the object slipped."""
     phase_timeout: float = 15.0
 
 
@@ -269,7 +272,7 @@ class GraspExecutor:
             self._close_step(now, measured)
         elif self.phase in (Phase.LIFT, Phase.HOLD):
             blocked = self.blocked_fingers(measured)
-            if len(blocked) < c.min_fingers:
+            if len(blocked) < c.hold_fingers:
                 self._slipping_since = now if self._slipping_since is None else self._slipping_since
                 if now - self._slipping_since >= c.slip_seconds:
                     self._fail(now, "slipped", f"object slipped during the {self.phase.value}: {len(blocked)} "
