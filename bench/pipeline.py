@@ -99,6 +99,8 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--first", type=int, default=0, help="skip the episodes before this one (resume a run)")
+    parser.add_argument("--known-mesh", action="store_true",
+                        help="perception registers each episode's object mesh (the generator sees all of it)")
     parser.add_argument("--keep-logs", type=Path, help="keep each episode's MCAP log in this folder")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "pipeline.json")
     args = parser.parse_args()
@@ -114,8 +116,11 @@ def main() -> None:
         logs = args.keep_logs or Path(tmp)
         logs.mkdir(parents=True, exist_ok=True)
         for k, obj in list(enumerate(episode_objects(args.episodes, args.seed)))[args.first:]:
-            twin = graph.nodes["twin"]
-            trial = replace(graph, nodes={**graph.nodes, "twin": replace(twin, params={**twin.params, "objects": [obj]})})
+            twin, perception = graph.nodes["twin"], graph.nodes["perception"]
+            nodes = {**graph.nodes, "twin": replace(twin, params={**twin.params, "objects": [obj]})}
+            if args.known_mesh:
+                nodes["perception"] = replace(perception, params={**perception.params, "object_model": obj["name"]})
+            trial = replace(graph, nodes=nodes)
             log_path = logs / f"episode_{k:03d}.mcap"
             episode = run_episode(trial, log_path)
             row = dict(obj, episode=k, verdict=episode.verdict, reason=episode.reason, attempts=episode.attempts,
@@ -138,7 +143,7 @@ def main() -> None:
               f"median {np.median([r['wall_seconds'] for r in rows]):.0f} s")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     record = provenance(checkpoint, graph=str(args.graph), episodes=args.episodes, seed=args.seed,
-                        placement=PLACEMENT, clock=graph.clock.mode)
+                        placement=PLACEMENT, clock=graph.clock.mode, known_mesh=args.known_mesh)
     args.out.write_text(json.dumps(dict(record, episodes=rows, lifted_rate=float(np.mean(lifted)),
                                         reasons=dict(reasons),
                                         depth_to_lift_s_median=float(np.median(to_lift)) if to_lift else None),

@@ -30,6 +30,10 @@ class PerceptionParams:
     pixel_stride: int = 2
     camera_timeout_s: float = 1.0
     """No depth frame for this long: the camera is reported silent."""
+    object_model: str = ""
+    """The object's mesh (a file, a named object or an object-set id: planner.objects.named_object), registered
+    to the first view and tracked: the track's points are then the whole mesh surface in the tracked pose, not
+    the camera's side of it (perception/tracking.py). Empty: the model is built from the views."""
     object_frame: str = "object"
 
 
@@ -48,7 +52,12 @@ class PerceptionNode(Node):
         p = self.params
         self.assembly = load_assembly(p.hand, p.robot)
         self.robot_filter = RobotSelfFilter(self.assembly)
-        self.tracker = ObjectTracker(TrackerConfig(backend=p.backend))
+        known = None
+        if p.object_model:
+            from planner.objects import named_object, surface_points
+
+            known = surface_points(named_object(p.object_model), 3000)[0]
+        self.tracker = ObjectTracker(TrackerConfig(backend=p.backend), known)
         self.segmentation = SegmentationConfig(pixel_stride=p.pixel_stride)
         self.info: CameraInfo | None = None
         self.extrinsics: dict[str, np.ndarray] = {}
@@ -101,8 +110,8 @@ class PerceptionNode(Node):
                 not_robot = lambda pts: self.robot_filter.keep(pts, q)  # noqa: E731
             seg = segment_object(frame.depth_mm, self.info.intrinsics, self.extrinsics[frame.frame_id],
                                  self.segmentation, not_robot=not_robot)
-            result = self.tracker.update(seg.points)
             self.table = seg.table if seg.table is not None else self.table
+            result = self.tracker.update(seg.points, self.table)
         except ValueError as exc:  # a frame that does not fit its intrinsics, a degenerate cloud
             self._publish(self._status(frame, "error", str(exc)))
             return

@@ -15,6 +15,12 @@ constant-velocity prediction, with one of two back-ends:
 Low fitness or a jump larger than physically plausible marks the track lost;
 the next frames re-detect (the model is re-registered around the new
 detection's centroid) until the fit is good again.
+
+With a known model (the object's mesh surface, as T(R,O)'s real-robot runs
+tracked a scanned mesh) the first detection is registered globally to it
+(perception/model_registration.py), the object frame is the mesh's, the
+model is never fused, and the track's points are the whole model: the grasp
+generator sees every side of the object, not just the camera's.
 """
 
 from __future__ import annotations
@@ -66,8 +72,11 @@ def _so3_angle_deg(r: np.ndarray) -> float:
 
 
 class ObjectTracker:
-    def __init__(self, config: TrackerConfig = TrackerConfig()):
+    def __init__(self, config: TrackerConfig = TrackerConfig(), known_model: np.ndarray | None = None):
+        """known_model: (N, 3) points on the object's surface in its own frame, or None to build the model
+        from the views."""
         self.config = config
+        self.known_model = None if known_model is None else np.asarray(known_model, dtype=float)
         self.model: np.ndarray | None = None
         self.pose: np.ndarray | None = None
         self._velocity = np.eye(4)  # last frame-to-frame motion, for the prediction
@@ -140,11 +149,30 @@ class ObjectTracker:
         near = points[np.linalg.norm(points - centre, axis=1) <= radius + 0.02]
         return (near, "touching_objects") if len(near) >= 10 else (points, "touching_objects")
 
-    def update(self, points: np.ndarray | None) -> TrackResult:
-        """One frame's segmented object points (base frame), or None when no object was found."""
+    def _capped(self, points: np.ndarray) -> np.ndarray:
+        points = voxel_downsample(points, self.config.model_voxel)
+        if len(points) > self.config.max_model_points:
+            points = points[np.random.default_rng(0).choice(len(points), self.config.max_model_points, replace=False)]
+        return points
+
+    def _initialise_known(self, points: np.ndarray, support: np.ndarray | None) -> TrackResult:
+        from perception.model_registration import register_model
+
+        found = register_model(self.known_model, points, support)
+        if found.fitness < self.config.min_fitness:
+            return TrackResult("no_object", None, found.fitness, found.rmse, None,
+                               f"the known model explains {found.fitness:.0%} of the view")
+        self.pose, self.model = found.pose, self._capped(self.known_model)
+        return TrackResult("initialised", self.pose.copy(), found.fitness, found.rmse, self.known_model.copy())
+
+    def update(self, points: np.ndarray | None, support: np.ndarray | None = None) -> TrackResult:
+        """One frame's segmented object points (base frame), or None when no object was found; `support`: the
+        plane the object rests on (a, b, c, d, base frame), which a known model's first registration uses."""
         if points is None or len(points) < 10:
             self.lost = self.model is not None
             return TrackResult("no_object", self.pose, 0.0, float("inf"), None)
+        if self.model is None and self.known_model is not None:
+            return self._initialise_known(points, support)
         if self.model is None:
             centre = points.mean(axis=0)
             self.pose = np.eye(4)
@@ -172,10 +200,9 @@ class ObjectTracker:
         # a re-detection's jump is not motion: predict from rest after it
         self._velocity = np.eye(4) if self.lost else pose @ np.linalg.inv(self.pose)
         self.pose, self.lost = pose, False
+        if self.known_model is not None:
+            return TrackResult(state, pose.copy(), fitness, rmse, self.known_model.copy(), detail)
         object_points = (points - pose[:3, 3]) @ pose[:3, :3]
         if self.config.fuse:
-            self.model = voxel_downsample(np.concatenate([self.model, object_points]), self.config.model_voxel)
-            if len(self.model) > self.config.max_model_points:
-                keep = np.random.default_rng(0).choice(len(self.model), self.config.max_model_points, replace=False)
-                self.model = self.model[keep]
+            self.model = self._capped(np.concatenate([self.model, object_points]))
         return TrackResult(state, pose.copy(), fitness, rmse, object_points, detail)

@@ -109,13 +109,16 @@ class MotionParams:
     """Plan only once the tracked object has stayed within rest_tolerance for this long, on candidates from a
     frame taken since: after a failed attempt, the disturbed object has come to rest and been seen again."""
     rest_tolerance: float = 0.005
+    wait_s: float = 15.0
+    """Waiting this long for an object at rest to plan on (it fell off the table, rolls, is out of view) ends
+    the run with the verdict object_lost."""
     end_run: bool = False
     """Declare the run over after the verdict (the supervisor stops the graph): a twin episode ends by itself."""
 
 
 class MotionNode(Node):
     """The final verdict goes to /status as event `verdict`, "<outcome>: <why>", outcome one of lifted,
-    no_feasible_grasp, no_contact, slipped, timeout, fault."""
+    no_feasible_grasp, no_contact, slipped, timeout, fault, object_lost."""
 
     Params = MotionParams
     inputs = {"arm_state": JointState, "hand_state": JointState, "grasps": GraspCandidates, "object_pose": Transforms}
@@ -149,6 +152,8 @@ class MotionNode(Node):
         self.fresh_after_ns = 0
         """Plan only on candidates stamped at or after this."""
         self.verdict: str | None = None
+        self.waiting_since: float | None = None
+        """Control-clock time since the node has been waiting to plan (None while an attempt runs)."""
         self.reported = 0
         self.cycles = 0
         """Control cycles since start: the node's clock (cycles / control_hz), the driver's pace rather than the
@@ -254,6 +259,13 @@ class MotionNode(Node):
         now = self.cycles / self.params.control_hz
         if self._ready_to_plan():
             self._plan(now, q)
+        idle = self.executor is None or self.executor.phase == Phase.FAILED
+        if self.verdict is None and idle:
+            self.waiting_since = now if self.waiting_since is None else self.waiting_since
+            if now - self.waiting_since > self.params.wait_s:
+                self._final("object_lost", f"no object at rest in view to plan on for {self.params.wait_s:.0f} s")
+        else:
+            self.waiting_since = None
         if self.executor is None:
             return
         height = float(self.object_pose[2, 3]) if self.object_pose is not None else None
