@@ -339,6 +339,8 @@ class GraspModelParams:
     period_s: float = 0.0
     """At least this long between updates on the node's clock (0: one per track). In a lockstep graph
     sampling costs no simulated time; this stands in for what an update takes on the robot's computer."""
+    table_tolerance: float = 0.003
+    """m: a grasp whose hand reaches this far below the support plane goes through the table: ranked last."""
     penetration_margin: float = 0.0
     """AB-TTA's clearance margin (m; planner.grasp_models.refine.ABTTAConfig). The refinement's default, 3 mm,
     passes the harness's penetration gate (5 mm on a denser sample than the cloud) far more often, but the
@@ -420,8 +422,12 @@ class GraspModelNode(Node):
             self.io.report(Level.ERROR, "grasp_model_error", str(exc))
             return
         self.updates += 1
-        order = np.argsort(grasps.ik_error)  # most kinematically consistent first
-        self.previous = grasps.link_poses[order[0]]
+        # most kinematically consistent first, grasps through the table last; the next update is conditioned on
+        # the best one clear of the table (conditioned on one under it, the closed loop would stay there)
+        through = (grasps.support_clearance < -self.params.table_tolerance if grasps.support_clearance is not None
+                   else np.zeros(len(grasps.ik_error), bool))
+        order = np.lexsort((grasps.ik_error, through))
+        self.previous = None if through[order[0]] else grasps.link_poses[order[0]]
         self.io.publish("grasps", GraspCandidates(
             track.stamp_ns, "object", grasps.hand, tuple(grasps.joint_names), tuple(grasps.link_names),
             grasps.joints[order], grasps.wrist_pose[order], grasps.link_poses[order], -grasps.ik_error[order]))

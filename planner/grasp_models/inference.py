@@ -27,6 +27,9 @@ class GeneratedGrasps:
     link_poses: np.ndarray  # (K, L, 4, 4) of the returned hand (FK of wrist + joints)
     ik_error: np.ndarray  # (K,) worst link-origin residual of the IK to the model's link poses, m
     seconds: float
+    support_clearance: np.ndarray | None = None
+    """(K,) height of the hand's lowest surface point over the support plane (m; negative: into the table),
+    when a support plane was given."""
 
     def to_grasp_file(self, object_name: str) -> dict:
         """The grasp-file format `deploy eval grasps` reads."""
@@ -81,10 +84,15 @@ class GraspGenerator:
             wrist, joints = self.refiners[hand].refine(wrist, joints, torch.as_tensor(cloud), support)
         with torch.no_grad():
             links = model.link_poses(joints.to(model.dtype), wrist.to(model.dtype))
+            clearance = None
+            if support is not None:
+                plane = torch.as_tensor(support, dtype=model.dtype)
+                clearance = (model.surface_points(links) @ plane[:3] + plane[3]).amin(1).numpy()
         return GeneratedGrasps(
             hand=hand, joint_names=list(model.joint_names), link_names=list(model.link_names),
             wrist_pose=wrist.numpy(), joints=joints.numpy(), link_poses=links.numpy(),
             ik_error=solved.position_error.numpy(), seconds=time.perf_counter() - start,
+            support_clearance=clearance,
         )
 
 
