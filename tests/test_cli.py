@@ -35,3 +35,24 @@ def test_export_collision_only(tmp_path, capsys):
     assert main(["robot", "export", "--hand", "leap", "-o", str(path), "--no-visuals"]) == 0
     text = path.read_text()
     assert "<visual" not in text and "<material" not in text and 'name="hand_mount"' in text
+
+
+def test_run_exit_status_is_the_verdict(capsys):
+    """`deploy run` on a graph with a motion node exits 0 only when the object was lifted and held, and says
+    so in one line; a graph without one exits on how the graph ran."""
+    from deploy.cli import GRAPHS, TWIN_GRAPH, _verdict
+    from deploy.graph import load_graph
+    from deploy.launcher import GraphResult
+    from deploy.messages import Status
+
+    twin = load_graph(TWIN_GRAPH)
+    lifted = Status(5, "motion", 2, "verdict", "lifted: held 2.0 s with 3 fingers blocked")
+    slipped = Status(5, "motion", 4, "verdict", "slipped: object slipped during the hold")
+    assert _verdict(twin, GraphResult("requested", [lifted])) == 0
+    assert capsys.readouterr().out.strip() == "verdict: lifted: held 2.0 s with 3 fingers blocked"
+    assert _verdict(twin, GraphResult("requested", [slipped])) == 1
+    assert _verdict(twin, GraphResult("node_failed", [lifted])) == 1
+    assert _verdict(twin, GraphResult("requested", [])) == 1
+    assert "verdict: none" in capsys.readouterr().out
+    probe = load_graph(GRAPHS / "bus_probe.yaml")
+    assert _verdict(probe, GraphResult("requested", [])) == 0

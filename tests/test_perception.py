@@ -241,3 +241,38 @@ def test_hand_occluding_the_object_in_the_twin():
     result = tracker.update(seg.points)
     assert result.state == "tracking"
     assert np.linalg.norm(result.pose[:3, 3] - first.pose[:3, 3]) < 0.005  # the box did not move
+
+
+@pytest.mark.parametrize("name, yaw", [("box", 0.7), ("cylinder", -2.0), ("composite_002", 1.2)])
+def test_a_known_mesh_is_registered_to_one_view_and_tracked(name, yaw):
+    """The object's mesh, registered to what one camera sees of it with no prior guess, explains the object
+    to within 2 mm everywhere (symmetries allowed: the posed meshes are compared, not the poses), and the
+    track hands the generator the whole surface."""
+    from scipy.spatial import cKDTree
+
+    from planner.objects import named_object, surface_points, triangle_mesh
+
+    shape = named_object(name)
+    pose = box_at((0.5, -0.04, shape.half_height()), yaw)
+    depth = render([(TriangleMesh(*triangle_mesh(shape)), pose)])
+    seg = segment_object(depth, D435_640x480, CAMERA, SegmentationConfig(pixel_stride=2))
+    model = surface_points(shape, 3000)[0]
+    tracker = ObjectTracker(known_model=model)
+    result = tracker.update(seg.points, seg.table)
+    assert result.state == "initialised" and result.object_points.shape == model.shape
+    truth, found = model @ pose[:3, :3].T + pose[:3, 3], model @ result.pose[:3, :3].T + result.pose[:3, 3]
+    assert cKDTree(truth).query(found)[0].mean() < 0.002
+    again = tracker.update(seg.points, seg.table)
+    tracked = model @ again.pose[:3, :3].T + again.pose[:3, 3]
+    assert again.state == "tracking" and cKDTree(truth).query(tracked)[0].mean() < 0.002
+    assert np.array_equal(again.object_points, model)  # every side of the object, not the camera's
+
+
+def test_a_known_mesh_that_explains_nothing_is_no_detection():
+    from planner.objects import named_object, surface_points
+
+    pose = box_at((0.5, 0.0, 0.05))
+    depth = render([(box_mesh((0.2, 0.2, 0.1)), pose)])  # a big box in view, a small sphere's mesh known
+    seg = segment_object(depth, D435_640x480, CAMERA, SegmentationConfig(pixel_stride=2))
+    result = ObjectTracker(known_model=surface_points(named_object("sphere"), 2000)[0]).update(seg.points, seg.table)
+    assert result.state == "no_object" and "explains" in result.detail and result.pose is None
