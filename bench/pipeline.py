@@ -93,12 +93,26 @@ def plot_reasons(path: Path, counts: Counter, title: str) -> None:
     plt.close(fig)
 
 
+def report(out: Path, record: dict, rows: list[dict], title: str) -> None:
+    """The results so far: JSON beside a bar chart of the outcomes (rewritten after every episode)."""
+    lifted = [r["reason_class"] == "lifted" for r in rows]
+    to_lift = [r["depth_to_lift_s"] for r in rows if r["reason_class"] == "lifted" and r["depth_to_lift_s"] is not None]
+    reasons = Counter(r["reason_class"] for r in rows)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(dict(record, episodes=rows, lifted=sum(lifted), lifted_rate=float(np.mean(lifted)),
+                                   reasons=dict(reasons),
+                                   depth_to_lift_s_median=float(np.median(to_lift)) if to_lift else None,
+                                   wall_s_median=float(np.median([r["wall_seconds"] for r in rows]))), indent=2))
+    plot_reasons(out.with_name(out.stem + "_reasons.png"), reasons,
+                 f"{title}, {len(rows)} episodes: {sum(lifted)} lifted and held")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--graph", type=Path, default=REPO / "configs" / "graphs" / "twin_tro_grasp.yaml")
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--first", type=int, default=0, help="skip the episodes before this one (resume a run)")
+    parser.add_argument("--resume", action="store_true", help="keep the episodes already in --out, run the rest")
     parser.add_argument("--known-mesh", action="store_true",
                         help="perception registers each episode's object mesh (the generator sees all of it)")
     parser.add_argument("--keep-logs", type=Path, help="keep each episode's MCAP log in this folder")
@@ -108,21 +122,22 @@ def main() -> None:
     model = graph.nodes.get("grasps")
     checkpoint = Path(model.params.get("checkpoint") or DEFAULT_CHECKPOINT) \
         if model is not None and model.cls == "planner.nodes.GraspModelNode" else None
-    rows = []
-    header = (f"{'#':>2} {'object':<16} {'x':>5} {'y':>6} {'yaw':>6} {'reason':<24} {'tries':>5} {'lift s':>6} "
-              f"{'wall s':>6} {'feasible':>8} {'rise cm':>7}")
-    print(header)
+    record = provenance(checkpoint, graph=str(args.graph), episodes=args.episodes, seed=args.seed,
+                        placement=PLACEMENT, clock=graph.clock.mode, known_mesh=args.known_mesh)
+    title = f"{args.graph.name}{' (known mesh)' if args.known_mesh else ''}, seed {args.seed}"
+    rows = json.loads(args.out.read_text())["episodes"] if args.resume and args.out.is_file() else []
+    print(f"{'#':>2} {'object':<16} {'x':>5} {'y':>6} {'yaw':>6} {'outcome':<24} {'tries':>5} {'lift s':>6} "
+          f"{'wall s':>6} {'feasible':>8} {'rise cm':>7}")
     with tempfile.TemporaryDirectory() as tmp:
         logs = args.keep_logs or Path(tmp)
         logs.mkdir(parents=True, exist_ok=True)
-        for k, obj in list(enumerate(episode_objects(args.episodes, args.seed)))[args.first:]:
+        for k, obj in list(enumerate(episode_objects(args.episodes, args.seed)))[len(rows):]:
             twin, perception = graph.nodes["twin"], graph.nodes["perception"]
             nodes = {**graph.nodes, "twin": replace(twin, params={**twin.params, "objects": [obj]})}
             if args.known_mesh:
                 nodes["perception"] = replace(perception, params={**perception.params, "object_model": obj["name"]})
-            trial = replace(graph, nodes=nodes)
             log_path = logs / f"episode_{k:03d}.mcap"
-            episode = run_episode(trial, log_path)
+            episode = run_episode(replace(graph, nodes=nodes), log_path)
             row = dict(obj, episode=k, verdict=episode.verdict, reason=episode.reason, attempts=episode.attempts,
                        seconds=episode.seconds, wall_seconds=episode.wall_seconds, graph_ok=episode.result.ok,
                        **measure(log_path))
@@ -134,24 +149,15 @@ def main() -> None:
                   f"{row['candidates_feasible']:>3}/{row['candidates_ranked']:<4} {row['rise_m'] * 100:>7.1f}", flush=True)
             if row["reason_class"] != "lifted":
                 print(f"   {episode.verdict}: {episode.reason}", flush=True)
-    lifted = [r["reason_class"] == "lifted" for r in rows]
-    reasons = Counter(r["reason_class"] for r in rows)
+            report(args.out, record, rows, title)
+    lifted = sum(r["reason_class"] == "lifted" for r in rows)
+    print(f"lifted and held: {lifted} of {len(rows)} ({lifted / len(rows):.0%}); "
+          f"outcomes: {dict(Counter(r['reason_class'] for r in rows))}")
     to_lift = [r["depth_to_lift_s"] for r in rows if r["reason_class"] == "lifted" and r["depth_to_lift_s"] is not None]
-    print(f"lifted and held: {sum(lifted)} of {len(rows)} ({np.mean(lifted):.0%}); reasons: {dict(reasons)}")
     if to_lift:
         print(f"first depth frame to the lift (simulated): median {np.median(to_lift):.1f} s; wall time per episode: "
               f"median {np.median([r['wall_seconds'] for r in rows]):.0f} s")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    record = provenance(checkpoint, graph=str(args.graph), episodes=args.episodes, seed=args.seed,
-                        placement=PLACEMENT, clock=graph.clock.mode, known_mesh=args.known_mesh)
-    args.out.write_text(json.dumps(dict(record, episodes=rows, lifted_rate=float(np.mean(lifted)),
-                                        reasons=dict(reasons),
-                                        depth_to_lift_s_median=float(np.median(to_lift)) if to_lift else None),
-                                   indent=2))
-    png = args.out.with_name(args.out.stem + "_reasons.png")
-    plot_reasons(png, reasons, f"{args.graph.name}, {len(rows)} episodes, seed {args.seed}: "
-                               f"{sum(lifted)} lifted and held")
-    print(f"wrote {args.out} and {png}")
+    print(f"wrote {args.out} and {args.out.with_name(args.out.stem + '_reasons.png')}")
 
 
 if __name__ == "__main__":
