@@ -113,6 +113,8 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--resume", action="store_true", help="keep the episodes already in --out, run the rest")
+    parser.add_argument("--only", type=lambda v: [int(k) for k in v.split(",")], default=None,
+                        help="comma-separated episode numbers: run just these (e.g. an earlier run's failures)")
     parser.add_argument("--known-mesh", action="store_true",
                         help="perception registers each episode's object mesh (the generator sees all of it)")
     parser.add_argument("--keep-logs", type=Path, help="keep each episode's MCAP log in this folder")
@@ -132,6 +134,8 @@ def main() -> None:
         logs = args.keep_logs or Path(tmp)
         logs.mkdir(parents=True, exist_ok=True)
         for k, obj in list(enumerate(episode_objects(args.episodes, args.seed)))[len(rows):]:
+            if args.only is not None and k not in args.only:
+                continue
             twin, perception = graph.nodes["twin"], graph.nodes["perception"]
             nodes = {**graph.nodes, "twin": replace(twin, params={**twin.params, "objects": [obj]})}
             if args.known_mesh:

@@ -13,7 +13,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -319,6 +319,14 @@ class MotionNode(Node):
 
 
 @dataclass(frozen=True)
+class Approach:
+    palm_xyz: tuple[float, float, float]
+    """The palm's position relative to the object's centre, along the base frame's axes (m)."""
+    palm_rpy: tuple[float, float, float]
+    """The palm's orientation in the base frame (roll, pitch, yaw; rad)."""
+
+
+@dataclass(frozen=True)
 class GraspModelParams:
     hand: str = "leap"
     checkpoint: str = ""
@@ -330,11 +338,10 @@ class GraspModelParams:
     """Condition the first update (no previous grasp yet) on an approach hand status at the tracked object,
     as T(R,O) does for table-top grasping (Sec. IV-C): unconditioned samples come from every side, and for
     an object on a table most put the arm's forearm into the table."""
-    approach_palm_xyz: tuple[float, float, float] | None = None
-    """The approach's palm position relative to the object's centre, along the base frame's axes (m);
-    default: the hand config's bringup_grasp."""
-    approach_palm_rpy: tuple[float, float, float] | None = None
-    """The approach's palm orientation in the base frame (roll, pitch, yaw; rad); default: the bringup_grasp's."""
+    approaches: list[Approach] = field(default_factory=list)
+    """The approach hand statuses, the batch split evenly between them (a side approach for tall objects, a
+    steep one for flat ones, whose side grasps put the robot's wrist into the table); default: the hand
+    config's bringup_grasp."""
     threads: int = 1
     period_s: float = 0.0
     """At least this long between updates on the node's clock (0: one per track). In a lockstep graph
@@ -372,28 +379,39 @@ class GraspModelNode(Node):
         self.previous: np.ndarray | None = None
         self.updates = 0
         self.last_update_ns: int | None = None
-        self.approach_palm: np.ndarray | None = None
-        """Palm pose of the approach relative to the object's centre, base-frame axes."""
+        self.approach_palms: list[np.ndarray] = []
+        """Palm poses of the approaches relative to the object's centre, base-frame axes."""
         p = self.params
         if p.approach:
             hand = self.generator.hands[p.hand]
             default = hand.kinematics.assembly.hand.config.bringup_grasp
-            if default is None and None in (p.approach_palm_xyz, p.approach_palm_rpy):
-                raise ValueError(f"grasp model: {p.hand}'s config has no bringup_grasp; give approach_palm_xyz "
-                                 "and approach_palm_rpy in the node's params, or approach: false")
+            if default is None and not p.approaches:
+                raise ValueError(f"grasp model: {p.hand}'s config has no bringup_grasp; give approaches in the "
+                                 "node's params, or approach: false")
             self.approach_joints = default.joints if default is not None else {}
-            self.approach_palm = _pose(p.approach_palm_xyz or default.palm_xyz, p.approach_palm_rpy or default.palm_rpy)
+            self.approach_palms = [_pose(a.palm_xyz, a.palm_rpy) for a in p.approaches] or [
+                _pose(default.palm_xyz, default.palm_rpy)]
 
     def approach_condition(self, object_pose: np.ndarray) -> np.ndarray:
-        """Link poses (L, 4, 4) in the object frame of the approach hand status at an object at `object_pose`
-        (base <- object): the approach is set along the base frame's axes, the object's own frame may be
-        turned any way (the tracker's model frame)."""
+        """Link poses (A, L, 4, 4) in the object frame of the approach hand statuses at an object at
+        `object_pose` (base <- object): approaches are set along the base frame's axes, the object's own frame
+        may be turned any way (the tracker's model frame)."""
         hand = self.generator.hands[self.params.hand]
         at_object = np.eye(4)
         at_object[:3, 3] = object_pose[:3, 3]
-        palm = np.linalg.inv(object_pose) @ at_object @ self.approach_palm
-        _, _, links = _hand_status(hand, palm, self.approach_joints)
-        return links[: len(hand.link_names)]
+        return np.stack([_hand_status(hand, np.linalg.inv(object_pose) @ at_object @ palm, self.approach_joints)[2]
+                         [: len(hand.link_names)] for palm in self.approach_palms])
+
+    def conditions(self, track: ObjectTrack) -> np.ndarray | None:
+        """(count, L, 4, 4): the batch split evenly between the previous best grasp (closed loop) and the
+        approaches; None to sample unconditioned."""
+        options = [self.previous[None]] if self.params.closed_loop and self.previous is not None else []
+        if self.approach_palms and track.pose is not None:
+            options.append(self.approach_condition(track.pose))
+        if not options:
+            return None
+        options = np.concatenate(options)
+        return options[np.arange(self.params.count) * len(options) // self.params.count]
 
     @staticmethod
     def support(track: ObjectTrack) -> np.ndarray | None:
@@ -412,12 +430,9 @@ class GraspModelNode(Node):
         if self.last_update_ns is not None and now - self.last_update_ns < self.params.period_s * 1e9:
             return
         self.last_update_ns = now
-        condition = self.previous if self.params.closed_loop else None
-        if condition is None and self.approach_palm is not None and track.pose is not None:
-            condition = self.approach_condition(track.pose)
         try:
             grasps = self.generator.generate(track.points, self.params.hand, self.params.count, seed=self.updates,
-                                             condition=condition, support=self.support(track))
+                                             condition=self.conditions(track), support=self.support(track))
         except (ValueError, RuntimeError) as exc:  # a degenerate cloud, NaN model outputs: skip this frame
             self.io.report(Level.ERROR, "grasp_model_error", str(exc))
             return

@@ -196,8 +196,9 @@ def test_grasp_model_node_first_update_asks_for_the_approach(tmp_path):
     object frame is turned: the condition's palm, mapped back to the base, sits where the bringup grasp says."""
     from scipy.spatial.transform import Rotation
 
+    from deploy.messages import ObjectTrack
     from planner.grasp_models.train import build_model, save_checkpoint
-    from planner.nodes import GraspModelNode, GraspModelParams
+    from planner.nodes import Approach, GraspModelNode, GraspModelParams
     from planner.robots.config import load_robot_config
     from tests.test_perception import Collector
 
@@ -212,10 +213,20 @@ def test_grasp_model_node_first_update_asks_for_the_approach(tmp_path):
         object_pose[:3, :3] = Rotation.from_euler("z", yaw).as_matrix()
         object_pose[:3, 3] = [0.5, 0.1, 0.08]
         condition = node.approach_condition(object_pose)
-        assert condition.shape == (len(hands["leap"].link_names), 4, 4)
-        in_base = object_pose @ condition[palm]
+        assert condition.shape == (1, len(hands["leap"].link_names), 4, 4)
+        in_base = object_pose @ condition[0, palm]
         assert np.allclose(in_base[:3, 3], np.array([0.5, 0.1, 0.08]) + bringup.palm_xyz, atol=1e-5)
         assert np.allclose(in_base[:3, :3], Rotation.from_euler("xyz", bringup.palm_rpy).as_matrix(), atol=1e-5)
+    # two approaches and the previous grasp share the batch evenly
+    two = GraspModelNode(GraspModelParams(checkpoint=str(path), count=6, approaches=[
+        Approach((-0.065, 0.0, 0.05), (1.0472, 0.0, -1.5708)), Approach((-0.03, 0.0, 0.08), (0.35, 0.0, -1.5708))]),
+        Collector())
+    two.start()
+    track = ObjectTrack(1, "link_base", "tracking", "", object_pose, np.zeros((64, 3)))
+    approaches = two.approach_condition(object_pose)
+    assert np.array_equal(two.conditions(track), approaches[[0, 0, 0, 1, 1, 1]])
+    two.previous = approaches[1] + 1.0
+    assert np.array_equal(two.conditions(track), np.stack([two.previous] * 2 + [approaches[0]] * 2 + [approaches[1]] * 2))
 
 
 def test_grasp_model_node_maps_the_table_into_the_object_frame():

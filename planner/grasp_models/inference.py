@@ -61,8 +61,9 @@ class GraspGenerator:
 
     def generate(self, cloud: np.ndarray, hand: str, count: int, seed: int = 0,
                  condition: np.ndarray | None = None, support: np.ndarray | None = None) -> GeneratedGrasps:
-        """cloud (N, 3) object frame (m); condition (L, 4, 4) link poses of an initial hand status; support (4,)
-        the plane the object stands on, in the object frame (normal up), which refinement keeps the hand above."""
+        """cloud (N, 3) object frame (m); condition (L, 4, 4) link poses of an initial hand status, or
+        (count, L, 4, 4) one per grasp; support (4,) the plane the object stands on, in the object frame (normal
+        up), which refinement keeps the hand above."""
         if hand not in self.hands:
             raise ValueError(f"this checkpoint knows hands {sorted(self.hands)}, not {hand!r}")
         if not np.isfinite(cloud).all() or len(cloud) < self.model.config.patches:
@@ -72,7 +73,11 @@ class GraspGenerator:
             raise ValueError(f"support plane must be finite (a, b, c, d) with a unit normal, got {support}")
         start = time.perf_counter()
         clouds = torch.as_tensor(cloud, dtype=torch.float32)[None].expand(count, -1, -1)
-        cond = None if condition is None else torch.as_tensor(condition, dtype=torch.float32)[None].expand(count, -1, -1, -1)
+        cond = None if condition is None else torch.as_tensor(condition, dtype=torch.float32)
+        if cond is not None and cond.dim() == 3:
+            cond = cond[None].expand(count, -1, -1, -1)
+        if cond is not None and cond.shape[0] != count:
+            raise ValueError(f"{cond.shape[0]} conditions for {count} grasps")
         generator = torch.Generator().manual_seed(seed)
         poses = self.model.sample(self.model.object_nodes(clouds), hand, generator, cond)
         if not torch.isfinite(poses).all():
