@@ -232,7 +232,9 @@ class MotionNode(Node):
             self.attempts += 1
             self.unplannable = 0
             trajectory = OnlineTrajectory(self.limits, 1.0 / p.control_hz, q)
-            self.executor = GraspExecutor(plan, trajectory, len(self.arm_names), self.fingers, p.lift_height)
+            self.executor = GraspExecutor(plan, trajectory, len(self.arm_names), self.fingers, p.lift_height,
+                                          finger_names=tuple(self.assembly.hand.config.fingertip_links),
+                                          thumb=self.assembly.hand.config.thumb_tip)
             self.reported = 0  # a retry's executor starts its own transition list: report its approach too
             self.executor.start(now, float(self.object_pose[2, 3]))
             self.stamp0, self.cycle = self.io.now_ns(), 0

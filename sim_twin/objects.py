@@ -3,6 +3,7 @@ decomposition for meshes."""
 
 from __future__ import annotations
 
+import os
 import tempfile
 from dataclasses import dataclass
 from functools import lru_cache
@@ -53,15 +54,36 @@ def build_object(
         return builder.build(name=f"object:{shape.name}")
 
 
+COACD = dict(threshold=0.05, seed=0)
+
+
+def cache_dir() -> Path:
+    """Where decompositions are kept between runs ($XDG_CACHE_HOME or ~/.cache, then tro-deploy/convex)."""
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "tro-deploy" / "convex"
+
+
 @lru_cache(maxsize=64)
 def convex_decomposition(mesh_path: str) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
-    """CoACD convex parts of a mesh object (object frame); cached per process (seconds per mesh)."""
+    """CoACD convex parts of a mesh object (object frame). Seconds per mesh, more on a loaded machine (a twin
+    that decomposes at start-up can outlast the graph's start-up timeout), so kept on disk by the hash of the
+    mesh file and the parameters, and per process."""
+    import hashlib
+
+    digest = hashlib.sha256(Path(mesh_path).read_bytes() + repr(sorted(COACD.items())).encode()).hexdigest()[:32]
+    cached = cache_dir() / f"{digest}.npz"
+    if cached.is_file():
+        with np.load(cached) as data:
+            return tuple((data[f"v{i}"], data[f"f{i}"]) for i in range(len(data.files) // 2))
     import coacd
 
     coacd.set_log_level("error")
     vertices, triangles = triangle_mesh(ObjectShape("mesh", "mesh", mesh_path=mesh_path))
-    parts = coacd.run_coacd(coacd.Mesh(vertices, triangles), threshold=0.05, seed=0)
-    return tuple((np.asarray(v), np.asarray(f)) for v, f in parts)
+    parts = tuple((np.asarray(v), np.asarray(f)) for v, f in coacd.run_coacd(coacd.Mesh(vertices, triangles), **COACD))
+    cached.parent.mkdir(parents=True, exist_ok=True)
+    partial = cached.with_name(f"{digest}.{os.getpid()}.tmp.npz")  # written whole, then renamed: no half files
+    np.savez(partial, **{f"v{i}": v for i, (v, _) in enumerate(parts)}, **{f"f{i}": f for i, (_, f) in enumerate(parts)})
+    partial.replace(cached)
+    return parts
 
 
 def _write_obj(path: Path, vertices: np.ndarray, triangles: np.ndarray) -> Path:

@@ -202,8 +202,10 @@ def run_in_twin(assembly, ik, xy, object_xy=None, scripted=False, until=30.0, ea
     hand.connect()
     control_dt = 1.0 / 120.0
     steps = round(control_dt / scene.config.timestep)
+    tips = assembly.hand.config
     executor = GraspExecutor(plan_, OnlineTrajectory(JointLimits.from_joints(assembly.joints), control_dt, scene.qpos()),
-                             7, finger_of_joints(ik), lift_height=0.10)
+                             7, finger_of_joints(ik), lift_height=0.10, finger_names=tuple(tips.fingertip_links),
+                             thumb=tips.thumb_tip)
     z0 = scene.object_pose("cylinder")[2, 3]
     executor.start(0.0, z0)
     names, t = assembly.joint_names, 0.0
@@ -227,7 +229,7 @@ def test_twin_grasps_lifts_and_holds_a_cylinder(assembly, ik):
     phases = [tr.target for tr in executor.transitions]
     assert phases == [Phase.APPROACH, Phase.GRASP, Phase.CLOSE, Phase.LIFT, Phase.HOLD, Phase.DONE], executor.transitions
     assert executor.transitions[-1].time_s - executor.transitions[-2].time_s >= 2.0  # held 2 s before done
-    assert "fingers blocked" in executor.transitions[-1].reason
+    assert "finger(s) blocked" in executor.transitions[-1].reason and "thumb_tip_head" in executor.transitions[-3].reason
     scene.step(240)  # held for another second: not dropped
     assert scene.object_pose("cylinder")[2, 3] - z0 > 0.09
 

@@ -108,3 +108,26 @@ def test_same_inputs_give_identical_trajectories(assembly):
             trace.append(scene.qpos())
         runs.append(np.array(trace))
     assert np.array_equal(runs[0], runs[1])
+
+
+def test_a_mesh_is_decomposed_once_and_kept_on_disk(tmp_path, monkeypatch):
+    """The convex parts of a mesh object are written under the cache folder by the mesh's hash; a fresh
+    process (the per-process cache cleared) reads them back instead of decomposing again."""
+    from planner.grasp_data.object_set import load_object_set
+    from sim_twin.objects import cache_dir, convex_decomposition
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    mesh = load_object_set().shape("composite_002").mesh_path
+    convex_decomposition.cache_clear()
+    parts = convex_decomposition(mesh)
+    files = list(cache_dir().glob("*.npz"))
+    assert cache_dir().is_relative_to(tmp_path) and len(files) == 1
+    with np.load(files[0]) as data:
+        stored = dict(data)
+    assert len(stored) == 2 * len(parts) and np.array_equal(stored["v0"], parts[0][0])
+    stored["v0"] = 2.0 * stored["v0"]  # marked, so that reading it back shows the file was used
+    np.savez(files[0], **stored)
+    convex_decomposition.cache_clear()
+    again = convex_decomposition(mesh)
+    assert np.array_equal(again[0][0], 2.0 * parts[0][0]) and np.array_equal(again[1][1], parts[1][1])
+    convex_decomposition.cache_clear()

@@ -6,6 +6,7 @@
 #   deploy run --graph configs/graphs/twin_scripted_grasp.yaml --duration 20
 name: twin_tro_grasp
 heartbeat_timeout_s: 3.0
+startup_timeout_s: 90.0   # a scanned mesh's convex decomposition, the first time (then cached on disk)
 # simulated time, in lockstep (deploy/lockstep.py): the same episode on any machine, however loaded
 clock: {mode: lockstep, step_hz: 120}
 nodes:

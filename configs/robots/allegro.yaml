@@ -33,6 +33,7 @@ joints:
   - {name: joint_15.0, lower: -0.162, upper: 1.719, velocity: 3.0, acceleration: 30.0, jerk: 300.0, effort: 0.7}
 home: {joint_12.0: 0.263}  # open hand, thumb at its lower opposition limit
 fingertip_links: [link_3.0_tip, link_7.0_tip, link_11.0_tip, link_15.0_tip]
+thumb_tip: link_15.0_tip   # opposes the other fingers: a grasp's close waits for it
 mounts:
   # palm_link has the fingers along +z; the bottom of the palm is 95 mm
   # below it, on the xArm7 flange (link7) with a 10 mm adapter plate.

@@ -30,6 +30,7 @@ joints:
   - {name: "15", lower: -1.34,  upper: 1.88,  velocity: 6.0, acceleration: 60.0, jerk: 600.0, effort: 0.95}
 home: {}  # all zeros: the flat, open hand
 fingertip_links: [index_tip_head, middle_tip_head, ring_tip_head, thumb_tip_head]
+thumb_tip: thumb_tip_head   # opposes the other fingers: a grasp's close waits for it
 mounts:
   # `base` is the wrist end of the palm, fingers along +z: it sits on the
   # xArm7 flange (link7) with a 10 mm adapter plate. Measure yours.

@@ -12,8 +12,8 @@ that runs it through the online trajectory at control rate:
 Whether the hand holds the object is judged by the hand itself, as a
 current-limited hand reports it: a flexing joint held well short of its
 target is blocked by something: a grasp needs blocked joints on `min_fingers`
-fingers at the close and keeps at least `hold_fingers` blocked through the
-lift and the hold. (Vision is
+fingers at the close, the thumb among them, and keeps at least `hold_fingers`
+blocked through the lift and the hold. (Vision is
 occluded by the hand exactly then: in the twin the tracked height after the
 lift was off by up to 9 cm.) A grasp that loses its blocked fingers slipped.
 
@@ -184,7 +184,8 @@ class ExecutionConfig:
     """rad: a flexing joint this far short of its target is blocked (the twin's drive saturates its effort
     0.095 rad short; a finger squeezing an object is 0.3-0.5 rad short)."""
     min_fingers: int = 2
-    """Fingers with a blocked joint that make a grasp at the close (the thumb against one finger, at the least)."""
+    """Fingers with a blocked joint that make a grasp at the close, the thumb among them (the twin's cylinder
+    held by two fingers without the thumb slipped as the lift began, with it it held)."""
     hold_fingers: int = 1
     """Fingers that must stay blocked through the lift and the hold (with the palm, one finger can hold)."""
     lift_speed: float = 0.25
@@ -201,11 +202,16 @@ class GraspExecutor:
     returns the joint targets to send."""
 
     def __init__(self, plan: GraspPlan, trajectory: OnlineTrajectory, arm_joints: int, fingers: np.ndarray,
-                 lift_height: float, config: ExecutionConfig = ExecutionConfig()):
-        """Joints in whole-body order, the arm's first; fingers: `finger_of_joints` (which joints tell contact)."""
+                 lift_height: float, config: ExecutionConfig = ExecutionConfig(), finger_names: tuple[str, ...] = (),
+                 thumb: str = ""):
+        """Joints in whole-body order, the arm's first; fingers: `finger_of_joints` (which joints tell contact),
+        finger_names: their fingertip links, for the reasons it gives; thumb: the opposing finger's fingertip
+        link, which must be among the blocked ones before the lift (none given: any fingers will do)."""
         self.plan, self.trajectory, self.config = plan, trajectory, config
         self.arm, self.hand = slice(0, arm_joints), slice(arm_joints, None)
         self.fingers = np.asarray(fingers)
+        self.finger_names = finger_names
+        self.thumb = finger_names.index(thumb) if thumb else None
         self.lift_height = lift_height
         self.phase = Phase.IDLE
         self.transitions: list[Transition] = []
@@ -243,6 +249,10 @@ class GraspExecutor:
         short = self.trajectory.state.position - measured
         return {int(f) for f, d in zip(self.fingers, short) if f >= 0 and d > self.config.blocked_error}
 
+    def _named(self, fingers: set[int]) -> str:
+        names = [self.finger_names[f] if f < len(self.finger_names) else str(f) for f in sorted(fingers)]
+        return f"{len(fingers)} finger(s) blocked" + (f" ({', '.join(names)})" if names else "")
+
     def _rise(self, object_height: float | None) -> str:
         if object_height is None or self._object_start is None:
             return ""
@@ -275,16 +285,15 @@ class GraspExecutor:
             if len(blocked) < c.hold_fingers:
                 self._slipping_since = now if self._slipping_since is None else self._slipping_since
                 if now - self._slipping_since >= c.slip_seconds:
-                    self._fail(now, "slipped", f"object slipped during the {self.phase.value}: {len(blocked)} "
-                               f"finger(s) blocked after {now - self._entered:.1f} s{self._rise(object_height)}")
+                    self._fail(now, "slipped", f"object slipped during the {self.phase.value}: {self._named(blocked)} "
+                               f"after {now - self._entered:.1f} s{self._rise(object_height)}")
                     return self.trajectory.state.position
             else:
                 self._slipping_since = None
             if self.phase == Phase.LIFT and self._arrived(measured):
                 self._go(now, Phase.HOLD, f"lifted {100 * self.lift_height:.0f} cm: holding")
             elif self.phase == Phase.HOLD and elapsed >= c.hold_seconds:
-                self._go(now, Phase.DONE, f"held {elapsed:.1f} s with {len(blocked)} fingers blocked"
-                                          f"{self._rise(object_height)}")
+                self._go(now, Phase.DONE, f"held {elapsed:.1f} s, {self._named(blocked)}{self._rise(object_height)}")
         elif self.phase == Phase.RETREAT and self._arrived(measured):
             self._go(now, Phase.RETURN, "clear of the object: back to the start", self.plan.start)
         elif self.phase == Phase.RETURN and self._arrived(measured):
@@ -296,20 +305,20 @@ class GraspExecutor:
         fingers are blocked (then lift) or the steps or the joint ranges run out (then no grasp)."""
         c = self.config
         blocked = self.blocked_fingers(measured)
-        if len(blocked) >= c.min_fingers:
-            self._go(now, Phase.LIFT, f"closed: {len(blocked)} fingers blocked after {self._steps} extra "
-                                      "step(s): lifting", self._lift_target(), c.lift_speed)
+        if len(blocked) >= c.min_fingers and (self.thumb is None or self.thumb in blocked):
+            self._go(now, Phase.LIFT, f"closed: {self._named(blocked)} after {self._steps} extra step(s): lifting",
+                     self._lift_target(), c.lift_speed)
             return
         free = np.array([f >= 0 and int(f) not in blocked for f in self.fingers])
         upper = self.trajectory.limits.upper
         room = free & (self._closing < upper - 1e-6)
         if self._steps >= c.max_close_steps or not room.any():
-            self._fail(now, "no_contact", f"the close found {len(blocked)} of {c.min_fingers} fingers blocked "
+            self._fail(now, "no_contact", f"the close found {self._named(blocked)} of {c.min_fingers} needed "
                                           f"after {self._steps} extra step(s)")
             return
         self._steps += 1
         self._closing = np.where(room, np.minimum(self._closing + c.close_step, upper), self._closing)
-        self._go(now, Phase.CLOSE, f"{len(blocked)} finger(s) blocked: closing the others {c.close_step} rad "
+        self._go(now, Phase.CLOSE, f"{self._named(blocked)}: closing the others {c.close_step} rad "
                                    f"further (step {self._steps})", self._closing)
 
     def _lift_target(self) -> np.ndarray:

@@ -94,6 +94,8 @@ class RobotConfig:
     driver: DriverMapping = field(default_factory=DriverMapping)
     mounts: dict[str, MountConfig] = field(default_factory=dict)
     fingertip_links: list[str] = field(default_factory=list)
+    thumb_tip: str = ""
+    """hand: the fingertip link of the finger that opposes the others; a grasp's close waits for it."""
     contact: ContactConfig | None = None
     bringup_grasp: BringupGrasp | None = None
     source: str = ""
@@ -200,5 +202,7 @@ def validate_robot_config(cfg: RobotConfig) -> None:
         raise ConfigError(src, "mounts", "only hands have mounts, fingertip_links, contact and bringup_grasp")
     if cfg.bringup_grasp is not None:
         _check_joint_values(cfg, src, "bringup_grasp.joints", cfg.bringup_grasp.joints)
+    if cfg.thumb_tip and cfg.thumb_tip not in cfg.fingertip_links:
+        raise ConfigError(src, "thumb_tip", f"{cfg.thumb_tip!r} is not one of the fingertip_links {cfg.fingertip_links}")
     if cfg.kind == "hand" and not cfg.mounts:
         raise ConfigError(src, "mounts", "a hand needs at least one mount (arm name -> transform)")
