@@ -14,7 +14,8 @@ constant-velocity prediction, with one of two back-ends:
 
 Low fitness or a jump larger than physically plausible marks the track lost;
 the next frames re-detect (the model is re-registered around the new
-detection's centroid) until the fit is good again.
+detection's centroid) until the fit is good again, or, after `restart_after`
+lost frames in a row, the track starts again from the current frame.
 
 With a known model (the object's mesh surface, as T(R,O)'s real-robot runs
 tracked a scanned mesh) the first detection is registered globally to it
@@ -51,6 +52,10 @@ class TrackerConfig:
     """A random subset beyond this: GICP time grows with the model (4000 was slower and less accurate)."""
     fuse: bool = True
     """Add each well-registered frame to the model (it grows to the object's unseen sides as it turns)."""
+    restart_after: int = 5
+    """Frames lost in a row after which the model is dropped and the track starts again from the frame (a new
+    object frame: the object fell over, or the model learnt the hand): re-detection around the centroid fits
+    a model of a standing object to the same object lying down no better the tenth time."""
     iterations: int = 30
 
 
@@ -81,9 +86,10 @@ class ObjectTracker:
         self.pose: np.ndarray | None = None
         self._velocity = np.eye(4)  # last frame-to-frame motion, for the prediction
         self.lost = False
+        self._lost_frames = 0
 
     def reset(self) -> None:
-        self.model, self.pose, self._velocity, self.lost = None, None, np.eye(4), False
+        self.model, self.pose, self._velocity, self.lost, self._lost_frames = None, None, np.eye(4), False, 0
 
     def _register(self, scene: np.ndarray, initial: np.ndarray) -> tuple[np.ndarray, float, float]:
         """base <- object, fitness, inlier RMSE."""
@@ -171,6 +177,8 @@ class ObjectTracker:
         if points is None or len(points) < 10:
             self.lost = self.model is not None
             return TrackResult("no_object", self.pose, 0.0, float("inf"), None)
+        if self.lost and self._lost_frames >= self.config.restart_after:
+            self.reset()
         if self.model is None and self.known_model is not None:
             return self._initialise_known(points, support)
         if self.model is None:
@@ -194,8 +202,10 @@ class ObjectTracker:
         too_turned = _so3_angle_deg(jump[:3, :3]) > self.config.max_jump_deg * (2 if self.lost else 1)
         if fitness < self.config.min_fitness or too_far or too_turned:
             self.lost = True
+            self._lost_frames += 1
             self._velocity = np.eye(4)
             return TrackResult("lost", self.pose.copy(), fitness, rmse, None)
+        self._lost_frames = 0
         state = "redetected" if self.lost else "tracking"
         # a re-detection's jump is not motion: predict from rest after it
         self._velocity = np.eye(4) if self.lost else pose @ np.linalg.inv(self.pose)

@@ -428,6 +428,8 @@ class GraspModelNode(Node):
     def on_message(self, port: str, track: ObjectTrack) -> None:
         if track.state not in ("initialised", "tracking", "redetected") or track.points is None:
             return
+        if track.state == "initialised":  # a new object frame: the previous grasp is in the old one
+            self.previous = None
         now = self.io.now_ns()
         if self.last_update_ns is not None and now - self.last_update_ns < self.params.period_s * 1e9:
             return

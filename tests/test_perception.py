@@ -129,6 +129,21 @@ def test_track_is_lost_and_recovered():
     assert again.state == "tracking"
 
 
+def test_a_track_lost_for_long_starts_again_from_the_view():
+    """What stands in view no longer fits the model (a tall box, then a wide flat one where it stood: in the
+    twin, a bottle that fell over): re-detection fails, and after restart_after lost frames the track starts
+    again, in a new object frame, from what the camera sees now."""
+    from perception.tracking import TrackerConfig
+
+    tracker = ObjectTracker(TrackerConfig(restart_after=3))
+    tall = segment_object(render([(box_mesh((0.05, 0.07, 0.09)), box_at((0.5, 0.0, 0.045)))]), D435_640x480, CAMERA)
+    assert tracker.update(tall.points).state == "initialised"
+    flat = segment_object(render([(box_mesh((0.16, 0.14, 0.03)), box_at((0.52, 0.02, 0.015)))]), D435_640x480, CAMERA)
+    states = [tracker.update(flat.points).state for _ in range(5)]
+    assert states[:3] == ["lost"] * 3 and states[3] == "initialised" and states[4] == "tracking", states
+    assert np.linalg.norm(tracker.pose[:3, 3] - flat.points.mean(axis=0)) < 1e-6  # the new frame: its centroid
+
+
 class Collector:
     """The node's io: keeps what it publishes."""
 
