@@ -22,6 +22,7 @@ nodes:
     class: perception.nodes.PerceptionNode
     env: {OMP_NUM_THREADS: "1"}   # open3d on a few hundred points: one thread 26 ms/frame, two 49 (bench/perception.py)
     rate_hz: 2   # only watches for a silent camera; frames are processed as they arrive
+    heartbeat_timeout_s: 15.0   # with object_model, the first registration of the mesh takes seconds
     params: {robot: xarm7, hand: leap}
     subscribes:
       depth: /camera/depth
