@@ -16,6 +16,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+sys.path.insert(0, str(REPO))  # this checkout's code, not an installed one
 
 from deploy.provenance import provenance  # noqa: E402
 from planner.grasp_models import DEFAULT_CHECKPOINT  # noqa: E402

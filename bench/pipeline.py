@@ -26,6 +26,7 @@ from pathlib import Path
 # run as a script, this file's folder comes first on sys.path and bench/perception.py would hide the
 # perception package that the graph's validation imports
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's code, not an installed one
 
 import numpy as np  # noqa: E402
 
