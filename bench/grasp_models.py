@@ -12,23 +12,28 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import resource
+import sys
 from dataclasses import asdict
 from pathlib import Path
 
-import numpy as np
-import torch
+# run as a script, this file's folder comes first on sys.path and bench/drivers.py would hide the drivers package
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's code, not an installed one
 
-from planner.grasp_data.loader import object_cloud
-from planner.grasp_data.object_set import load_object_set
-from planner.grasp_models import DEFAULT_CHECKPOINT
-from planner.grasp_models.inference import GraspGenerator
-from planner.grasp_models.refine import ABTTAConfig
-from planner.metrics import evaluate_quality, joint_std, occupancy_deltas
-from planner.objects import named_object, surface_points
-from sim_twin.evaluate import evaluate_grasps
-from sim_twin.harness import Grasp
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from deploy.provenance import provenance  # noqa: E402
+from planner.grasp_data.loader import object_cloud  # noqa: E402
+from planner.grasp_data.object_set import load_object_set  # noqa: E402
+from planner.grasp_models import DEFAULT_CHECKPOINT  # noqa: E402
+from planner.grasp_models.inference import GraspGenerator  # noqa: E402
+from planner.grasp_models.refine import ABTTAConfig  # noqa: E402
+from planner.metrics import evaluate_quality, joint_std, occupancy_deltas  # noqa: E402
+from planner.objects import named_object, surface_points  # noqa: E402
+from sim_twin.evaluate import evaluate_grasps  # noqa: E402
+from sim_twin.harness import Grasp  # noqa: E402
 
 
 def _rotate_palm(poses: np.ndarray, degrees: float, rng: np.random.Generator) -> np.ndarray:
@@ -44,7 +49,7 @@ def _rotate_palm(poses: np.ndarray, degrees: float, rng: np.random.Generator) ->
 
 
 def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, big_batch: int,
-        refine: ABTTAConfig | None, partial: bool) -> dict:
+        refine: ABTTAConfig | None, partial: bool, lift: bool = False) -> dict:
     generator = GraspGenerator.from_checkpoint(checkpoint, refine=refine)
     model = generator.hands[hand]
     ids = [r.id for r in load_object_set().recipes("test")][:objects]
@@ -73,6 +78,19 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
             quality.append(evaluate_quality(model, joints, wrist, pts, nrm))
         results = evaluate_grasps(hand, grasp_list, workers=workers, progress=False)
         success = np.array([r.success for r in results])
+        lifted = {}
+        if lift:  # what execution does with each grasp: the object on the table, gravity, the executor, a hold
+            from collections import Counter
+
+            from planner.robots.description import load_assembly
+            from sim_twin.lift_check import LiftCheck
+
+            checker = LiftCheck(load_assembly(hand, "xarm7"))
+            checks = [checker(named_object(g.object), g.wrist_pose, g.joints) for g in grasp_list]
+            lifted = dict(lift_success_rate=float(np.mean([c.success for c in checks])),
+                          lift_outcomes=dict(Counter(c.outcome for c in checks)),
+                          lift_success_of_harness_valid=float(np.mean([c.success for c, ok in zip(checks, success) if ok]))
+                          if success.any() else 0.0)
         joints_all = np.array([[g.joints[n] for n in model.joint_names] for g in grasp_list])
         wrist_all = np.array([g.wrist_pose for g in grasp_list])
         limits = np.stack([model.kinematics.lower.numpy(), model.kinematics.upper.numpy()], 1)
@@ -83,7 +101,7 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
             q1=float(np.mean(np.concatenate([q.q1 for q in quality]))),
             penetration_mm=float(np.mean(np.concatenate([q.penetration for q in quality])) * 1e3),
             joint_std=joint_std(joints_all[ok]) if ok.sum() > 1 else 0.0, **deltas,
-            seconds_per_call=float(np.median(timing[mode])),
+            seconds_per_call=float(np.median(timing[mode])), **lifted,
         )
     # throughput at batch 16 and a large batch
     cloud = surface_points(named_object(ids[0]), generator.model.config.points, seed=0)[0]
@@ -112,24 +130,30 @@ def main() -> None:
     parser.add_argument("--partial", action="store_true", help="each object as one camera sees it (T(R,O)'s partial setting)")
     parser.add_argument("--penetration-margin", type=float, default=ABTTAConfig().penetration_margin,
                         help="AB-TTA's clearance margin, m (the twin pipeline's grasp node uses 0)")
+    parser.add_argument("--lift", action="store_true",
+                        help="also run each grasp through the lift check (sim_twin/lift_check.py: table, gravity, the "
+                             "pipeline's executor; a few seconds per grasp)")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "grasp_models.json")
     args = parser.parse_args()
     common = (args.checkpoint, args.hand, args.objects, args.grasps, args.workers, args.big_batch)
     refine = ABTTAConfig(penetration_margin=args.penetration_margin)
-    report = {"model alone": run(*common, None, args.partial), "model + AB-TTA": run(*common, refine, args.partial)}
+    report = {"model alone": run(*common, None, args.partial, args.lift),
+              "model + AB-TTA": run(*common, refine, args.partial, args.lift)}
     print(f"{'':<16} {'mode':<14} {'success':>8} {'Q1':>6} {'pen mm':>7} {'joint std':>9} {'s/call':>7}")
     for name, part in report.items():
         for mode in ("unconditioned", "conditioned"):
             r = part[mode]
             print(f"{name:<16} {mode:<14} {r['success_rate']:>8.1%} {r['q1']:>6.3f} {r['penetration_mm']:>7.2f} "
-                  f"{r['joint_std']:>9.3f} {r['seconds_per_call']:>7.3f}")
+                  f"{r['joint_std']:>9.3f} {r['seconds_per_call']:>7.3f}"
+                  + (f"  lift {r['lift_success_rate']:.1%} {r['lift_outcomes']}" if "lift_success_rate" in r else ""))
         for key in (k for k in part if k.startswith("batch_")):
             print(f"{name:<16} {key:<14} {part[key]['grasps_per_second']:.1f} grasps/s")
     optimiser = report["model alone"].get("optimiser_seconds_per_validated_grasp")
     if optimiser is not None:
         print(f"optimiser: {optimiser:.2f} s per validated grasp")
-    report["machine"] = dict(platform=platform.platform(), cpus=os.cpu_count(), torch=torch.__version__,
-                             checkpoint=str(args.checkpoint))
+    report["provenance"] = provenance(args.checkpoint, hand=args.hand, objects=args.objects, grasps=args.grasps,
+                                      partial=args.partial, penetration_margin=args.penetration_margin, lift=args.lift,
+                                      torch=torch.__version__)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))
     print(f"wrote {args.out}")

@@ -12,7 +12,6 @@ each frame, so the rays never change and are built once per renderer.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path

@@ -1,0 +1,122 @@
+"""The lift check: what execution does with a grasp, in the twin, beside the
+gravity-off harness (sim_twin/harness.py).
+
+The object rests on the table in front of the arm (gravity on); the grasp,
+given in the object frame, is planned with the whole-body IK (pre-grasp,
+grasp, lift, retreat) and run by the pipeline's own executor
+(planner/motion/grasp_execution.py) through the twin's arm and hand drivers,
+cycle by cycle: approach, contact-seeking close against the drives' effort
+caps, slow 10 cm lift, 2 s hold. A grasp is lift-valid when the executor
+calls it held and the object is up by more than `min_rise`. A harness-valid
+grasp can fail here (from below the table; fingers that push the object away
+as they close; a hold that slips under gravity): this is the verdict the
+pipeline's pick success follows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from deploy.messages import JointTargets
+from planner.motion.grasp_execution import (
+    TERMINAL, ExecutionConfig, GraspExecutor, GraspPlanConfig, Phase, PlanningError, finger_of_joints, hand_target,
+    plan_grasp,
+)
+from planner.motion.trajectory import OnlineTrajectory
+from planner.motion.whole_body_ik import WholeBodyIK
+from planner.objects import ObjectShape
+from planner.robots.limits import JointLimits
+from sim_twin.drivers import SimJointDriver
+from sim_twin.scene import TwinScene
+
+
+@dataclass(frozen=True)
+class LiftCheckConfig:
+    place_xy: tuple[float, float] = (0.5, 0.0)
+    """Where the object rests (base frame, m)."""
+    yaws: tuple[float, ...] = (0.0, 1.5707963, 3.1415927, -1.5707963)
+    """The object's turns about z tried in order until the arm can plan the grasp (a grasp in the object frame
+    comes from any side; the arm reaches only some): the grasp is judged where it can be executed."""
+    control_hz: float = 120.0
+    lift_height: float = 0.10
+    min_rise: float = 0.05
+    """m the object must be up at the end."""
+    timeout_s: float = 30.0
+    """Simulated seconds for the whole attempt."""
+    settle_steps: int = 60
+    """Physics steps for the object to come to rest on the table before the attempt."""
+
+
+@dataclass(frozen=True)
+class LiftResult:
+    success: bool
+    outcome: str
+    """lifted | unplannable (no whole-body plan: through the table, out of reach) | no_contact | slipped |
+    timeout | dropped (the executor held it, the object is not up)."""
+    reason: str
+    rise: float
+    """m the object rose by the end (0 when not attempted)."""
+    phases: tuple[str, ...] = ()
+
+
+class LiftCheck:
+    """One arm + hand assembly; `__call__` runs a grasp on an object in a fresh scene."""
+
+    def __init__(self, assembly, config: LiftCheckConfig = LiftCheckConfig()):
+        self.assembly, self.config = assembly, config
+        self.ik = WholeBodyIK(assembly)
+        self.fingers = finger_of_joints(self.ik)
+        self.limits = JointLimits.from_joints(assembly.joints)
+
+    def palm_target(self, object_pose: np.ndarray, wrist_pose: np.ndarray, joints: dict[str, float]):
+        """The grasp (hand root at `wrist_pose` in the object frame, `joints` by name) as a whole-body IK target."""
+        ik, hand = self.ik, self.assembly.hand.config
+        q = ik.home.copy()
+        for name, value in joints.items():
+            q[ik.joint_names.index(name)] = value
+        frames = ik.forward(q, [hand.root_link, self.assembly.palm_link])
+        palm = object_pose @ wrist_pose @ np.linalg.inv(frames[hand.root_link]) @ frames[self.assembly.palm_link]
+        return hand_target(ik, palm, q[[ik.joint_names.index(n) for n in ik.hand_joints]])
+
+    def __call__(self, shape: ObjectShape, wrist_pose: np.ndarray, joints: dict[str, float]) -> LiftResult:
+        c = self.config
+        why = []
+        for yaw in c.yaws:
+            scene = TwinScene(self.assembly)
+            scene.add_object(shape, c.place_xy, yaw)
+            scene.step(c.settle_steps)
+            start = scene.object_pose(shape.name)
+            try:
+                plan = plan_grasp(self.ik, self.palm_target(start, np.asarray(wrist_pose, float), joints),
+                                  scene.qpos(), GraspPlanConfig(lift_height=c.lift_height))
+                break
+            except PlanningError as exc:
+                why.append(f"yaw {yaw:+.2f}: {exc}")
+        else:
+            return LiftResult(False, "unplannable", "; ".join(why), 0.0)
+        arm, hand = SimJointDriver(scene, self.assembly.arm.config), SimJointDriver(scene, self.assembly.hand.config)
+        arm.connect()
+        hand.connect()
+        dt = 1.0 / c.control_hz
+        executor = GraspExecutor(plan, OnlineTrajectory(self.limits, dt, scene.qpos()), len(arm.joint_names),
+                                 self.fingers, c.lift_height, ExecutionConfig(),
+                                 tuple(self.assembly.hand.config.fingertip_links), self.assembly.hand.config.thumb_tip)
+        steps, t = max(1, round(dt / scene.config.timestep)), 0.0
+        executor.start(0.0)
+        n = len(arm.joint_names)
+        while executor.phase not in TERMINAL and t < c.timeout_s:
+            q = executor.update(t, scene.qpos())
+            arm.command(JointTargets(scene.clock.now_ns(), "base", arm.joint_names, q[:n]))
+            hand.command(JointTargets(scene.clock.now_ns(), "base", hand.joint_names, q[n:]))
+            scene.step(steps)
+            t += dt
+        rise = float(scene.object_pose(shape.name)[2, 3] - start[2, 3])
+        phases = tuple(tr.target.value for tr in executor.transitions)
+        why = [tr.reason for tr in executor.transitions if tr.target in (Phase.RETREAT, Phase.DONE, Phase.ABORTED)]
+        reason = why[0] if why else (executor.transitions[-1].reason if executor.transitions else "")
+        if executor.phase == Phase.DONE:
+            held = rise > c.min_rise
+            return LiftResult(held, "lifted" if held else "dropped", reason, rise, phases)
+        return LiftResult(False, executor.failure or "timeout", reason, rise, phases)
