@@ -92,12 +92,22 @@ def cmd_eval_grasps(args) -> int:
         config = from_dict(HarnessConfig, load_yaml(args.config), args.config) if args.config else HarnessConfig()
         grasps = load_grasps(args.file, args.hand)
         results = evaluate_grasps(args.hand, grasps, config, workers=args.workers, progress=not args.quiet)
-    except (GraspFileError, ObjectError, ValueError) as exc:
+        lifts = None
+        if args.lift:
+            from tqdm import tqdm
+
+            from planner.objects import named_object
+            from sim_twin.lift_check import LiftCheck
+
+            check = LiftCheck(load_assembly(args.hand, args.robot))
+            lifts = [check(named_object(g.object), g.wrist_pose, g.joints)
+                     for g in tqdm(grasps, desc="lift check", unit="grasp", disable=args.quiet)]
+    except (GraspFileError, ObjectError, ValueError, DescriptionError, UnknownRobotError) as exc:
         print(f"deploy: error: {exc}", file=sys.stderr)
         return 2
     out = args.out or args.file.with_name(args.file.stem + "_results.json")
-    write_results(out, grasps, results)
-    print(format_summary(summarize(grasps, results)))
+    write_results(out, grasps, results, lifts)
+    print(format_summary(summarize(grasps, results, lifts)))
     print(f"wrote {out}")
     return 0
 
@@ -581,6 +591,9 @@ def build_parser() -> argparse.ArgumentParser:
     grasps.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)), help="processes (one per core)")
     grasps.add_argument("--config", type=Path, help="YAML overriding HarnessConfig fields")
     grasps.add_argument("--quiet", action="store_true", help="no progress bar")
+    grasps.add_argument("--lift", action="store_true", help="also the lift check: the object on the table under "
+                        "gravity, the grasp run by the pipeline's executor on the arm (sim_twin/lift_check.py)")
+    grasps.add_argument("--robot", default="xarm7", help="the arm the lift check plans with")
     grasps.set_defaults(func=cmd_eval_grasps)
 
     data = sub.add_parser("data", help="grasp dataset generation and inspection")

@@ -137,33 +137,43 @@ def evaluate_grasps(
     return results
 
 
-def write_results(path: Path, grasps: list[Grasp], results: list[GraspResult]) -> Path:
+def write_results(path: Path, grasps: list[Grasp], results: list[GraspResult], lifts: list | None = None) -> Path:
+    """lifts: the lift check's LiftResult per grasp (sim_twin/lift_check.py), when it ran."""
     rows = [dict(index=i, object=g.object, **r.to_dict()) for i, (g, r) in enumerate(zip(grasps, results))]
+    for row, lift in zip(rows, lifts or []):
+        row["lift"] = dict(success=lift.success, outcome=lift.outcome, reason=lift.reason, rise=lift.rise)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps({"results": rows, "summary": summarize(grasps, results)}, indent=1))
+    path.write_text(json.dumps({"results": rows, "summary": summarize(grasps, results, lifts)}, indent=1))
     return path
 
 
-def summarize(grasps: list[Grasp], results: list[GraspResult]) -> list[dict]:
-    by_object: dict[str, list[GraspResult]] = defaultdict(list)
-    for g, r in zip(grasps, results):
-        by_object[g.object].append(r)
-    by_object["all"] = list(results)
-    return [
-        dict(object=name, grasps=len(rs), success_rate=float(np.mean([r.success for r in rs])),
-             protocol_success_rate=float(np.mean([r.protocol_success for r in rs])),
-             mean_penetration=float(np.mean([r.penetration for r in rs])),
-             mean_squeeze_drift=float(np.mean([r.squeeze_drift for r in rs])))
-        for name, rs in by_object.items()
-    ]
+def summarize(grasps: list[Grasp], results: list[GraspResult], lifts: list | None = None) -> list[dict]:
+    by_object: dict[str, list[int]] = defaultdict(list)
+    for i, g in enumerate(grasps):
+        by_object[g.object].append(i)
+    by_object["all"] = list(range(len(grasps)))
+    rows = []
+    for name, idx in by_object.items():
+        rs = [results[i] for i in idx]
+        row = dict(object=name, grasps=len(rs), success_rate=float(np.mean([r.success for r in rs])),
+                   protocol_success_rate=float(np.mean([r.protocol_success for r in rs])),
+                   mean_penetration=float(np.mean([r.penetration for r in rs])),
+                   mean_squeeze_drift=float(np.mean([r.squeeze_drift for r in rs])))
+        if lifts is not None:
+            row["lift_success_rate"] = float(np.mean([lifts[i].success for i in idx]))
+        rows.append(row)
+    return rows
 
 
 def format_summary(summary: list[dict]) -> str:
-    lines = [f"{'object':<20}{'grasps':>7}{'success':>9}{'protocol':>10}{'pen. mm':>9}{'drift mm':>10}"]
+    lift = "lift_success_rate" in summary[0] if summary else False
+    lines = [f"{'object':<20}{'grasps':>7}{'success':>9}{'protocol':>10}{'pen. mm':>9}{'drift mm':>10}"
+             + (f"{'lift':>8}" if lift else "")]
     for row in summary:
         lines.append(
             f"{row['object']:<20}{row['grasps']:>7}{row['success_rate']:>9.1%}{row['protocol_success_rate']:>10.1%}"
             f"{row['mean_penetration'] * 1e3:>9.2f}{row['mean_squeeze_drift'] * 1e3:>10.2f}"
+            + (f"{row['lift_success_rate']:>8.1%}" if lift else "")
         )
     return "\n".join(lines)
 

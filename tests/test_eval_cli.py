@@ -72,3 +72,18 @@ def test_link_pose_grasps_go_through_hand_ik(grasp_file, tmp_path):
     path.write_text(json.dumps({"grasps": [entry]}))
     with pytest.raises(GraspFileError, match=r"grasps\[0\]: link poses unreachable for leap \(IK residual"):
         load_grasps(path, "leap")
+
+
+def test_cli_lift_check_beside_the_harness(tmp_path, capsys):
+    """--lift: each grasp also run by the executor on the arm, object on the table under gravity; the LEAP
+    bring-up grasp lifts the cylinder, the same hand 20 cm to the side finds nothing to hold."""
+    from tests.test_lift_check import bringup
+
+    grasps = [Grasp("cylinder", *bringup()), Grasp("cylinder", *bringup((0.0, -0.20, 0.0)))]
+    path = save_grasps(tmp_path / "grasps.json", grasps)
+    out = tmp_path / "results.json"
+    assert main(["eval", "grasps", str(path), "--out", str(out), "--workers", "1", "--quiet", "--lift"]) == 0
+    assert "lift" in capsys.readouterr().out.splitlines()[0]
+    data = json.loads(out.read_text())
+    assert [r["lift"]["outcome"] for r in data["results"]] == ["lifted", "no_contact"]
+    assert data["summary"][-1]["lift_success_rate"] == 0.5

@@ -22,8 +22,8 @@ def bringup(offset=(0.0, 0.0, 0.0)):
     hand = HandModel(load_assembly("leap"))
     grasp = hand.kinematics.assembly.hand.config.bringup_grasp
     palm = _pose(np.add(grasp.palm_xyz, offset), grasp.palm_rpy)
-    _, wrist, _ = _hand_status(hand, palm, grasp.joints)
-    return wrist, dict(grasp.joints)
+    q, wrist, _ = _hand_status(hand, palm, grasp.joints)
+    return wrist, dict(zip(hand.joint_names, map(float, q)))  # every joint, as grasp files give them
 
 
 def test_the_bringup_grasp_lifts_the_cylinder(check):
