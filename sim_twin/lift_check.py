@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from deploy.messages import JointTargets
+from drivers.safety import CommandError
 from planner.motion.grasp_execution import (
     TERMINAL, ExecutionConfig, GraspExecutor, GraspPlanConfig, Phase, PlanningError, finger_of_joints, hand_target,
     plan_grasp,
@@ -54,7 +55,8 @@ class LiftResult:
     success: bool
     outcome: str
     """lifted | unplannable (no whole-body plan: through the table, out of reach) | no_contact | slipped |
-    timeout | dropped (the executor held it, the object is not up)."""
+    timeout | fault (a command the drivers' guards refused) | dropped (the executor held it, the object is
+    not up)."""
     reason: str
     rise: float
     """m the object rose by the end (0 when not attempted)."""
@@ -108,8 +110,12 @@ class LiftCheck:
         n = len(arm.joint_names)
         while executor.phase not in TERMINAL and t < c.timeout_s:
             q = executor.update(t, scene.qpos())
-            arm.command(JointTargets(scene.clock.now_ns(), "base", arm.joint_names, q[:n]))
-            hand.command(JointTargets(scene.clock.now_ns(), "base", hand.joint_names, q[n:]))
+            try:  # the drivers' guards, as on the robot: a refused command is a fault that ends the attempt
+                arm.command(JointTargets(scene.clock.now_ns(), "base", arm.joint_names, q[:n]))
+                hand.command(JointTargets(scene.clock.now_ns(), "base", hand.joint_names, q[n:]))
+            except CommandError as exc:
+                executor.update(t, scene.qpos(), fault=f"command rejected: {exc}")
+                break
             scene.step(steps)
             t += dt
         rise = float(scene.object_pose(shape.name)[2, 3] - start[2, 3])
