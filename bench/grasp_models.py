@@ -87,8 +87,10 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
 
             checker = LiftCheck(load_assembly(hand, "xarm7"))
             checks = [checker(named_object(g.object), g.wrist_pose, g.joints) for g in grasp_list]
+            plannable = [c.success for c in checks if c.outcome != "unplannable"]
             lifted = dict(lift_success_rate=float(np.mean([c.success for c in checks])),
                           lift_outcomes=dict(Counter(c.outcome for c in checks)),
+                          lift_success_of_plannable=float(np.mean(plannable)) if plannable else 0.0,
                           lift_success_of_harness_valid=float(np.mean([c.success for c, ok in zip(checks, success) if ok]))
                           if success.any() else 0.0)
         joints_all = np.array([[g.joints[n] for n in model.joint_names] for g in grasp_list])
