@@ -185,7 +185,8 @@ class ExecutionConfig:
     0.095 rad short; a finger squeezing an object is 0.3-0.5 rad short)."""
     min_fingers: int = 2
     """Fingers with a blocked joint that make a grasp at the close, the thumb among them (the twin's cylinder
-    held by two fingers without the thumb slipped as the lift began, with it it held)."""
+    held by two fingers without the thumb slipped as the lift began, with it it held); when the closing steps
+    run out without the thumb, the lift is tried anyway (backing off knocked the object over)."""
     hold_fingers: int = 1
     """Fingers that must stay blocked through the lift and the hold (with the palm, one finger can hold)."""
     lift_speed: float = 0.25
@@ -313,6 +314,10 @@ class GraspExecutor:
         upper = self.trajectory.limits.upper
         room = free & (self._closing < upper - 1e-6)
         if self._steps >= c.max_close_steps or not room.any():
+            if len(blocked) >= c.min_fingers:  # no thumb, but fingers on it: letting go would knock it over
+                self._go(now, Phase.LIFT, f"closed without the thumb: {self._named(blocked)} after {self._steps} "
+                                          "extra step(s): lifting", self._lift_target(), c.lift_speed)
+                return
             self._fail(now, "no_contact", f"the close found {self._named(blocked)} of {c.min_fingers} needed "
                                           f"after {self._steps} extra step(s)")
             return
