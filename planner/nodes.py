@@ -208,7 +208,9 @@ class MotionNode(Node):
         """Rank the newest candidates and start executing the best plannable one."""
         from collections import Counter
 
-        from planner.motion.grasp_execution import GraspExecutor, GraspPlanConfig, PlanningError, plan_grasp
+        from planner.motion.grasp_execution import (
+            GraspExecutor, GraspPlanConfig, PlanningError, outside_workspace, plan_grasp,
+        )
         from planner.motion.trajectory import OnlineTrajectory
         from planner.motion.whole_body_ik import rank_grasps
 
@@ -228,6 +230,11 @@ class MotionNode(Node):
             except PlanningError as exc:
                 self.io.report(Level.WARNING, "grasp_unplannable", f"candidate {r.index}: {exc}")
                 why[f"{exc.stage} {exc.result.reason.split(':')[0]}"] += 1
+                continue
+            outside = outside_workspace(plan, self.ik.joint_names, self.guard.workspace)
+            if outside:
+                self.io.report(Level.WARNING, "grasp_unplannable", f"candidate {r.index}: {outside}")
+                why["workspace"] += 1
                 continue
             self.attempts += 1
             self.unplannable = 0

@@ -221,6 +221,18 @@ def run_in_twin(assembly, ik, xy, object_xy=None, scripted=False, until=30.0, ea
     return executor, scene, z0
 
 
+def test_a_plan_the_workspace_check_refuses_is_named(assembly, ik):
+    """The drivers refuse a palm outside the workspace box; a plan that goes there is found before execution."""
+    from drivers.safety import palm_workspace_check
+    from planner.motion.grasp_execution import outside_workspace
+    from planner.robots.workcell import Workspace
+
+    plan_ = plan_grasp(ik, side_grasp(ik, (0.5, 0.0)), ik.home, GraspPlanConfig(lift_height=0.10))
+    assert outside_workspace(plan_, ik.joint_names, palm_workspace_check(assembly, Workspace())) == ""
+    low = palm_workspace_check(assembly, Workspace(upper=(0.85, 0.6, 0.15)))  # the lift goes above 15 cm
+    assert outside_workspace(plan_, ik.joint_names, low).startswith("lift: palm at")
+
+
 def test_twin_grasps_lifts_and_holds_a_cylinder(assembly, ik):
     grasp = side_grasp(ik, (0.5, 0.0))
     assert approach_direction(ik, grasp.palm) == pytest.approx([1.0, 0.0, 0.0], abs=1e-9)

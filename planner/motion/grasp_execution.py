@@ -131,6 +131,16 @@ def plan_grasp(ik: WholeBodyIK, grasp: IKTarget, current: np.ndarray, config: Gr
     return GraspPlan(np.asarray(current, dtype=float).copy(), pregrasp, reach, closed, lift, retreat, solves)
 
 
+def outside_workspace(plan: GraspPlan, joint_names, check) -> str:
+    """Why a planned configuration would be refused by the drivers' workspace check (`check`: joint name ->
+    position -> "" or why; drivers.safety.palm_workspace_check), or "": a plan the guards refuse is no plan."""
+    for stage in ("pregrasp", "reach", "closed", "lift", "retreat"):
+        why = check(dict(zip(joint_names, map(float, getattr(plan, stage)))))
+        if why:
+            return f"{stage}: {why}"
+    return ""
+
+
 def finger_of_joints(ik: WholeBodyIK) -> np.ndarray:
     """Per joint (whole-body order): the index of the finger (fingertip link) a flexing hand joint moves, -1 for
     every other joint. Blocked joints on two fingers are a grasp; on one finger, a finger on an edge."""
