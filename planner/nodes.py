@@ -209,7 +209,7 @@ class MotionNode(Node):
         from collections import Counter
 
         from planner.motion.grasp_execution import (
-            GraspExecutor, GraspPlanConfig, PlanningError, outside_workspace, plan_grasp,
+            GraspExecutor, GraspPlanConfig, PlanningError, plan_grasp, with_clear_path,
         )
         from planner.motion.trajectory import OnlineTrajectory
         from planner.motion.whole_body_ik import rank_grasps
@@ -231,10 +231,10 @@ class MotionNode(Node):
                 self.io.report(Level.WARNING, "grasp_unplannable", f"candidate {r.index}: {exc}")
                 why[f"{exc.stage} {exc.result.reason.split(':')[0]}"] += 1
                 continue
-            outside = outside_workspace(plan, self.ik.joint_names, self.guard.workspace)
-            if outside:
-                self.io.report(Level.WARNING, "grasp_unplannable", f"candidate {r.index}: {outside}")
-                why["workspace"] += 1
+            plan, blocked = with_clear_path(plan, self.ik.joint_names, self.guard.workspace, self.ik.clearance)
+            if blocked:
+                self.io.report(Level.WARNING, "grasp_unplannable", f"candidate {r.index}: path {blocked}")
+                why["path"] += 1
                 continue
             self.attempts += 1
             self.unplannable = 0

@@ -20,10 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from deploy.messages import JointTargets
-from drivers.safety import CommandError
+from drivers.safety import CommandError, SafetyConfig, palm_workspace_check
 from planner.motion.grasp_execution import (
     TERMINAL, ExecutionConfig, GraspExecutor, GraspPlanConfig, Phase, PlanningError, finger_of_joints, hand_target,
-    plan_grasp,
+    plan_grasp, with_clear_path,
 )
 from planner.motion.trajectory import OnlineTrajectory
 from planner.motion.whole_body_ik import WholeBodyIK
@@ -71,6 +71,7 @@ class LiftCheck:
         self.ik = WholeBodyIK(assembly)
         self.fingers = finger_of_joints(self.ik)
         self.limits = JointLimits.from_joints(assembly.joints)
+        self.workspace = palm_workspace_check(assembly, SafetyConfig().workspace)
 
     def palm_target(self, object_pose: np.ndarray, wrist_pose: np.ndarray, joints: dict[str, float]):
         """The grasp (hand root at `wrist_pose` in the object frame, `joints` by name) as a whole-body IK target."""
@@ -93,9 +94,13 @@ class LiftCheck:
             try:
                 plan = plan_grasp(self.ik, self.palm_target(start, np.asarray(wrist_pose, float), joints),
                                   scene.qpos(), GraspPlanConfig(lift_height=c.lift_height))
-                break
             except PlanningError as exc:
                 why.append(f"yaw {yaw:+.2f}: {exc}")
+                continue
+            plan, blocked = with_clear_path(plan, self.ik.joint_names, self.workspace, self.ik.clearance)
+            if not blocked:
+                break
+            why.append(f"yaw {yaw:+.2f}: path {blocked}")
         else:
             return LiftResult(False, "unplannable", "; ".join(why), 0.0)
         arm, hand = SimJointDriver(scene, self.assembly.arm.config), SimJointDriver(scene, self.assembly.hand.config)

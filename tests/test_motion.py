@@ -221,16 +221,27 @@ def run_in_twin(assembly, ik, xy, object_xy=None, scripted=False, until=30.0, ea
     return executor, scene, z0
 
 
-def test_a_plan_the_workspace_check_refuses_is_named(assembly, ik):
-    """The drivers refuse a palm outside the workspace box; a plan that goes there is found before execution."""
+def test_a_path_the_guards_would_refuse_is_found_before_execution(assembly, ik):
+    """The drivers refuse a palm outside the workspace box, and the table is solid: a plan whose straight legs
+    go there is found before execution, and a blocked approach goes via the raised pre-grasp instead."""
     from drivers.safety import palm_workspace_check
-    from planner.motion.grasp_execution import outside_workspace
+    from planner.motion.grasp_execution import blocked_leg, with_clear_path
     from planner.robots.workcell import Workspace
 
     plan_ = plan_grasp(ik, side_grasp(ik, (0.5, 0.0)), ik.home, GraspPlanConfig(lift_height=0.10))
-    assert outside_workspace(plan_, ik.joint_names, palm_workspace_check(assembly, Workspace())) == ""
-    low = palm_workspace_check(assembly, Workspace(upper=(0.85, 0.6, 0.15)))  # the lift goes above 15 cm
-    assert outside_workspace(plan_, ik.joint_names, low).startswith("lift: palm at")
+    box = palm_workspace_check(assembly, Workspace())
+    assert blocked_leg(plan_, ik.joint_names, box) == ""
+    near = palm_workspace_check(assembly, Workspace(upper=(0.42, 0.6, 0.8)))  # the grasp pose is at x 0.435
+    assert blocked_leg(plan_, ik.joint_names, near).startswith("to the reach (")
+    # from home, straight to the pre-grasp (palm at 11 cm), the opening thumb sweeps through the table
+    direct = blocked_leg(plan_, ik.joint_names, box, ik.clearance)
+    assert direct.startswith("to the pregrasp (") and direct.endswith("mm clearance")
+    via, why = with_clear_path(plan_, ik.joint_names, box, ik.clearance)
+    assert why == "" and via.approach_via is plan_.retreat
+    assert [name for name, _, _ in via.legs()][:3] == ["via", "pregrasp", "reach"]
+    assert blocked_leg(via, ik.joint_names, box, ik.clearance) == ""
+    never = with_clear_path(plan_, ik.joint_names, lambda configuration: "no")
+    assert never[0] is plan_ and never[1].startswith("to the pregrasp (")
 
 
 def test_twin_grasps_lifts_and_holds_a_cylinder(assembly, ik):

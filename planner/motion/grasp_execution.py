@@ -62,6 +62,18 @@ class GraspPlan:
     retreat: np.ndarray
     """Palm backed off and raised by the lift height, hand in the pre-shape: clear of a dropped object."""
     solves: dict[str, IKResult]
+    approach_via: np.ndarray | None = None
+    """Passed on the way to the pre-grasp when the straight path there is not clear (the retreat pose: the
+    pre-grasp raised by the lift height); None: straight to the pre-grasp."""
+
+    def legs(self) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        """The straight joint-space segments the attempt moves along (phase-synchronised trajectories), named by
+        where they end, the return to the start after a failure included."""
+        approach = [self.start, self.pregrasp] if self.approach_via is None else [self.start, self.approach_via, self.pregrasp]
+        names = ["pregrasp"] if self.approach_via is None else ["via", "pregrasp"]
+        points = approach + [self.reach, self.closed, self.lift, self.retreat, self.start]
+        names += ["reach", "closed", "lift", "retreat", "return"]
+        return [(name, a, b) for name, a, b in zip(names, points[:-1], points[1:])]
 
 
 class PlanningError(RuntimeError):
@@ -131,14 +143,36 @@ def plan_grasp(ik: WholeBodyIK, grasp: IKTarget, current: np.ndarray, config: Gr
     return GraspPlan(np.asarray(current, dtype=float).copy(), pregrasp, reach, closed, lift, retreat, solves)
 
 
-def outside_workspace(plan: GraspPlan, joint_names, check) -> str:
-    """Why a planned configuration would be refused by the drivers' workspace check (`check`: joint name ->
-    position -> "" or why; drivers.safety.palm_workspace_check), or "": a plan the guards refuse is no plan."""
-    for stage in ("pregrasp", "reach", "closed", "lift", "retreat"):
-        why = check(dict(zip(joint_names, map(float, getattr(plan, stage)))))
-        if why:
-            return f"{stage}: {why}"
+def blocked_leg(plan: GraspPlan, joint_names, check, clearance=None, step: float = 0.05,
+                min_clearance: float = 0.0) -> str:
+    """Why the plan's path would be refused or collide, or "": each straight leg (`GraspPlan.legs`) sampled at
+    most `step` rad apart, every sample checked by the drivers' workspace check (`check`: joint name ->
+    position -> "" or why; drivers.safety.palm_workspace_check) and, with `clearance` (configuration -> m,
+    e.g. the whole-body IK's distance to the table and between links), kept `min_clearance` clear on the legs
+    the open hand moves along (the close and the lift squeeze towards targets past the object, which stops the
+    fingers first). The guards check every command, so a path through the table or out of the box is no plan."""
+    for name, a, b in plan.legs():
+        samples = max(1, int(np.ceil(np.abs(b - a).max() / step)))
+        for s in np.linspace(0.0, 1.0, samples + 1)[1:]:
+            q = a + s * (b - a)
+            why = check(dict(zip(joint_names, map(float, q))))
+            if not why and clearance is not None and name not in ("closed", "lift") and (gap := clearance(q)) < min_clearance:
+                why = f"{gap * 1e3:.1f} mm clearance"
+            if why:
+                return f"to the {name} ({s:.0%} of the way): {why}"
     return ""
+
+
+def with_clear_path(plan: GraspPlan, joint_names, check, clearance=None) -> tuple[GraspPlan, str]:
+    """The plan itself when its path is clear; else the approach via the raised pre-grasp when that one is;
+    else the plan and why its path is not (the first blocked leg)."""
+    from dataclasses import replace
+
+    why = blocked_leg(plan, joint_names, check, clearance)
+    if not why:
+        return plan, ""
+    via = replace(plan, approach_via=plan.retreat)
+    return (via, "") if not blocked_leg(via, joint_names, check, clearance) else (plan, why)
 
 
 def finger_of_joints(ik: WholeBodyIK) -> np.ndarray:
@@ -249,7 +283,11 @@ class GraspExecutor:
 
     def start(self, now: float, object_height: float | None = None) -> None:
         self._object_start = object_height
-        self._go(now, Phase.APPROACH, "start: to the pre-grasp", self.plan.pregrasp)
+        if self.plan.approach_via is not None:
+            self._go(now, Phase.APPROACH, "start: above the pre-grasp (the straight path is not clear)",
+                     self.plan.approach_via)
+        else:
+            self._go(now, Phase.APPROACH, "start: to the pre-grasp", self.plan.pregrasp)
 
     def _arrived(self, measured: np.ndarray) -> bool:
         s = self.trajectory.state
@@ -286,7 +324,10 @@ class GraspExecutor:
                 self._fail(now, "timeout", f"{self.phase.value} timed out after {elapsed:.1f} s")
             return state.position
         if self.phase == Phase.APPROACH and self._arrived(measured):
-            self._go(now, Phase.GRASP, "at the pre-grasp", self.plan.reach)
+            if self.plan.approach_via is not None and np.array_equal(self.trajectory.target, self.plan.approach_via):
+                self._go(now, Phase.APPROACH, "above the pre-grasp: down to it", self.plan.pregrasp)
+            else:
+                self._go(now, Phase.GRASP, "at the pre-grasp", self.plan.reach)
         elif self.phase == Phase.GRASP and self._arrived(measured):
             self._go(now, Phase.CLOSE, "at the grasp pose: closing", self._closing)
         elif self.phase == Phase.CLOSE and state.finished and elapsed >= c.settle_seconds:

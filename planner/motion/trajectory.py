@@ -1,6 +1,8 @@
 """Jerk-limited joint trajectories with Ruckig, for all arm + hand joints at once
-(time-synchronised: every joint arrives together), with the velocity,
-acceleration and jerk limits of the robot config.
+(phase-synchronised: every joint arrives together, and from rest to rest they
+move along the straight line in joint space, so a plan's path can be checked
+by sampling that line), with the velocity, acceleration and jerk limits of the
+robot config.
 
 `OnlineTrajectory` is the control-rate loop: `set_target` at any time, `step`
 once per cycle; a new target re-plans from the current position, velocity and
@@ -15,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from ruckig import InputParameter, OutputParameter, Result, Ruckig, Trajectory
+from ruckig import InputParameter, OutputParameter, Result, Ruckig, Synchronization, Trajectory
 
 from planner.robots.limits import JointLimits
 
@@ -58,11 +60,12 @@ def _input(limits: JointLimits, position, target) -> InputParameter:
     inp.max_jerk = limits.jerk.tolist()
     inp.min_position = limits.lower.tolist()
     inp.max_position = limits.upper.tolist()
+    inp.synchronization = Synchronization.Phase  # Ruckig falls back to time synchronisation where it cannot
     return inp
 
 
 def plan(limits: JointLimits, start: np.ndarray, goal: np.ndarray) -> Trajectory:
-    """A rest-to-rest, time-optimal, synchronised trajectory (`.duration`, `.at_time(t)`)."""
+    """A rest-to-rest, time-optimal, phase-synchronised trajectory (`.duration`, `.at_time(t)`)."""
     n = len(limits.names)
     trajectory = Trajectory(n)
     result = Ruckig(n).calculate(_input(limits, start, _check_target(limits, goal)), trajectory)

@@ -204,6 +204,11 @@ class WholeBodyIK:
         self._set(np.asarray(q, dtype=float))
         return {f: np.asarray(self.robot.get_T_world_frame(f)).copy() for f in frames}
 
+    def clearance(self, q: np.ndarray) -> float:
+        """m between the closest collision pair (links, table) at configuration q."""
+        self._set(np.asarray(q, dtype=float))
+        return self.min_clearance()
+
     def min_clearance(self) -> float:
         if not self.pairs:
             return float("inf")

@@ -1,0 +1,165 @@
+"""Which of the pipeline's grasp candidates would have lifted the object, and what in the planner's own view
+predicts it.
+
+For each episode log of `bench/pipeline.py --keep-logs DIR`: the first candidate set the grasp node sent
+(object frame = the tracked pose of that frame), each candidate run by the lift check (sim_twin/lift_check.py:
+gravity, the table, the pipeline's executor) on the true object at the episode's placement, beside features
+the planner can compute from what it sees - the grasp node's score, and from the tracked cloud (one view, PCA
+normals): Q1, the deepest penetration, the links and fingers in contact, the thumb in contact, the palm's
+distance. Prints per episode the lift-valid share of the candidates and which one each ranking would pick,
+then per feature the ROC AUC against the lift outcome (over the candidates the arm can plan).
+
+    python bench/pipeline.py --episodes 24 --keep-logs /tmp/logs
+    python bench/candidate_lifts.py --logs /tmp/logs --pipeline bench/results/pipeline.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+from scipy.spatial import cKDTree  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from deploy.mcap_log import read_log  # noqa: E402
+from deploy.provenance import provenance  # noqa: E402
+from planner.metrics import evaluate_quality, grasp_contacts  # noqa: E402
+from planner.objects import named_object  # noqa: E402
+from planner.robots.description import load_assembly  # noqa: E402
+from planner.robots.hand_model import HandModel  # noqa: E402
+from sim_twin.lift_check import LiftCheck, LiftCheckConfig  # noqa: E402
+
+
+def cloud_normals(points: np.ndarray, neighbours: int = 16) -> np.ndarray:
+    """Outward unit normals of a one-view object cloud: the smallest principal axis of each point's
+    neighbourhood, turned away from the cloud's centroid."""
+    tree = cKDTree(points)
+    _, idx = tree.query(points, k=min(neighbours, len(points)))
+    local = points[idx] - points[idx].mean(1, keepdims=True)
+    normals = np.linalg.eigh(np.einsum("nki,nkj->nij", local, local))[1][:, :, 0]
+    flip = np.einsum("ij,ij->i", normals, points - points.mean(0)) < 0
+    return np.where(flip[:, None], -normals, normals)
+
+
+def finger_of_links(assembly) -> dict[str, int]:
+    """Hand link -> index of the fingertip (hand config order) on whose chain it lies; palm links absent."""
+    tips = list(assembly.hand.config.fingertip_links)
+    out = {}
+    for joint in assembly.hand.config.joint_names:
+        moved = set(assembly.moved_links(joint))
+        for k, tip in enumerate(tips):
+            if tip in moved:
+                out.update({link: k for link in moved})
+    return out
+
+
+def episode_inputs(path: Path):
+    """The first candidate set, the track it was made from and the true object pose at that time."""
+    log = read_log(path)
+    candidates = log.topic("/grasp/candidates")
+    if not candidates:
+        return None
+    grasps = log.decode(candidates[0])
+    track = next(t for t in map(log.decode, log.topic("/object/track")) if t.stamp_ns == grasps.stamp_ns)
+    truth = min(map(log.decode, log.topic("/twin/object_truth")), key=lambda m: abs(m.stamp_ns - grasps.stamp_ns))
+    return grasps, track, truth.transforms[0].matrix
+
+
+def features(hand: HandModel, fingers: dict[str, int], thumb: int, grasps, cloud: np.ndarray) -> list[dict]:
+    normals = cloud_normals(cloud)
+    quality = evaluate_quality(hand, grasps.joints, grasps.wrist_poses, cloud, normals)
+    tree = cKDTree(cloud)
+    rows = []
+    for k in range(len(grasps.joints)):
+        _, _, links = grasp_contacts(hand, grasps.joints[k], grasps.wrist_poses[k], cloud, normals, return_links=True)
+        touching = {fingers.get(hand.link_names[i], -1) for i in links} - {-1}
+        palm = grasps.link_poses[k][list(grasps.link_names).index(hand.kinematics.assembly.hand.config.tip_link)]
+        rows.append(dict(model_score=float(grasps.scores[k]), q1=float(quality.q1[k]),
+                         penetration_mm=1e3 * float(quality.penetration[k]), contact_links=int(len(links)),
+                         contact_fingers=len(touching), thumb_contact=int(thumb in touching),
+                         palm_distance_mm=1e3 * float(tree.query(palm[:3, 3])[0])))
+    return rows
+
+
+def auc(score: np.ndarray, label: np.ndarray) -> float:
+    """P(a lifted candidate scores above a failed one), ties half."""
+    pos, neg = score[label], score[~label]
+    if not len(pos) or not len(neg):
+        return float("nan")
+    greater = (pos[:, None] > neg[None]).mean() + 0.5 * (pos[:, None] == neg[None]).mean()
+    return float(greater)
+
+
+FEATURES = ("model_score", "q1", "penetration_mm", "contact_links", "contact_fingers", "thumb_contact",
+            "palm_distance_mm")
+LOWER_IS_BETTER = {"penetration_mm", "palm_distance_mm"}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--logs", type=Path, required=True, help="bench/pipeline.py --keep-logs folder")
+    parser.add_argument("--pipeline", type=Path, required=True, help="that run's JSON (objects and placements)")
+    parser.add_argument("--robot", default="xarm7")
+    parser.add_argument("--hand", default="leap")
+    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "candidate_lifts.json")
+    args = parser.parse_args()
+    episodes = {e["episode"]: e for e in json.loads(args.pipeline.read_text())["episodes"]}
+    assembly = load_assembly(args.hand, args.robot)
+    hand = HandModel(load_assembly(args.hand))
+    fingers = finger_of_links(assembly)
+    thumb = list(assembly.hand.config.fingertip_links).index(assembly.hand.config.thumb_tip)
+    rows = []
+    logs = sorted(args.logs.glob("episode_*.mcap"))
+    for path in tqdm(logs, desc="episodes"):
+        number = int(path.stem.split("_")[1])
+        if number not in episodes:
+            continue
+        inputs = episode_inputs(path)
+        if inputs is None:
+            continue
+        grasps, track, truth = inputs
+        episode = episodes[number]
+        shape = named_object(episode["name"])
+        check = LiftCheck(assembly, LiftCheckConfig(place_xy=(episode["x"], episode["y"]), yaws=(episode["yaw"],)))
+        in_truth = np.linalg.inv(truth) @ track.pose  # tracked object frame in the true object's frame
+        for k, row in enumerate(features(hand, fingers, thumb, grasps, np.asarray(track.points, float))):
+            result = check(shape, in_truth @ grasps.wrist_poses[k], dict(zip(grasps.joint_names, grasps.joints[k])))
+            rows.append(dict(episode=number, object=episode["name"], candidate=k, outcome=result.outcome, reason=result.reason,
+                             rise_m=result.rise,
+                             lifted=bool(result.success), pipeline=episode["reason_class"], **row))
+        done = [r for r in rows if r["episode"] == number]
+        tqdm.write(f"{number:>3} {episode['name']:<18} {episode['reason_class']:<24} lift-valid "
+                   f"{sum(r['lifted'] for r in done):>2}/{len(done)}  "
+                   + " ".join(sorted({r['outcome'] for r in done})))
+    planned = [r for r in rows if r["outcome"] != "unplannable"]
+    label = np.array([r["lifted"] for r in planned])
+    print(f"\ncandidates: {len(rows)}, plannable {len(planned)}, lifted {int(label.sum())}")
+    print(f"{'feature':<18} {'AUC':>5}   (lifted vs not, plannable candidates)")
+    aucs = {}
+    for name in FEATURES:
+        score = np.array([r[name] for r in planned], float) * (-1 if name in LOWER_IS_BETTER else 1)
+        aucs[name] = auc(score, label)
+        print(f"{name:<18} {aucs[name]:>5.2f}")
+    by_episode = {}
+    for r in planned:
+        by_episode.setdefault(r["episode"], []).append(r)
+    picks = {}
+    for name in FEATURES:
+        sign = -1 if name in LOWER_IS_BETTER else 1
+        picks[name] = float(np.mean([max(c, key=lambda r: sign * r[name])["lifted"] for c in by_episode.values()]))
+    picks["any"] = float(np.mean([any(r["lifted"] for r in c) for c in by_episode.values()]))
+    print("episodes whose top candidate by each feature lifts: "
+          + ", ".join(f"{k} {v:.0%}" for k, v in picks.items()))
+    record = provenance(None, logs=str(args.logs), pipeline=str(args.pipeline), robot=args.robot, hand=args.hand)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(dict(record, candidates=rows, auc=aucs, top_pick_lifts=picks), indent=1))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
