@@ -283,3 +283,16 @@ def test_an_object_taken_out_of_the_hand_is_a_slip(assembly, ik):
     phases = [tr.target for tr in executor.transitions]
     assert Phase.HOLD in phases and phases[-3:] == [Phase.RETREAT, Phase.RETURN, Phase.FAILED], executor.transitions
     assert executor.failure == "slipped" and "slipped during the hold" in executor.transitions[-3].reason
+
+
+def test_a_palm_blocked_short_of_the_grasp_closes_where_it_is(assembly, ik):
+    """The cylinder pinned (kinematic) 3 cm nearer the robot than the grasp expects: the reach stops on it, and
+    rather than pushing on until the phase times out the arm stops there and the hand closes (a guarded move)."""
+    executor, _, _ = run_in_twin(assembly, ik, (0.5, 0.0), object_xy=(0.47, 0.0), scripted=True, until=6.0)
+    reasons = [(tr.source, tr.target, tr.reason) for tr in executor.transitions]
+    grasp_at = next(tr.time_s for tr in executor.transitions if tr.target == Phase.GRASP)
+    blocked = next(tr for tr in executor.transitions if tr.target == Phase.CLOSE)
+    assert blocked.reason.startswith("palm blocked") and blocked.reason.endswith("closing there"), reasons
+    assert blocked.time_s - grasp_at > executor.config.blocked_reach_seconds
+    arm_short = np.abs(executor.trajectory.target[:7] - executor.plan.reach[:7]).max()
+    assert arm_short > executor.config.arm_tolerance  # the arm's target is where it stopped, not the grasp pose

@@ -239,6 +239,10 @@ class ExecutionConfig:
     """Held this long after the lift, the fingers still blocked: the grasp is done."""
     slip_seconds: float = 0.25
     """Fewer than hold_fingers blocked for this long, during the lift or the hold: the object slipped."""
+    blocked_reach_seconds: float = 2.0
+    """The reach (pre-grasp to grasp, 8 cm) takes about half a second; a palm still short of the grasp pose
+    this long after the motion ended is blocked (by the object pinned against the table, or the table): the
+    arm stops where it is and the hand closes there - a guarded move - instead of pushing on."""
     phase_timeout: float = 15.0
 
 
@@ -330,6 +334,11 @@ class GraspExecutor:
                 self._go(now, Phase.GRASP, "at the pre-grasp", self.plan.reach)
         elif self.phase == Phase.GRASP and self._arrived(measured):
             self._go(now, Phase.CLOSE, "at the grasp pose: closing", self._closing)
+        elif self.phase == Phase.GRASP and state.finished and elapsed > c.blocked_reach_seconds:
+            short = float(np.abs(measured[self.arm] - self.trajectory.target[self.arm]).max())
+            self._closing[self.arm] = measured[self.arm]
+            self._go(now, Phase.CLOSE, f"palm blocked {short:.3f} rad short of the grasp pose: closing there",
+                     self._closing)
         elif self.phase == Phase.CLOSE and state.finished and elapsed >= c.settle_seconds:
             self._close_step(now, measured)
         elif self.phase in (Phase.LIFT, Phase.HOLD):
