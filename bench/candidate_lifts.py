@@ -108,7 +108,8 @@ def main() -> None:
     parser.add_argument("--hand", default="leap")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "candidate_lifts.json")
     args = parser.parse_args()
-    episodes = {e["episode"]: e for e in json.loads(args.pipeline.read_text())["episodes"]}
+    pipeline = json.loads(args.pipeline.read_text())
+    episodes = {e["episode"]: e for e in pipeline["episodes"]}
     assembly = load_assembly(args.hand, args.robot)
     hand = HandModel(load_assembly(args.hand))
     fingers = finger_of_links(assembly)
@@ -156,6 +157,7 @@ def main() -> None:
     print("episodes whose top candidate by each feature lifts: "
           + ", ".join(f"{k} {v:.0%}" for k, v in picks.items()))
     record = provenance(None, logs=str(args.logs), pipeline=str(args.pipeline), robot=args.robot, hand=args.hand)
+    record["checkpoint"] = pipeline.get("checkpoint")  # the weights that made the candidates
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(dict(record, candidates=rows, auc=aucs, top_pick_lifts=picks), indent=1))
     print(f"wrote {args.out}")

@@ -19,3 +19,35 @@ def test_wheel_ships_configs_and_descriptions(tmp_path):
         assert required in names, required
     entry_points = next(n for n in names if n.endswith("entry_points.txt"))
     assert "deploy = deploy.cli:main" in zipfile.ZipFile(wheel).read(entry_points).decode()
+
+
+def test_model_cards_quote_the_hash_of_the_weights_they_describe():
+    import hashlib
+    import re
+
+    cards = sorted(ROOT.glob("planner/grasp_models/checkpoints/*.md"))
+    assert cards
+    for card in cards:
+        weights = card.with_suffix(".safetensors")
+        quoted = re.search(r"sha256: `([0-9a-f]{64})`", card.read_text())
+        assert quoted, f"{card.name} quotes no sha256"
+        assert quoted.group(1) == hashlib.sha256(weights.read_bytes()).hexdigest(), f"{card.name} != {weights.name}"
+
+
+def test_grasp_model_results_name_the_shipped_weights_or_are_marked_history():
+    """A figure from other weights than the shipped ones is rerun, or kept as history with a note saying so."""
+    import hashlib
+    import json
+
+    shipped = {hashlib.sha256(p.read_bytes()).hexdigest() for p in ROOT.glob("planner/grasp_models/checkpoints/*.safetensors")}
+    results = [p for p in sorted((ROOT / "bench" / "results").glob("*.json"))
+               if p.name.startswith(("grasp_models", "pipeline", "demo_runs", "candidate_lifts"))]
+    assert results
+    for path in results:
+        record = json.loads(path.read_text())
+        if "history" in record:
+            assert isinstance(record["history"], str) and record["history"], f"{path.name}: history needs a note"
+            continue
+        checkpoint = record.get("checkpoint") or record.get("provenance", {}).get("checkpoint")
+        assert checkpoint, f"{path.name} names no checkpoint"
+        assert checkpoint["sha256"] in shipped, f"{path.name}: weights {checkpoint['sha256'][:12]} are not shipped"
