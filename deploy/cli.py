@@ -223,13 +223,20 @@ def cmd_grasp(args) -> int:
     from planner.grasp_data.loader import object_cloud
     from planner.grasp_models.inference import GraspGenerator, plot_grasps
     from planner.objects import ObjectError, named_object
+    from planner.pointcloud import farthest_point_indices, load_cloud
 
+    centroid = None
     try:
         from planner.grasp_models.refine import ABTTAConfig
 
         generator = GraspGenerator.from_checkpoint(args.checkpoint, refine=None if args.no_refine else ABTTAConfig())
-        shape = named_object(args.object)
-        cloud = object_cloud(shape, generator.model.config.points, np.random.default_rng(args.seed), args.partial)
+        points = generator.model.config.points
+        if args.cloud is not None:  # the object frame: the cloud's own axes, origin at its centroid
+            raw = load_cloud(args.cloud)
+            centroid = raw.mean(0)
+            cloud = (raw - centroid)[farthest_point_indices(raw, points)] if len(raw) > points else raw - centroid
+        else:
+            cloud = object_cloud(named_object(args.object), points, np.random.default_rng(args.seed), args.partial)
         condition = None
         if args.condition:
             data = json.loads(args.condition.read_text())
@@ -239,11 +246,16 @@ def cmd_grasp(args) -> int:
         print(f"deploy: error: {exc}", file=sys.stderr)
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "grasps.json").write_text(json.dumps(grasps.to_grasp_file(args.object), indent=1))
+    name = args.object if args.cloud is None else args.cloud.stem
+    record = grasps.to_grasp_file(name)
+    if centroid is not None:
+        record["cloud"] = {"file": str(args.cloud), "centroid": centroid.tolist(),
+                           "frame": "the cloud file's axes, origin at this centroid (m)"}
+    (args.out / "grasps.json").write_text(json.dumps(record, indent=1))
     np.savez_compressed(args.out / "grasps.npz", wrist_pose=grasps.wrist_pose, joints=grasps.joints,
                         link_poses=grasps.link_poses, ik_error=grasps.ik_error, object_points=cloud)
     png = plot_grasps(args.out / "grasps.png", cloud, grasps, generator.hands[args.hand])
-    print(f"{args.n} {args.hand} grasps for {args.object} in {grasps.seconds:.2f} s (including IK"
+    print(f"{args.n} {args.hand} grasps for {name} in {grasps.seconds:.2f} s (including IK"
           f"{'' if args.no_refine else ' and AB-TTA'}); "
           f"IK residual median {np.median(grasps.ik_error) * 1e3:.2f} mm, max {grasps.ik_error.max() * 1e3:.2f} mm")
     print(f"wrote {args.out / 'grasps.json'} (deploy eval grasps reads it), grasps.npz, {png}")
@@ -629,7 +641,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     grasp = sub.add_parser("grasp", help="generate grasps for an object with the T(R,O) model")
     grasp.add_argument("--hand", default="leap")
-    grasp.add_argument("--object", required=True, help="a named or procedural object id, or a mesh file")
+    source = grasp.add_mutually_exclusive_group(required=True)
+    source.add_argument("--object", help="a named or procedural object id, or a mesh file (repaired if broken)")
+    source.add_argument("--cloud", type=Path, help="the object's point cloud instead (PLY, PCD, XYZ or NPY (N, 3); m)")
     grasp.add_argument("--partial", action="store_true", help="condition on one camera's view of the object")
     grasp.add_argument("--condition", type=Path, help='JSON {"link_poses": {link: 4x4}}: initial hand status')
     grasp.add_argument("-n", type=int, default=16, help="grasps to generate")

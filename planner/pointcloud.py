@@ -73,3 +73,36 @@ def sample_mesh_surface(
     points = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
     normals = cross[idx] / np.linalg.norm(cross[idx], axis=1, keepdims=True).clip(min=1e-12)
     return points, normals
+
+
+class CloudFileError(ValueError):
+    """A point-cloud file that is missing, unreadable, empty, not finite or not in metres."""
+
+
+def load_cloud(path, max_extent: float = 0.5) -> np.ndarray:
+    """(N, 3) float64 points (m) from a PLY / PCD / XYZ file (Open3D) or an NPY array of shape (N, 3)."""
+    from pathlib import Path
+
+    path = Path(path)
+    if not path.is_file():
+        raise CloudFileError(f"point cloud file not found: {path}")
+    if path.suffix.lower() == ".npy":
+        try:
+            points = np.load(path, allow_pickle=False)
+        except ValueError as exc:
+            raise CloudFileError(f"{path}: not a plain NPY array ({exc})") from None
+    elif path.suffix.lower() in (".ply", ".pcd", ".xyz", ".pts"):
+        import open3d as o3d
+
+        points = np.asarray(o3d.io.read_point_cloud(str(path)).points)
+    else:
+        raise CloudFileError(f"{path}: unknown point cloud format (PLY, PCD, XYZ, PTS or NPY)")
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
+        raise CloudFileError(f"{path}: expected (N, 3) points, got shape {points.shape}")
+    if not np.isfinite(points).all():
+        raise CloudFileError(f"{path}: {int((~np.isfinite(points)).any(1).sum())} points are NaN or inf")
+    extent = float(np.ptp(points, axis=0).max())
+    if not 0 < extent <= max_extent:
+        raise CloudFileError(f"{path}: largest extent {extent:.3g} m; clouds must be of one object, in metres")
+    return points

@@ -58,8 +58,9 @@ class TwinNode(Node):
         p = self.params
         self.assembly = load_assembly(p.hand, p.robot)
         self.scene = TwinScene(self.assembly)
-        for obj in p.objects:
-            self.scene.add_object(named_object(obj.name), (obj.x, obj.y), obj.yaw)
+        shapes = [named_object(obj.name) for obj in p.objects]
+        for obj, shape in zip(p.objects, shapes):
+            self.scene.add_object(shape, (obj.x, obj.y), obj.yaw)
         self.arm = SimJointDriver(self.scene, self.assembly.arm.config)
         self.hand = SimJointDriver(self.scene, self.assembly.hand.config)
         self.camera = TwinCamera(self.scene, TwinCameraConfig(noise=DepthNoise(enabled=p.camera_noise)))
@@ -68,7 +69,7 @@ class TwinNode(Node):
         self.steps_per_tick = max(1, round(1.0 / (p.tick_hz * self.scene.config.timestep)))
         self.ticks_per_frame = max(1, round(p.tick_hz / p.camera_hz))
         self.ticks = 0
-        self.objects = [o.name for o in p.objects]
+        self.objects = [shape.name for shape in shapes]  # a mesh file's object is named by its stem
 
     def on_message(self, port: str, message: JointTargets) -> None:
         from drivers.safety import CommandError

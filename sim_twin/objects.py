@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import sapien
 
-from planner.objects import ObjectShape, triangle_mesh
+from planner.objects import ObjectShape, cache_dir, triangle_mesh
 
 # SAPIEN's (PhysX's) cylinders and capsules run along x; ours run along z.
 _Z_TO_X = sapien.Pose(q=[np.sqrt(0.5), 0.0, np.sqrt(0.5), 0.0])
@@ -57,11 +57,6 @@ def build_object(
 COACD = dict(threshold=0.05, seed=0)
 
 
-def cache_dir() -> Path:
-    """Where decompositions are kept between runs ($XDG_CACHE_HOME or ~/.cache, then tro-deploy/convex)."""
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "tro-deploy" / "convex"
-
-
 @lru_cache(maxsize=64)
 def convex_decomposition(mesh_path: str) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
     """CoACD convex parts of a mesh object (object frame). Seconds per mesh, more on a loaded machine (a twin
@@ -70,7 +65,7 @@ def convex_decomposition(mesh_path: str) -> tuple[tuple[np.ndarray, np.ndarray],
     import hashlib
 
     digest = hashlib.sha256(Path(mesh_path).read_bytes() + repr(sorted(COACD.items())).encode()).hexdigest()[:32]
-    cached = cache_dir() / f"{digest}.npz"
+    cached = cache_dir("convex") / f"{digest}.npz"
     if cached.is_file():
         with np.load(cached) as data:
             return tuple((data[f"v{i}"], data[f"f{i}"]) for i in range(len(data.files) // 2))

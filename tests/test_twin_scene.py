@@ -114,14 +114,15 @@ def test_a_mesh_is_decomposed_once_and_kept_on_disk(tmp_path, monkeypatch):
     """The convex parts of a mesh object are written under the cache folder by the mesh's hash; a fresh
     process (the per-process cache cleared) reads them back instead of decomposing again."""
     from planner.grasp_data.object_set import load_object_set
-    from sim_twin.objects import cache_dir, convex_decomposition
+    from planner.objects import cache_dir
+    from sim_twin.objects import convex_decomposition
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     mesh = load_object_set().shape("composite_002").mesh_path
     convex_decomposition.cache_clear()
     parts = convex_decomposition(mesh)
-    files = list(cache_dir().glob("*.npz"))
-    assert cache_dir().is_relative_to(tmp_path) and len(files) == 1
+    files = list(cache_dir("convex").glob("*.npz"))
+    assert cache_dir("convex").is_relative_to(tmp_path) and len(files) == 1
     with np.load(files[0]) as data:
         stored = dict(data)
     assert len(stored) == 2 * len(parts) and np.array_equal(stored["v0"], parts[0][0])

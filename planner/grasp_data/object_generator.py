@@ -20,7 +20,7 @@ import numpy as np
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
-from planner.objects import ObjectShape
+from planner.objects import ObjectShape, cache_dir
 
 FAMILIES = ("box", "cylinder", "sphere", "capsule", "ellipsoid", "superquadric", "bottle", "mug", "composite")
 BUILDER_VERSION = 4  # bump when a mesh builder changes: cached meshes are keyed by it
@@ -35,11 +35,6 @@ class ObjectRecipe:
 
     def to_dict(self) -> dict:
         return {"id": self.id, "family": self.family, "params": self.params}
-
-
-def cache_dir() -> Path:
-    """Where generated meshes go (regenerated from recipes; never committed)."""
-    return Path(os.environ.get("TRO_CACHE", Path.home() / ".cache" / "tro-deploy")) / "objects"
 
 
 def random_recipe(family: str, rng: np.random.Generator, object_id: str) -> ObjectRecipe:
@@ -81,7 +76,7 @@ def build_object(recipe: ObjectRecipe) -> ObjectShape:
         return ObjectShape(recipe.id, "capsule", (p["radius"], p["height"]))
     key = json.dumps({"builder": BUILDER_VERSION, **recipe.to_dict()}, sort_keys=True)
     digest = hashlib.sha1(key.encode()).hexdigest()[:12]
-    path = cache_dir() / f"{recipe.id}-{digest}.obj"
+    path = cache_dir("objects") / f"{recipe.id}-{digest}.obj"  # regenerated from recipes; never committed
     if not path.is_file():
         vertices, triangles = resting_pose(*_mesh(recipe), upright=recipe.family in UPRIGHT)
         path.parent.mkdir(parents=True, exist_ok=True)
