@@ -30,10 +30,10 @@ from planner.grasp_data.object_set import load_object_set  # noqa: E402
 from planner.grasp_models import DEFAULT_CHECKPOINT  # noqa: E402
 from planner.grasp_models.inference import GraspGenerator  # noqa: E402
 from planner.grasp_models.refine import ABTTAConfig  # noqa: E402
-from planner.metrics import evaluate_quality, joint_std, occupancy_deltas  # noqa: E402
+from planner.metrics import MAX_PENETRATION, evaluate_quality, joint_std, occupancy_deltas  # noqa: E402
 from planner.objects import named_object, surface_points  # noqa: E402
-from sim_twin.evaluate import evaluate_grasps  # noqa: E402
-from sim_twin.harness import Grasp  # noqa: E402
+from sim_twin.evaluate import evaluate_grasps, evaluate_robust  # noqa: E402
+from sim_twin.harness import Grasp, RobustConfig  # noqa: E402
 
 
 def _rotate_palm(poses: np.ndarray, degrees: float, rng: np.random.Generator) -> np.ndarray:
@@ -49,7 +49,7 @@ def _rotate_palm(poses: np.ndarray, degrees: float, rng: np.random.Generator) ->
 
 
 def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, big_batch: int,
-        refine: ABTTAConfig | None, partial: bool, lift: bool = False) -> dict:
+        refine: ABTTAConfig | None, partial: bool, lift: bool = False, robust: int = 0) -> dict:
     generator = GraspGenerator.from_checkpoint(checkpoint, refine=refine)
     model = generator.hands[hand]
     ids = [r.id for r in load_object_set().recipes("test")][:objects]
@@ -93,6 +93,10 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
                           lift_success_of_plannable=float(np.mean(plannable)) if plannable else 0.0,
                           lift_success_of_harness_valid=float(np.mean([c.success for c, ok in zip(checks, success) if ok]))
                           if success.any() else 0.0)
+        if robust:  # the plain verdict's grasps again, under perturbed geometry and physics
+            verdicts = evaluate_robust(hand, grasp_list, RobustConfig(trials=robust), workers=workers, progress=False)
+            lifted["robust_success_rate"] = float(np.mean([v.robust for v in verdicts]))
+            lifted["robust_trials_passed"] = float(np.mean([v.passed / v.trials for v in verdicts]))
         joints_all = np.array([[g.joints[n] for n in model.joint_names] for g in grasp_list])
         wrist_all = np.array([g.wrist_pose for g in grasp_list])
         limits = np.stack([model.kinematics.lower.numpy(), model.kinematics.upper.numpy()], 1)
@@ -102,6 +106,8 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
             grasps=len(grasp_list), success_rate=float(success.mean()),
             q1=float(np.mean(np.concatenate([q.q1 for q in quality]))),
             penetration_mm=float(np.mean(np.concatenate([q.penetration for q in quality])) * 1e3),
+            non_penetration_ratio=float(np.mean(np.concatenate([q.penetration for q in quality]) < MAX_PENETRATION)),
+            torque_balance_ratio=float(np.mean(np.concatenate([q.q1 for q in quality]) > 0)),
             joint_std=joint_std(joints_all[ok]) if ok.sum() > 1 else 0.0, **deltas,
             seconds_per_call=float(np.median(timing[mode])), **lifted,
         )
@@ -135,18 +141,24 @@ def main() -> None:
     parser.add_argument("--lift", action="store_true",
                         help="also run each grasp through the lift check (sim_twin/lift_check.py: table, gravity, the "
                              "pipeline's executor; a few seconds per grasp)")
+    parser.add_argument("--robust", type=int, default=0, metavar="K",
+                        help="also the robust verdict: the harness under K perturbations of the grasp (3 mm / 3 deg, "
+                             "joints 0.05 rad) and the physics (friction 0.6-1.2, mass x0.5-2); K x the harness's time")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "grasp_models.json")
     args = parser.parse_args()
     common = (args.checkpoint, args.hand, args.objects, args.grasps, args.workers, args.big_batch)
     refine = ABTTAConfig(penetration_margin=args.penetration_margin)
-    report = {"model alone": run(*common, None, args.partial, args.lift),
-              "model + AB-TTA": run(*common, refine, args.partial, args.lift)}
-    print(f"{'':<16} {'mode':<14} {'success':>8} {'Q1':>6} {'pen mm':>7} {'joint std':>9} {'s/call':>7}")
+    report = {"model alone": run(*common, None, args.partial, args.lift, args.robust),
+              "model + AB-TTA": run(*common, refine, args.partial, args.lift, args.robust)}
+    print(f"{'':<16} {'mode':<14} {'success':>8} {'Q1':>6} {'pen mm':>7} {'eta_np':>6} {'eta_tb':>6} {'joint std':>9} "
+          f"{'s/call':>7}")
     for name, part in report.items():
         for mode in ("unconditioned", "conditioned"):
             r = part[mode]
             print(f"{name:<16} {mode:<14} {r['success_rate']:>8.1%} {r['q1']:>6.3f} {r['penetration_mm']:>7.2f} "
+                  f"{r['non_penetration_ratio']:>6.1%} {r['torque_balance_ratio']:>6.1%} "
                   f"{r['joint_std']:>9.3f} {r['seconds_per_call']:>7.3f}"
+                  + (f"  robust {r['robust_success_rate']:.1%}" if "robust_success_rate" in r else "")
                   + (f"  lift {r['lift_success_rate']:.1%} {r['lift_outcomes']}" if "lift_success_rate" in r else ""))
         for key in (k for k in part if k.startswith("batch_")):
             print(f"{name:<16} {key:<14} {part[key]['grasps_per_second']:.1f} grasps/s")
@@ -155,6 +167,7 @@ def main() -> None:
         print(f"optimiser: {optimiser:.2f} s per validated grasp")
     report["provenance"] = provenance(args.checkpoint, hand=args.hand, objects=args.objects, grasps=args.grasps,
                                       partial=args.partial, penetration_margin=args.penetration_margin, lift=args.lift,
+                                      robust=args.robust,
                                       torch=torch.__version__)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))

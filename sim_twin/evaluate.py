@@ -23,7 +23,7 @@ import numpy as np
 from tqdm import tqdm
 
 from planner.robots.description import load_assembly
-from sim_twin.harness import Grasp, GraspHarness, GraspResult, HarnessConfig
+from sim_twin.harness import Grasp, GraspHarness, GraspResult, HarnessConfig, RobustConfig, RobustHarness, RobustResult
 
 
 class GraspFileError(ValueError):
@@ -131,6 +131,42 @@ def evaluate_grasps(
         with ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(hand, config)) as pool:
             results = []
             for result in pool.map(_evaluate, grasps, chunksize=max(1, len(grasps) // (8 * workers))):
+                results.append(result)
+                bar.update()
+    bar.close()
+    return results
+
+
+_robust: RobustHarness | None = None
+
+
+def _init_robust_worker(hand: str, config: RobustConfig) -> None:
+    global _robust  # per-process state of the pool worker, not shared
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import torch
+
+    torch.set_num_threads(1)
+    _robust = RobustHarness(load_assembly(hand), config=config)
+
+
+def _evaluate_robust(job: tuple[int, Grasp]) -> RobustResult:
+    return _robust.evaluate(job[1], job[0])
+
+
+def evaluate_robust(hand: str, grasps: list[Grasp], config: RobustConfig = RobustConfig(), workers: int = 1,
+                    progress: bool = True) -> list[RobustResult]:
+    """The robust verdict of each grasp (sim_twin.harness.RobustHarness), in the order of `grasps`."""
+    jobs = list(enumerate(grasps))
+    bar = tqdm(total=len(grasps), desc="robust verdict", unit="grasp", disable=not progress)
+    results = []
+    if workers <= 1:
+        harness = RobustHarness(load_assembly(hand), config=config)
+        for index, grasp in jobs:
+            results.append(harness.evaluate(grasp, index))
+            bar.update()
+    else:
+        with ProcessPoolExecutor(workers, initializer=_init_robust_worker, initargs=(hand, config)) as pool:
+            for result in pool.map(_evaluate_robust, jobs, chunksize=max(1, len(jobs) // (8 * workers))):
                 results.append(result)
                 bar.update()
     bar.close()

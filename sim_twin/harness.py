@@ -254,3 +254,75 @@ class GraspHarness:
             protocol_success=protocol, penetration=penetration,
             squeeze_drift=squeeze_drift, displacement=displacement,
         )
+
+
+@dataclass(frozen=True)
+class RobustConfig:
+    """The perturbations of the robust verdict: a few millimetres of geometry flip a marginal grasp, and a real
+    hand is not the model's boxes. (The fingertips' collision shapes are not varied: they are the hand
+    description's fixed primitives.)"""
+
+    trials: int = 8
+    wrist_mm: float = 3.0
+    """Each trial moves the hand by up to this much (a random direction)..."""
+    wrist_deg: float = 3.0
+    """...and turns it by up to this much about the object's centre (a random axis): an error of the object's
+    pose estimate, which is what puts a hand off its grasp on a robot."""
+    joints_rad: float = 0.05
+    """Each joint moved by up to this much, either way."""
+    friction: tuple[float, float] = (0.6, 1.2)
+    """Hand and object friction, uniform per trial (the plain verdict uses HarnessConfig.friction)."""
+    mass_scale: tuple[float, float] = (0.5, 2.0)
+    """The object's density scaled by a log-uniform factor per trial."""
+    object_points: int = 6000
+    """Surface samples for the penetration check (finer than the plain verdict's)."""
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class RobustResult:
+    robust: bool
+    """The grasp itself passes (penetration on the finer sample) and the protocol holds in every trial."""
+    passed: int
+    """Trials whose protocol held."""
+    trials: int
+
+
+class RobustHarness:
+    """The robust verdict: the grasp as given passes the harness with penetration measured on the finer sample,
+    and the protocol (squeeze, six pushes) holds under `RobustConfig.trials` perturbed physics (one harness per
+    trial) and perturbed grasps (seeded by the grasp's index, so a verdict is reproducible and independent of
+    order). A perturbed wrist may start a little deeper in the object; the squeeze resolves that as execution
+    would, so the trials judge the protocol alone."""
+
+    def __init__(self, hand: Assembly, base: HarnessConfig = HarnessConfig(), config: RobustConfig = RobustConfig()):
+        from dataclasses import replace
+
+        self.config = config
+        rng = np.random.default_rng(config.seed)
+        self.harnesses = []
+        for _ in range(config.trials):
+            friction = float(rng.uniform(*config.friction))
+            mass = float(np.exp(rng.uniform(*np.log(config.mass_scale))))
+            self.harnesses.append(GraspHarness(hand, replace(base, friction=friction, object_density=base.object_density * mass,
+                                                             object_points=config.object_points)))
+
+    def perturbed(self, grasp: Grasp, rng: np.random.Generator) -> Grasp:
+        from scipy.spatial.transform import Rotation
+
+        c = self.config
+        axis, direction = rng.normal(size=3), rng.normal(size=3)
+        move = np.eye(4)
+        move[:3, :3] = Rotation.from_rotvec(axis / np.linalg.norm(axis) * np.radians(rng.uniform(0, c.wrist_deg))).as_matrix()
+        move[:3, 3] = direction / np.linalg.norm(direction) * rng.uniform(0, c.wrist_mm) * 1e-3
+        wrist = move @ np.asarray(grasp.wrist_pose, dtype=float)  # about the object frame's origin, its centre
+        harness = self.harnesses[0]
+        q = harness.joint_vector(grasp) + rng.uniform(-c.joints_rad, c.joints_rad, len(harness.joint_names))
+        q = np.clip(q, harness._lower, harness._upper)
+        return Grasp(grasp.object, wrist, dict(zip(harness.joint_names, map(float, q))))
+
+    def evaluate(self, grasp: Grasp, index: int = 0) -> RobustResult:
+        rng = np.random.default_rng([self.config.seed, index])
+        plain = self.harnesses[0].penetration(grasp, named_object(grasp.object)) < self.harnesses[0].config.max_penetration
+        passed = sum(harness.evaluate(self.perturbed(grasp, rng)).protocol_success for harness in self.harnesses)
+        return RobustResult(plain and passed == len(self.harnesses), passed, len(self.harnesses))

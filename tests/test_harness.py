@@ -97,3 +97,28 @@ def test_drives_are_capped_at_the_effort_limits(harness, open_hand):
     uncapped = GraspHarness(load_assembly("leap"), HarnessConfig(cap_at_effort_limit=False))
     scene, _, joints, *_ = uncapped._build_scene(grasp, named_object("cylinder"))
     assert min(j.force_limit for j in joints) > 100
+
+
+def test_the_robust_verdict_perturbs_within_bounds_and_reproducibly(harness, power_grasp):
+    from sim_twin.harness import RobustConfig, RobustHarness, RobustResult
+
+    robust = RobustHarness(load_assembly("leap"), config=RobustConfig(trials=4))
+    frictions = [h.config.friction for h in robust.harnesses]
+    assert all(0.6 <= f <= 1.2 for f in frictions) and len(set(frictions)) == 4
+    assert all(250.0 <= h.config.object_density <= 1000.0 and h.config.object_points == 6000 for h in robust.harnesses)
+    a = robust.perturbed(power_grasp, np.random.default_rng(3))
+    b = robust.perturbed(power_grasp, np.random.default_rng(3))
+    assert np.array_equal(a.wrist_pose, b.wrist_pose) and a.joints == b.joints
+    shift = np.linalg.norm(a.wrist_pose[:3, 3] - power_grasp.wrist_pose[:3, 3])
+    turn = np.degrees(np.arccos(np.clip((np.trace(a.wrist_pose[:3, :3].T @ power_grasp.wrist_pose[:3, :3]) - 1) / 2, -1, 1)))
+    assert 0 < shift <= 0.003 and 0 < turn <= 3.0
+    moved = np.array([a.joints[n] - power_grasp.joints[n] for n in harness.joint_names])
+    assert np.abs(moved).max() <= 0.05 + 1e-12 and np.abs(moved).max() > 0
+    # the enveloping power grasp survives each kind of perturbation alone (all of them at once, it drops in
+    # some trials: it is marginal); an open hand near the cylinder never holds
+    still = dict(wrist_mm=0.0, wrist_deg=0.0, joints_rad=0.0, friction=(3.0, 3.0), mass_scale=(1.0, 1.0))
+    for kind in (dict(wrist_mm=3.0), dict(wrist_deg=3.0), dict(joints_rad=0.05), dict(friction=(0.6, 1.2), mass_scale=(0.5, 2))):
+        alone = RobustHarness(load_assembly("leap"), config=RobustConfig(trials=2, **{**still, **kind}))
+        assert alone.evaluate(power_grasp, 0).robust, kind
+    open_near = Grasp("cylinder", _facing_cylinder(gap=0.003), {n: 0.0 for n in harness.joint_names})
+    assert robust.evaluate(open_near, 1) == RobustResult(False, 0, 4)
