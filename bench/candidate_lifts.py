@@ -29,10 +29,15 @@ from tqdm import tqdm  # noqa: E402
 from deploy.mcap_log import read_log  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
 from planner.metrics import evaluate_quality, grasp_contacts  # noqa: E402
-from planner.objects import named_object  # noqa: E402
+from planner.objects import ObjectShape, named_object  # noqa: E402
 from planner.robots.description import load_assembly  # noqa: E402
 from planner.robots.hand_model import HandModel  # noqa: E402
 from sim_twin.lift_check import LiftCheck, LiftCheckConfig  # noqa: E402
+
+
+def write_obj(path: Path, vertices: np.ndarray, triangles: np.ndarray) -> None:
+    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in vertices] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in triangles]
+    path.write_text("\n".join(lines) + "\n")
 
 
 def cloud_normals(points: np.ndarray, neighbours: int = 16) -> np.ndarray:
@@ -44,6 +49,34 @@ def cloud_normals(points: np.ndarray, neighbours: int = 16) -> np.ndarray:
     normals = np.linalg.eigh(np.einsum("nki,nkj->nij", local, local))[1][:, :, 0]
     flip = np.einsum("ij,ij->i", normals, points - points.mean(0)) < 0
     return np.where(flip[:, None], -normals, normals)
+
+
+def perceived_hull(points: np.ndarray, camera: np.ndarray, table_z: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """A solid for one view's points (base frame): the points, their mirror image about the vertical plane
+    half-way between the nearest and the farthest visible points from the camera, horizontally (the symmetry
+    prior of shape completion), both dropped onto the table; the convex hull of all. (vertices, triangles)."""
+    from scipy.spatial import ConvexHull
+
+    view = points.mean(0) - camera
+    view[2] = 0.0
+    view /= np.linalg.norm(view)
+    depth = points @ view
+    middle = 0.5 * (depth.min() + depth.max())
+    mirrored = points - 2.0 * (depth - middle)[:, None] * view
+    solid = np.concatenate([points, mirrored])
+    solid = np.concatenate([solid, solid * [1, 1, 0] + [0, 0, table_z]])
+    hull = ConvexHull(solid)
+    keep = np.unique(hull.simplices)
+    index = np.full(len(solid), -1)
+    index[keep] = np.arange(len(keep))
+    triangles = index[hull.simplices]
+    # outward winding (ConvexHull's simplices are unordered)
+    centre = solid[keep].mean(0)
+    v = solid[keep]
+    normal = np.cross(v[triangles[:, 1]] - v[triangles[:, 0]], v[triangles[:, 2]] - v[triangles[:, 0]])
+    flip = np.einsum("ij,ij->i", normal, v[triangles[:, 0]] - centre) < 0
+    triangles[flip] = triangles[flip][:, ::-1]
+    return v, triangles
 
 
 def finger_of_links(assembly) -> dict[str, int]:
@@ -59,7 +92,8 @@ def finger_of_links(assembly) -> dict[str, int]:
 
 
 def episode_inputs(path: Path):
-    """The first candidate set, the track it was made from and the true object pose at that time."""
+    """The first candidate set, the track it was made from, the true object pose at that time and the
+    camera's position (base frame)."""
     log = read_log(path)
     candidates = log.topic("/grasp/candidates")
     if not candidates:
@@ -67,7 +101,8 @@ def episode_inputs(path: Path):
     grasps = log.decode(candidates[0])
     track = next(t for t in map(log.decode, log.topic("/object/track")) if t.stamp_ns == grasps.stamp_ns)
     truth = min(map(log.decode, log.topic("/twin/object_truth")), key=lambda m: abs(m.stamp_ns - grasps.stamp_ns))
-    return grasps, track, truth.transforms[0].matrix
+    camera = next(t.matrix[:3, 3] for t in log.decode(log.topic("/tf")[0]).transforms if "camera" in t.child)
+    return grasps, track, truth.transforms[0].matrix, camera
 
 
 def features(hand: HandModel, fingers: dict[str, int], thumb: int, grasps, cloud: np.ndarray) -> list[dict]:
@@ -95,7 +130,7 @@ def auc(score: np.ndarray, label: np.ndarray) -> float:
     return float(greater)
 
 
-FEATURES = ("model_score", "q1", "penetration_mm", "contact_links", "contact_fingers", "thumb_contact",
+FEATURES = ("mesh_lift", "hull_lift", "model_score", "q1", "penetration_mm", "contact_links", "contact_fingers", "thumb_contact",
             "palm_distance_mm")
 LOWER_IS_BETTER = {"penetration_mm", "palm_distance_mm"}
 
@@ -123,13 +158,39 @@ def main() -> None:
         inputs = episode_inputs(path)
         if inputs is None:
             continue
-        grasps, track, truth = inputs
+        grasps, track, truth, camera = inputs
         episode = episodes[number]
         shape = named_object(episode["name"])
         check = LiftCheck(assembly, LiftCheckConfig(place_xy=(episode["x"], episode["y"]), yaws=(episode["yaw"],)))
         in_truth = np.linalg.inv(truth) @ track.pose  # tracked object frame in the true object's frame
+        points = np.asarray(track.points, float) @ track.pose[:3, :3].T + track.pose[:3, 3]
+        hull_vertices, hull_triangles = perceived_hull(points, camera)
+        hull_path = args.out.parent / "hulls" / f"episode_{number:03d}.obj"
+        hull_path.parent.mkdir(parents=True, exist_ok=True)
+        write_obj(hull_path, hull_vertices, hull_triangles)
+        hull = ObjectShape(f"perceived_{number}", "mesh", mesh_path=str(hull_path))
+        centre = hull_vertices.mean(0)  # the hull's object frame: its vertices' mean (planner.objects), base axes
+        in_hull = np.eye(4)
+        in_hull[:3, 3] = -centre
+        in_hull = in_hull @ track.pose
+        hull_check = LiftCheck(assembly, LiftCheckConfig(place_xy=(centre[0], centre[1]), yaws=(0.0,)))
+        # a registration 2 mm / 1 deg off: the prediction sees the grasp where the robot believes it is on the
+        # object, the execution (the truth check above) where it really is
+        rng = np.random.default_rng(number)
+        error = np.eye(4)
+        turn = np.deg2rad(1.0) * rng.choice([-1.0, 1.0])
+        error[:2, :2] = [[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]]
+        direction = rng.normal(size=3)
+        error[:3, 3] = 0.002 * direction / np.linalg.norm(direction)
+        believed = error @ in_truth
         for k, row in enumerate(features(hand, fingers, thumb, grasps, np.asarray(track.points, float))):
-            result = check(shape, in_truth @ grasps.wrist_poses[k], dict(zip(grasps.joint_names, grasps.joints[k])))
+            joints = dict(zip(grasps.joint_names, grasps.joints[k]))
+            result = check(shape, in_truth @ grasps.wrist_poses[k], joints)
+            on_hull = hull_check(hull, in_hull @ grasps.wrist_poses[k], joints)
+            row["hull_lift"] = float(on_hull.success) + 0.5 * (on_hull.outcome == "dropped")
+            # the known-mesh mode's prediction: the true shape, the grasp where a registration error puts it
+            on_mesh = check(shape, believed @ grasps.wrist_poses[k], joints)
+            row["mesh_lift"] = float(on_mesh.success) + 0.5 * (on_mesh.outcome == "dropped")
             rows.append(dict(episode=number, object=episode["name"], candidate=k, outcome=result.outcome, reason=result.reason,
                              rise_m=result.rise,
                              lifted=bool(result.success), pipeline=episode["reason_class"], **row))

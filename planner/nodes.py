@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from deploy.messages import GraspCandidates, JointState, JointTargets, Level, ObjectTrack, Transforms
+from deploy.messages import GraspCandidates, JointState, JointTargets, Level, ObjectTrack, PointCloud, Transforms
 from deploy.node import Node
 
 
@@ -114,6 +114,15 @@ class MotionParams:
     the run with the verdict object_lost."""
     end_run: bool = False
     """Declare the run over after the verdict (the supervisor stops the graph): a twin episode ends by itself."""
+    predict_lift: bool = False
+    """Before executing a candidate, simulate its lift on the solid completed from the object's cloud
+    (perception.shape_completion.view_hull; sim_twin.lift_check.LiftPrediction) and skip it when it drops
+    there; needs the object_cloud and tf inputs. When no candidate of a set passes, the next set is waited
+    for once, then the best plannable one is executed anyway."""
+    predict_limit: int = 6
+    """Candidates of one set simulated at most (about a second each on one core)."""
+    camera_frame: str = "camera_depth_optical_frame"
+    """The camera's frame in the tf input: the completion mirrors the cloud across its line of sight."""
 
 
 class MotionNode(Node):
@@ -121,7 +130,8 @@ class MotionNode(Node):
     no_feasible_grasp, no_contact, slipped, timeout, fault, object_lost."""
 
     Params = MotionParams
-    inputs = {"arm_state": JointState, "hand_state": JointState, "grasps": GraspCandidates, "object_pose": Transforms}
+    inputs = {"arm_state": JointState, "hand_state": JointState, "grasps": GraspCandidates, "object_pose": Transforms,
+              "object_cloud": PointCloud, "tf": Transforms}
     outputs = {"arm_targets": JointTargets, "hand_targets": JointTargets}
 
     def start(self) -> None:
@@ -151,6 +161,15 @@ class MotionNode(Node):
         """Candidate sets in a row with nothing executable."""
         self.fresh_after_ns = 0
         """Plan only on candidates stamped at or after this."""
+        self.cloud: np.ndarray | None = None
+        self.camera: np.ndarray | None = None
+        self.unpredicted = 0
+        """Candidate sets in a row of which no candidate was predicted to lift."""
+        self.predictor = None
+        if p.predict_lift:
+            from sim_twin.lift_check import LiftCheckConfig, LiftPrediction
+
+            self.predictor = LiftPrediction(self.assembly, LiftCheckConfig(lift_height=p.lift_height))
         self.verdict: str | None = None
         self.waiting_since: float | None = None
         """Control-clock time since the node has been waiting to plan (None while an attempt runs)."""
@@ -166,6 +185,12 @@ class MotionNode(Node):
                 self._control()
         elif port == "grasps":
             self.grasps = message
+        elif port == "object_cloud":
+            self.cloud = np.asarray(message.points, dtype=float)
+        elif port == "tf":
+            for t in message.transforms:
+                if t.child == self.params.camera_frame:
+                    self.camera = np.asarray(t.matrix)[:3, 3]
         elif port == "object_pose":
             for t in message.transforms:
                 if t.child == self.params.object_frame:
@@ -208,9 +233,7 @@ class MotionNode(Node):
         """Rank the newest candidates and start executing the best plannable one."""
         from collections import Counter
 
-        from planner.motion.grasp_execution import (
-            GraspExecutor, GraspPlanConfig, PlanningError, plan_grasp, with_clear_path,
-        )
+        from planner.motion.grasp_execution import GraspExecutor, GraspPlanConfig
         from planner.motion.trajectory import OnlineTrajectory
         from planner.motion.whole_body_ik import rank_grasps
 
@@ -222,20 +245,11 @@ class MotionNode(Node):
         config = GraspPlanConfig(backoff=p.backoff, open_fraction=p.open_fraction, squeeze=p.squeeze,
                                  lift_height=p.lift_height)
         why = Counter(r.why.split(":")[1].strip() if r.why.startswith("infeasible") else "" for r in ranked)
-        for r in ranked:
-            if not np.isfinite(r.score):
-                break
-            try:
-                plan = plan_grasp(self.ik, targets[r.index], q, config)
-            except PlanningError as exc:
-                self.io.report(Level.WARNING, "grasp_unplannable", f"candidate {r.index}: {exc}")
-                why[f"{exc.stage} {exc.result.reason.split(':')[0]}"] += 1
-                continue
-            plan, blocked = with_clear_path(plan, self.ik.joint_names, self.guard.workspace, self.ik.clearance)
-            if blocked:
-                self.io.report(Level.WARNING, "grasp_unplannable", f"candidate {r.index}: path {blocked}")
-                why["path"] += 1
-                continue
+        chosen = self._choose(self._plannable(ranked, targets, q, config, why), grasps)
+        if chosen == "wait":
+            return
+        if chosen is not None:
+            r, plan = chosen
             self.attempts += 1
             self.unplannable = 0
             trajectory = OnlineTrajectory(self.limits, 1.0 / p.control_hz, q)
@@ -256,6 +270,70 @@ class MotionNode(Node):
         self.fresh_after_ns = grasps.stamp_ns + 1  # wait for the next sampling
         if self.unplannable >= p.replans:
             self._final("no_feasible_grasp", f"{p.replans} candidate sets in a row, none executable (last: {summary})")
+
+    def _plannable(self, ranked, targets, q, config, why):
+        """(ranking, plan) of each candidate in ranked order whose plan and path are clear; the reasons of the
+        others counted in `why`."""
+        from planner.motion.grasp_execution import PlanningError, plan_grasp, with_clear_path
+
+        for r in ranked:
+            if not np.isfinite(r.score):
+                return
+            try:
+                plan = plan_grasp(self.ik, targets[r.index], q, config)
+            except PlanningError as exc:
+                self.io.report(Level.WARNING, "grasp_unplannable", f"candidate {r.index}: {exc}")
+                why[f"{exc.stage} {exc.result.reason.split(':')[0]}"] += 1
+                continue
+            plan, blocked = with_clear_path(plan, self.ik.joint_names, self.guard.workspace, self.ik.clearance)
+            if blocked:
+                self.io.report(Level.WARNING, "grasp_unplannable", f"candidate {r.index}: path {blocked}")
+                why["path"] += 1
+                continue
+            yield r, plan
+
+    def _choose(self, plannable, grasps: GraspCandidates):
+        """The first plannable candidate; with predict_lift, the first whose lift simulated on the completed
+        solid holds (at most predict_limit simulated), else - after waiting for one more set ("wait") - the
+        first plannable. None: nothing plannable."""
+        import time
+
+        if self.predictor is None:
+            return next(plannable, None)
+        if self.cloud is None or self.camera is None:
+            self.io.report(Level.WARNING, "lift_prediction", "no object cloud or camera pose yet: not predicting")
+            return next(plannable, None)
+        from perception.shape_completion import view_hull
+
+        self.predictor.set_object(*view_hull(self.cloud, self.camera))
+        first, tried, start = None, 0, time.perf_counter()
+        for r, plan in plannable:
+            first = first or (r, plan)
+            if tried >= self.params.predict_limit:
+                break
+            tried += 1
+            k = r.index
+            wrist = self.object_pose @ grasps.wrist_poses[k]
+            result = self.predictor(wrist, dict(zip(grasps.joint_names, map(float, grasps.joints[k]))))
+            self.io.report(Level.INFO, "lift_prediction", f"candidate {k}: {result.outcome} on the completed solid "
+                                                          f"({result.reason})")
+            if result.success:
+                self.unpredicted = 0
+                self.io.report(Level.INFO, "lift_predicted", f"candidate {k}: held on the completed solid, "
+                                                             f"{tried} simulated in {time.perf_counter() - start:.1f} s")
+                return r, plan
+        if first is None:
+            return None
+        self.unpredicted += 1
+        if self.unpredicted < 2:
+            self.io.report(Level.WARNING, "lift_prediction", f"none of {tried} candidates held on the completed solid: "
+                                                             "waiting for the next set")
+            self.fresh_after_ns = grasps.stamp_ns + 1
+            return "wait"
+        self.unpredicted = 0
+        self.io.report(Level.WARNING, "lift_prediction", f"none of {tried} held on the completed solid in two sets: "
+                                                         f"executing the best plannable (candidate {first[0].index})")
+        return first
 
     def _control(self) -> None:
         from drivers.safety import CommandError

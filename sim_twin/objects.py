@@ -49,7 +49,7 @@ def build_object(
     # SAPIEN reads convex pieces from files at build time.
     with tempfile.TemporaryDirectory(prefix="tro_obj_") as tmp:
         for i, (vertices, triangles) in enumerate(convex_decomposition(shape.mesh_path)):
-            path = _write_obj(Path(tmp) / f"part{i}.obj", vertices, triangles)
+            path = write_obj(Path(tmp) / f"part{i}.obj", vertices, triangles)
             builder.add_convex_collision_from_file(str(path), **kw)
         return builder.build(name=f"object:{shape.name}")
 
@@ -81,7 +81,7 @@ def convex_decomposition(mesh_path: str) -> tuple[tuple[np.ndarray, np.ndarray],
     return parts
 
 
-def _write_obj(path: Path, vertices: np.ndarray, triangles: np.ndarray) -> Path:
+def write_obj(path: Path, vertices: np.ndarray, triangles: np.ndarray) -> Path:
     lines = [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in vertices]
     lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in triangles]
     path.write_text("\n".join(lines) + "\n")

@@ -45,11 +45,15 @@ nodes:
     publishes: {grasps: /grasp/candidates}
   motion:
     class: planner.nodes.MotionNode   # clocked by /arm/state (120 Hz from the twin)
-    heartbeat_timeout_s: 10.0   # ranking solves IK for every candidate in one callback
-    params: {robot: xarm7, hand: leap, control_hz: 120, object_frame: object, attempts: 3,
+    heartbeat_timeout_s: 30.0   # ranking solves IK for every candidate, and predicting lifts simulates some
+    # predict_lift: a candidate is executed only if its lift, simulated on the solid completed from the cloud,
+    # holds (docs/motion.md)
+    params: {robot: xarm7, hand: leap, control_hz: 120, object_frame: object, attempts: 3, predict_lift: true,
              end_run: true}   # the run ends at the verdict
     subscribes:   # in lockstep a step's messages are dispatched in this order: the clock (arm state) last
       hand_state: /hand/state
+      tf: /tf
+      object_cloud: /object/cloud
       grasps: /grasp/candidates
       object_pose: /object/pose
       arm_state: {topic: /arm/state, queue: fifo, depth: 10}   # every state is a control cycle
