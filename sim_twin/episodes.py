@@ -68,7 +68,7 @@ def run_episode(graph: GraphConfig, log_path: Path, timeout_s: float = 240.0, ho
     result = launcher.run(duration_s=timeout_s + hold_s + (0.0 if graph.lockstep else 5.0))
     launcher_done.set()
     watcher.join(5.0)
-    tried = sum(e.event == "grasp_approach" for e in result.events if e.node == "motion")
+    tried = sum(e.event == "grasp_selected" for e in result.events if e.node == "motion")
     verdict = motion_verdict(result.events)  # also when the graph ended the run itself at the verdict
     if verdict is not None:
         outcome, _, why = verdict.message.partition(": ")

@@ -40,3 +40,49 @@ def test_a_grasp_beside_the_object_finds_no_contact_and_one_under_the_table_is_u
     wrist, joints = bringup((0.0, 0.0, -0.12))  # the palm 7 cm below the table top
     under = check(named_object("cylinder"), wrist, joints)
     assert not under.success and under.outcome == "unplannable" and under.phases == (), under
+
+
+def visible_cylinder_points(centre_xy, camera, count=1500, seed=0):
+    """The cylinder's surface points a camera at `camera` sees (outward normal towards it), base frame."""
+    from planner.objects import surface_points
+
+    points, normals = surface_points(named_object("cylinder"), 6000, seed=seed)
+    points = points + [centre_xy[0], centre_xy[1], named_object("cylinder").half_height()]
+    seen = np.einsum("ij,ij->i", normals, camera - points) > 0
+    return points[seen][:count]
+
+
+def test_the_view_hull_completes_a_cylinder_seen_from_one_side():
+    from perception.shape_completion import view_hull
+
+    camera = np.array([0.95, 0.0, 0.65])
+    points = visible_cylinder_points((0.5, 0.0), camera)
+    assert points[:, 0].max() < 0.5 + 0.03 + 1e-6 and points[:, 0].min() > 0.5 - 0.03  # the near side and the top
+    vertices, triangles = view_hull(points, camera)
+    assert vertices[:, 2].min() == pytest.approx(0.0) and vertices[:, 2].max() == pytest.approx(0.12, abs=1e-3)
+    assert np.ptp(vertices[:, :2], axis=0) == pytest.approx([0.06, 0.06], abs=0.008)  # the hidden back is filled
+    signed = np.einsum("fi,fi->f", np.cross(vertices[triangles[:, 1]] - vertices[triangles[:, 0]],
+                                           vertices[triangles[:, 2]] - vertices[triangles[:, 0]]), vertices[triangles[:, 0]])
+    assert signed.sum() / 6 == pytest.approx(np.pi * 0.03**2 * 0.12, rel=0.15)  # outward winding: positive volume
+    with pytest.raises(ValueError, match="straight above"):
+        view_hull(points, np.array([0.5, 0.0, 1.0]) + [points.mean(0)[0] - 0.5, points.mean(0)[1], 0])
+
+
+def test_a_lift_predicted_on_the_view_hull_follows_the_grasp(check):
+    """The bringup grasp, simulated on the solid completed from the cylinder's visible points, holds; the same
+    hand 20 cm to the side closes on air: the prediction says so before any arm moves."""
+    from perception.shape_completion import view_hull
+    from sim_twin.lift_check import LiftCheckConfig, LiftPrediction
+
+    camera = np.array([0.95, 0.0, 0.65])
+    predictor = LiftPrediction(load_assembly("leap", "xarm7"), LiftCheckConfig())
+    with pytest.raises(ValueError, match="set_object"):
+        predictor(np.eye(4), {})
+    predictor.set_object(*view_hull(visible_cylinder_points((0.5, 0.0), camera), camera))
+    on_table = np.eye(4)
+    on_table[:3, 3] = [0.5, 0.0, named_object("cylinder").half_height()]
+    wrist, joints = bringup()
+    held = predictor(on_table @ wrist, joints)
+    assert held.success and held.outcome == "lifted", held
+    wrist, joints = bringup((0.0, -0.20, 0.0))
+    assert predictor(on_table @ wrist, joints).outcome == "no_contact"
