@@ -6,7 +6,9 @@ For each episode log of `bench/pipeline.py --keep-logs DIR`: the first candidate
 gravity, the table, the pipeline's executor) on the true object at the episode's placement, beside features
 the planner can compute from what it sees - the grasp node's score, and from the tracked cloud (one view, PCA
 normals): Q1, the deepest penetration, the links and fingers in contact, the thumb in contact, the palm's
-distance. Prints per episode the lift-valid share of the candidates and which one each ranking would pick,
+distance; the motion node's lift prediction (the lift simulated on the solid completed from the cloud,
+perception/shape_completion.py), at the twin's friction and at 0.7 of it; and what a known-mesh mode could
+predict (the true shape, the grasp 2 mm / 1 deg off where a registration error puts it). Prints per episode the lift-valid share of the candidates and which one each ranking would pick,
 then per feature the ROC AUC against the lift outcome (over the candidates the arm can plan).
 
     python bench/pipeline.py --episodes 24 --keep-logs /tmp/logs
@@ -29,15 +31,11 @@ from tqdm import tqdm  # noqa: E402
 from deploy.mcap_log import read_log  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
 from planner.metrics import evaluate_quality, grasp_contacts  # noqa: E402
-from planner.objects import ObjectShape, named_object  # noqa: E402
+from planner.objects import named_object  # noqa: E402
 from planner.robots.description import load_assembly  # noqa: E402
 from planner.robots.hand_model import HandModel  # noqa: E402
-from sim_twin.lift_check import LiftCheck, LiftCheckConfig  # noqa: E402
-
-
-def write_obj(path: Path, vertices: np.ndarray, triangles: np.ndarray) -> None:
-    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in vertices] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in triangles]
-    path.write_text("\n".join(lines) + "\n")
+from perception.shape_completion import view_hull  # noqa: E402
+from sim_twin.lift_check import LiftCheck, LiftCheckConfig, LiftPrediction  # noqa: E402
 
 
 def cloud_normals(points: np.ndarray, neighbours: int = 16) -> np.ndarray:
@@ -49,34 +47,6 @@ def cloud_normals(points: np.ndarray, neighbours: int = 16) -> np.ndarray:
     normals = np.linalg.eigh(np.einsum("nki,nkj->nij", local, local))[1][:, :, 0]
     flip = np.einsum("ij,ij->i", normals, points - points.mean(0)) < 0
     return np.where(flip[:, None], -normals, normals)
-
-
-def perceived_hull(points: np.ndarray, camera: np.ndarray, table_z: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """A solid for one view's points (base frame): the points, their mirror image about the vertical plane
-    half-way between the nearest and the farthest visible points from the camera, horizontally (the symmetry
-    prior of shape completion), both dropped onto the table; the convex hull of all. (vertices, triangles)."""
-    from scipy.spatial import ConvexHull
-
-    view = points.mean(0) - camera
-    view[2] = 0.0
-    view /= np.linalg.norm(view)
-    depth = points @ view
-    middle = 0.5 * (depth.min() + depth.max())
-    mirrored = points - 2.0 * (depth - middle)[:, None] * view
-    solid = np.concatenate([points, mirrored])
-    solid = np.concatenate([solid, solid * [1, 1, 0] + [0, 0, table_z]])
-    hull = ConvexHull(solid)
-    keep = np.unique(hull.simplices)
-    index = np.full(len(solid), -1)
-    index[keep] = np.arange(len(keep))
-    triangles = index[hull.simplices]
-    # outward winding (ConvexHull's simplices are unordered)
-    centre = solid[keep].mean(0)
-    v = solid[keep]
-    normal = np.cross(v[triangles[:, 1]] - v[triangles[:, 0]], v[triangles[:, 2]] - v[triangles[:, 0]])
-    flip = np.einsum("ij,ij->i", normal, v[triangles[:, 0]] - centre) < 0
-    triangles[flip] = triangles[flip][:, ::-1]
-    return v, triangles
 
 
 def finger_of_links(assembly) -> dict[str, int]:
@@ -130,8 +100,8 @@ def auc(score: np.ndarray, label: np.ndarray) -> float:
     return float(greater)
 
 
-FEATURES = ("mesh_lift", "hull_lift", "model_score", "q1", "penetration_mm", "contact_links", "contact_fingers", "thumb_contact",
-            "palm_distance_mm")
+FEATURES = ("mesh_lift", "hull_lift", "hull_lift_friction_0.7", "model_score", "q1", "penetration_mm", "contact_links",
+            "contact_fingers", "thumb_contact", "palm_distance_mm")
 LOWER_IS_BETTER = {"penetration_mm", "palm_distance_mm"}
 
 
@@ -149,6 +119,8 @@ def main() -> None:
     hand = HandModel(load_assembly(args.hand))
     fingers = finger_of_links(assembly)
     thumb = list(assembly.hand.config.fingertip_links).index(assembly.hand.config.thumb_tip)
+    predictors = {"hull_lift": LiftPrediction(assembly),
+                  "hull_lift_friction_0.7": LiftPrediction(assembly, LiftCheckConfig(friction=0.7))}
     rows = []
     logs = sorted(args.logs.glob("episode_*.mcap"))
     for path in tqdm(logs, desc="episodes"):
@@ -164,16 +136,8 @@ def main() -> None:
         check = LiftCheck(assembly, LiftCheckConfig(place_xy=(episode["x"], episode["y"]), yaws=(episode["yaw"],)))
         in_truth = np.linalg.inv(truth) @ track.pose  # tracked object frame in the true object's frame
         points = np.asarray(track.points, float) @ track.pose[:3, :3].T + track.pose[:3, 3]
-        hull_vertices, hull_triangles = perceived_hull(points, camera)
-        hull_path = args.out.parent / "hulls" / f"episode_{number:03d}.obj"
-        hull_path.parent.mkdir(parents=True, exist_ok=True)
-        write_obj(hull_path, hull_vertices, hull_triangles)
-        hull = ObjectShape(f"perceived_{number}", "mesh", mesh_path=str(hull_path))
-        centre = hull_vertices.mean(0)  # the hull's object frame: its vertices' mean (planner.objects), base axes
-        in_hull = np.eye(4)
-        in_hull[:3, 3] = -centre
-        in_hull = in_hull @ track.pose
-        hull_check = LiftCheck(assembly, LiftCheckConfig(place_xy=(centre[0], centre[1]), yaws=(0.0,)))
+        for predictor in predictors.values():
+            predictor.set_object(*view_hull(points, camera))
         # a registration 2 mm / 1 deg off: the prediction sees the grasp where the robot believes it is on the
         # object, the execution (the truth check above) where it really is
         rng = np.random.default_rng(number)
@@ -186,8 +150,9 @@ def main() -> None:
         for k, row in enumerate(features(hand, fingers, thumb, grasps, np.asarray(track.points, float))):
             joints = dict(zip(grasps.joint_names, grasps.joints[k]))
             result = check(shape, in_truth @ grasps.wrist_poses[k], joints)
-            on_hull = hull_check(hull, in_hull @ grasps.wrist_poses[k], joints)
-            row["hull_lift"] = float(on_hull.success) + 0.5 * (on_hull.outcome == "dropped")
+            for name, predictor in predictors.items():  # the motion node's lift prediction
+                predicted = predictor(track.pose @ grasps.wrist_poses[k], joints)
+                row[name] = float(predicted.success) + 0.5 * (predicted.outcome == "dropped")
             # the known-mesh mode's prediction: the true shape, the grasp where a registration error puts it
             on_mesh = check(shape, believed @ grasps.wrist_poses[k], joints)
             row["mesh_lift"] = float(on_mesh.success) + 0.5 * (on_mesh.outcome == "dropped")

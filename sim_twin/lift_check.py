@@ -30,7 +30,8 @@ from planner.motion.whole_body_ik import WholeBodyIK
 from planner.objects import ObjectShape
 from planner.robots.limits import JointLimits
 from sim_twin.drivers import SimJointDriver
-from sim_twin.scene import TwinScene
+from sim_twin.objects import ObjectPhysics
+from sim_twin.scene import TwinConfig, TwinScene
 
 
 @dataclass(frozen=True)
@@ -48,6 +49,9 @@ class LiftCheckConfig:
     """Simulated seconds for the whole attempt."""
     settle_steps: int = 60
     """Physics steps for the object to come to rest on the table before the attempt."""
+    friction: float = 1.0
+    """Static and dynamic friction of the hand and the object (the twin's: 1): lower, a prediction passes only
+    grasps with a margin."""
 
 
 @dataclass(frozen=True)
@@ -90,8 +94,9 @@ class LiftCheck:
         c = self.config
         why = []
         for yaw in c.yaws if yaws is None else yaws:
-            scene = TwinScene(self.assembly)
-            scene.add_object(shape, c.place_xy if place_xy is None else place_xy, yaw)
+            scene = TwinScene(self.assembly, TwinConfig(robot_friction=c.friction))
+            scene.add_object(shape, c.place_xy if place_xy is None else place_xy, yaw,
+                             ObjectPhysics(static_friction=c.friction, dynamic_friction=c.friction))
             scene.step(c.settle_steps)
             start = scene.object_pose(shape.name)
             try:
