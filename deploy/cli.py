@@ -293,6 +293,7 @@ def cmd_run(args) -> int:
 
     from deploy.graph import load_graph, validate
     from deploy.launcher import ProcessLauncher
+    from deploy.preflight import format_checks, graph_checks, needs_hardware
     from deploy.recorder import recorder_spec
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
@@ -308,6 +309,14 @@ def cmd_run(args) -> int:
             source = args.graph or TWIN_GRAPH
             graph = _with_robot(load_graph(source), args.robot, args.hand)
             validate(graph, source)
+            if needs_hardware(graph) and not args.no_preflight:
+                checks = graph_checks(graph)
+                print(format_checks(checks))
+                failed = sum(c.status == "fail" for c in checks)
+                if failed:
+                    print(f"deploy: not starting {graph.name}: {failed} preflight check(s) failed (fix them, then "
+                          "`deploy doctor` re-runs the checks alone)", file=sys.stderr)
+                    return 2
             attachments = {}
             robots = {(s.params.get("robot"), s.params.get("hand")) for s in graph.nodes.values() if "hand" in s.params}
             for robot, hand in sorted(robots, key=str):
@@ -324,6 +333,28 @@ def cmd_run(args) -> int:
         result = launcher.run(args.duration)
     print(f"graph {graph.name} stopped: {result.reason}")
     return _verdict(graph, result)
+
+
+def cmd_doctor(args) -> int:
+    """The preflight of a hardware graph alone: every device and dependency, one line each, with the fix."""
+    from deploy.graph import load_graph, validate
+    from deploy.preflight import format_checks, graph_checks, needs_hardware
+
+    graph_path = args.graph or GRAPHS / f"grasp_{args.robot}_{args.hand}.yaml"
+    try:
+        if not graph_path.is_file():
+            raise ConfigError(f"no hardware graph for {args.robot} + {args.hand} ({graph_path.name}); give --graph")
+        graph = load_graph(graph_path)
+        validate(graph, graph_path)
+    except (ConfigError, ValueError) as exc:
+        print(f"deploy: error: {exc}", file=sys.stderr)
+        return 2
+    if not needs_hardware(graph):
+        print(f"{graph.name} opens no devices: nothing to check")
+        return 0
+    checks = graph_checks(graph)
+    print(format_checks(checks))
+    return 1 if any(c.status == "fail" for c in checks) else 0
 
 
 def _verdict(graph, result) -> int:
@@ -660,9 +691,16 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--hand", default=None, help="override the hand of every node (default: the graph's)")
     run.add_argument("--log", type=Path, help="MCAP path (default: runs/logs/run_<time>.mcap)")
     run.add_argument("--no-log", action="store_true", help="do not record")
+    run.add_argument("--no-preflight", action="store_true", help="start a hardware graph without checking its devices")
     run.add_argument("--host", default="local", help="run this host's nodes of a multi-host graph")
     run.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
     run.set_defaults(func=cmd_run)
+
+    doctor = sub.add_parser("doctor", help="check a hardware graph's devices and dependencies, one line each, with fixes")
+    doctor.add_argument("--graph", type=Path, help="default: configs/graphs/grasp_ROBOT_HAND.yaml")
+    doctor.add_argument("--robot", default="xarm7")
+    doctor.add_argument("--hand", default="leap")
+    doctor.set_defaults(func=cmd_doctor)
 
     logs = sub.add_parser("log", help="inspect and export run logs (MCAP)")
     log_sub = logs.add_subparsers(dest="log_command", required=True)

@@ -33,6 +33,41 @@ from planner.robots.limits import JointLimits
 log = logging.getLogger(__name__)
 
 
+class SDKLog(logging.Handler):
+    """The xArm SDK's own log taken off the console while it is in use: the SDK prints every failed call to
+    stdout (about 45 lines for one unreachable arm). Its records go to this module's logger at DEBUG and are
+    counted; `summary()` is the one line worth showing."""
+
+    def __init__(self):
+        super().__init__()
+        self.records: list[logging.LogRecord] = []
+        self._saved: list[logging.Handler] | None = None
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.records.append(record)
+        log.debug("xArm SDK: %s", record.getMessage())
+
+    def summary(self) -> str:
+        errors = [r for r in self.records if r.levelno >= logging.ERROR]
+        if not self.records:
+            return ""
+        last = errors[-1] if errors else self.records[-1]
+        return f"the xArm SDK logged {len(self.records)} line(s), {len(errors)} error(s) (last: {last.getMessage()})"
+
+    def __enter__(self) -> SDKLog:
+        try:
+            from xarm.core.utils.log import logger
+        except ImportError:  # a test's fake API has no SDK logger
+            return self
+        self._logger, self._saved = logger, list(logger.handlers)
+        logger.handlers = [self]
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._saved is not None:
+            self._logger.handlers = self._saved
+
+
 @dataclass(frozen=True)
 class XArmDriverConfig:
     ip: str = "192.168.1.208"
@@ -81,9 +116,10 @@ class XArm7Driver(JointDriver):
 
     def connect(self) -> None:
         self.api = self.api_factory(self.config.ip)
-        self.api.connect()
+        with SDKLog() as sdk:
+            self.api.connect()
         if not self.api.connected:
-            raise ConnectionError(f"no xArm answers at {self.config.ip}")
+            raise ConnectionError(f"no xArm answers at {self.config.ip}" + (f"; {sdk.summary()}" if sdk.records else ""))
         code, version = self.api.get_version()
         log.info("xArm %s firmware %s", self.config.ip, version)
         self.api.register_report_callback(self._on_report, report_cartesian=False, report_joints=True,
@@ -97,12 +133,17 @@ class XArm7Driver(JointDriver):
     def probe(self) -> dict:
         """Connect and read the controller's state without changing anything (`deploy drivers check`)."""
         api = self.api_factory(self.config.ip)
-        api.connect()
-        if not api.connected:
-            raise ConnectionError(f"no xArm answers at {self.config.ip}")
-        try:
+        with SDKLog() as sdk:
+            api.connect()
+            if not api.connected:
+                raise ConnectionError(f"no xArm answers at {self.config.ip}" + (f"; {sdk.summary()}" if sdk.records else ""))
             code, version = api.get_version()
+            if code != 0:
+                api.disconnect()
+                raise ConnectionError(f"{self.config.ip} does not answer as an xArm controller (get_version: code "
+                                      f"{code}); {sdk.summary()}")
             code, (position, _, _) = api.get_joint_states(is_radian=True)
+        try:
             return {"ip": self.config.ip, "version": version, "mode": api.mode, "state": api.state,
                     "error": xc.error_name(api.error_code) if api.error_code else "",
                     "warning": xc.warning_name(api.warn_code) if api.warn_code else "",
