@@ -196,12 +196,24 @@ class Supervisor:
         event, node, message = failure
         with self._lock:
             self._stopping = True  # our own safe stop below is not another e-stop
+        self._await_listeners(workers, node.split(","))
         self._publish_status(Level.ERROR, event, node, message)
         self._publish_status(Level.ERROR, "safe_stop", f"{SUPERVISOR_PREFIX}:{self.host}", f"{event}: {node}")
         self._safe_stop.put(codec_for(SafeStop).encode(SafeStop(self.now_ns(), f"{event}: {node}: {message}")))
         time.sleep(self.graph.safe_stop_grace_s)  # drivers hold and disable; the beat thread keeps beating
         self.stop(workers)
         return GraphResult(event, self.events)
+
+    def _await_listeners(self, workers: list[Worker], failed: list[str], limit_s: float = 5.0) -> None:
+        """Before the failure is announced: every other node still starting has subscribed (its first beat comes
+        after its subscriptions), so the recorder of a graph that fails at start-up logs why."""
+        end = time.monotonic() + min(limit_s, self.graph.startup_timeout_s)
+        alive = {n for w in workers if w.alive() for n in w.nodes} - set(failed)
+        while time.monotonic() < end:
+            with self._lock:
+                if alive <= set(self.last_beat):
+                    return
+            time.sleep(0.05)
 
     def stop(self, workers: list[Worker]) -> None:
         for w in reversed(workers):

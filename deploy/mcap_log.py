@@ -168,6 +168,10 @@ def drop_counts(log: RunLog) -> dict[str, dict[str, int]]:
     return {n: d for n, d in drops.items() if d}
 
 
+FAILURE_EVENTS = ("node_failed", "node_died", "heartbeat_lost", "startup_timeout")
+"""The supervisor's and the runners' events that stop a graph (deploy/launcher.py, deploy/runner.py)."""
+
+
 def format_info(log: RunLog) -> str:
     lines = [f"{log.path}: {len(log.messages)} messages, {'complete' if log.complete else 'INCOMPLETE (no footer)'}"]
     if log.messages:
@@ -182,9 +186,13 @@ def format_info(log: RunLog) -> str:
         lines += [f"  {node}.{port}: {n}" for node, ports in sorted(drops.items()) for port, n in sorted(ports.items())]
     events = status_events(log)
     verdicts = [e for e in events if e.event == "verdict"]
+    failures = [e for e in events if e.event in FAILURE_EVENTS]
     if verdicts:
         v = verdicts[-1]
         lines.insert(1, f"verdict ({v.node}, at {v.stamp_ns / 1e9:.2f} s): {v.message}")
+    elif failures:  # the graph stopped on a failure before any verdict: the first one is why
+        f = failures[0]
+        lines.insert(1, f"stopped by a failure: {f.event} {f.node}: {f.message}")
     if events:
         lines.append("status events:")
         lines += [f"  {e.stamp_ns} level {e.level} {e.event} {e.node}: {e.message}" for e in events]

@@ -155,10 +155,22 @@ class NodeRunner:
             except Exception:
                 log.exception("node %s: could not report its failure", self.name)
         finally:
+            self._drain_raw()
             try:
                 self.node.close()
             except Exception:
                 log.exception("node %s: close() failed", self.name)
+
+    def _drain_raw(self) -> None:
+        """Raw subscriptions (the recorder) get what is still queued before the node closes: a graph that fails
+        at start-up is never released, and its log must still hold the failure's status events."""
+        while (item := self.inbox.get(0.0)) is not None:
+            if item[0] == _RAW_PORT:
+                try:
+                    self.node.on_raw(item[1])
+                except Exception:
+                    log.exception("node %s: on_raw while closing failed", self.name)
+                    return
 
     def _apply_scheduling(self) -> None:
         """Priority and affinity of this node's thread (Linux applies both per thread)."""

@@ -16,6 +16,8 @@ class SourceParams:
     count: int = 50
     crash_after: int = 0
     """Raise in tick() after this many messages (0 = never)."""
+    missing_device: str = ""
+    """Fail in start() as a driver does whose device is not there (a path to open)."""
 
 
 class CountingSource(Node):
@@ -26,6 +28,8 @@ class CountingSource(Node):
 
     def start(self) -> None:
         self.sent = 0
+        if self.params.missing_device:
+            open(self.params.missing_device, "rb").close()
 
     def tick(self, now_ns: int) -> None:
         if self.params.crash_after and self.sent >= self.params.crash_after:

@@ -181,3 +181,21 @@ def test_replay_of_a_deterministic_node_is_identical(tmp_path):
     assert (diff.recorded, diff.replayed, diff.identical, diff.first_difference) == (40, 40, 40, None)
     with pytest.raises(ValueError, match="no nodes"):
         replay_graph(recorded, ["nope"], tmp_path / "x.mcap")
+
+
+def test_a_node_that_fails_at_start_up_leaves_a_log_that_says_why(tmp_path):
+    """The graph is never released (a driver's device is missing), yet the log holds the runner's and the
+    supervisor's status events and `deploy log info` leads with the failure."""
+    from deploy.mcap_log import format_info
+
+    sink, path = tmp_path / "sink.txt", tmp_path / "run.mcap"
+    graph = graph_from_dict(chain(sink, missing_device=str(tmp_path / "ttyUSB9")))
+    graph = replace(graph, nodes={"recorder": recorder_spec(graph, path), **graph.nodes})
+    result = ProcessLauncher(graph).run(duration_s=30.0)
+    assert result.reason == "node_failed" and not values(sink)
+    log = read_log(path)
+    events = [log.decode(m) for m in log.topic("/status")]
+    failed = [e for e in events if e.event == "node_failed"]
+    assert failed and failed[0].node == "src" and failed[0].message.startswith("FileNotFoundError:")
+    assert any(e.event == "safe_stop" and e.node.startswith("_supervisor") for e in events)
+    assert format_info(log).split("\n")[1].startswith("stopped by a failure: node_failed src: FileNotFoundError")
