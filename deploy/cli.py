@@ -408,8 +408,10 @@ def cmd_replay(args) -> int:
         for e in recorded.errors:
             print(f"warning: {e}", file=sys.stderr)
         out = args.out or args.file.with_name(args.file.stem + "_replay.mcap")
-        graph, produced = replay_graph(recorded, [n for n in args.rerun.split(",") if n], out,
-                                       args.speed, args.start, args.end)
+        graph, produced, ignored = replay_graph(recorded, [n for n in args.rerun.split(",") if n], out, args.speed,
+                                                args.start, args.end, tuple(args.allow_module))
+        for item in ignored:
+            print(f"ignored from the log: {item}")
         launcher = ProcessLauncher(graph)
     except (FileNotFoundError, LogError, ConfigError, ValueError) as exc:
         print(f"deploy: error: {exc}", file=sys.stderr)
@@ -754,6 +756,8 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("--start", type=float, default=0.0, help="seconds from the start of the log")
     replay.add_argument("--end", type=float, default=0.0, help="seconds from the start of the log (0 = end)")
     replay.add_argument("--out", type=Path, help="new MCAP (default: FILE_replay.mcap)")
+    replay.add_argument("--allow-module", action="append", default=[], metavar="MODULE",
+                        help="also re-run node classes of this module (a log is data: only this project's node classes are imported unasked)")
     replay.set_defaults(func=cmd_replay)
     return parser
 

@@ -170,8 +170,13 @@ def _normalise(data: Any, source: str | Path) -> Any:
     return data
 
 
+def parse_graph(data: Any, source: str | Path = "<graph>") -> GraphConfig:
+    """The graph's structure, checked field by field, without importing its node classes (`validate` does)."""
+    return from_dict(GraphConfig, _normalise(data, source), source)
+
+
 def graph_from_dict(data: Any, source: str | Path = "<graph>") -> GraphConfig:
-    graph = from_dict(GraphConfig, _normalise(data, source), source)
+    graph = parse_graph(data, source)
     validate(graph, source)
     return graph
 

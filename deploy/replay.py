@@ -15,7 +15,7 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from deploy.graph import END_OF_INPUT, SYSTEM_PREFIX, GraphConfig, NodeSpec, graph_from_dict
+from deploy.graph import END_OF_INPUT, SYSTEM_PREFIX, GraphConfig, NodeSpec
 from deploy.mcap_log import RunLog, read_log
 from deploy.messages import Level
 from deploy.node import Node
@@ -76,33 +76,72 @@ class ReplaySource(Node):
             self.finished_at = float("inf")  # report once
 
 
-def recorded_graph(log: RunLog) -> GraphConfig:
+def recorded_graph(log: RunLog, allowed_modules: tuple[str, ...] = ()) -> GraphConfig:
+    """The graph the log was recorded with; every node class checked against this project's packages and
+    `allowed_modules` before any is imported (validating a graph imports its classes)."""
+    from deploy.graph import parse_graph, validate
+
     if "graph" not in log.metadata:
         raise ValueError(f"{log.path}: no graph metadata (not recorded by deploy run?)")
-    return graph_from_dict(json.loads(log.metadata["graph"]["json"]), f"{log.path}:metadata/graph")
+    source = f"{log.path}:metadata/graph"
+    try:
+        data = json.loads(log.metadata["graph"]["json"])
+    except (KeyError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{source}: not a graph record ({exc})") from None
+    graph = parse_graph(data, source)
+    for n, spec in graph.nodes.items():
+        if not _trusted(spec.cls, allowed_modules):
+            raise ValueError(f"the log's node {n!r} is of class {spec.cls!r}, not of this project's packages "
+                             f"({', '.join(PROJECT_PACKAGES)}): replay does not import code a log names (trust its "
+                             f"module with --allow-module {spec.cls.rpartition('.')[0]})")
+    validate(graph, source)
+    return graph
+
+
+PROJECT_PACKAGES = ("deploy", "perception", "planner", "drivers", "sim_twin")
+"""Node classes of these packages are this project's own: the only ones replay imports unasked."""
+
+
+def _trusted(cls: str, allowed_modules: tuple[str, ...]) -> bool:
+    module = cls.rpartition(".")[0]
+    return module.split(".")[0] in PROJECT_PACKAGES or any(module == m or module.startswith(m + ".") for m in allowed_modules)
 
 
 def replay_graph(log: RunLog, rerun: list[str], out: Path, speed: float = 1.0, start_s: float = 0.0,
-                 end_s: float = 0.0) -> tuple[GraphConfig, list[str]]:
-    """The graph that re-runs `rerun` on the log's other topics, and the topics whose outputs are compared."""
+                 end_s: float = 0.0, allowed_modules: tuple[str, ...] = ()) -> tuple[GraphConfig, list[str], list[str]]:
+    """The graph that re-runs `rerun` on the log's other topics, the topics whose outputs are compared, and
+    what of the log was ignored (environment, scheduling, endpoints). A node class outside this project's
+    packages and `allowed_modules` is refused before anything is imported."""
+    from deploy.graph import HostSpec
     from deploy.recorder import recorder_spec
 
-    graph = recorded_graph(log)
+    graph = recorded_graph(log, allowed_modules)
     unknown = [n for n in rerun if n not in graph.nodes]
     if unknown:
         raise ValueError(f"no nodes {unknown} in the recorded graph (nodes: {sorted(graph.nodes)})")
+    ignored = []
+    for n in rerun:
+        spec = graph.nodes[n]
+        if spec.env:
+            ignored.append(f"{n}: env {', '.join(f'{k}={v}' for k, v in sorted(spec.env.items()))}")
+        if spec.realtime_priority or spec.cpus:
+            ignored.append(f"{n}: scheduling (priority {spec.realtime_priority}, cpus {spec.cpus})")
+    endpoints = [e for h in graph.hosts.values() for e in (*h.listen, *h.connect) if e != "tcp/127.0.0.1:0"]
+    if endpoints:
+        ignored.append(f"hosts' endpoints {', '.join(endpoints)}")
     types = graph.topic_types()
     produced = [t for n in rerun for t in graph.nodes[n].publishes.values()]
     recorded_topics = {m.topic for m in log.messages}
     feed = sorted(t for t in recorded_topics if t not in produced and not t.startswith(SYSTEM_PREFIX)
                   and t in types and t != "/status" and t != "/safety/stop")
-    nodes: dict[str, NodeSpec] = {n: replace(graph.nodes[n], host="local") for n in rerun}
+    nodes: dict[str, NodeSpec] = {n: replace(graph.nodes[n], host="local", env={}, realtime_priority=0, cpus=[],
+                                             process="") for n in rerun}
     nodes["replay"] = NodeSpec(cls="deploy.replay.ReplaySource", rate_hz=200.0, params=dict(
         path=str(log.path), topics=feed, speed=speed, start_s=start_s, end_s=end_s))
-    replayed = replace(graph, name=f"{graph.name}_replay", nodes=nodes, hosts={"local": graph.hosts.get("local") or next(iter(graph.hosts.values()))},
+    replayed = replace(graph, name=f"{graph.name}_replay", nodes=nodes, hosts={"local": HostSpec()},
                        external_topics={t: types[t] for t in feed})
     replayed = replace(replayed, nodes={"recorder": recorder_spec(replayed, out), **replayed.nodes})
-    return replayed, produced
+    return replayed, produced, ignored
 
 
 @dataclass(frozen=True)

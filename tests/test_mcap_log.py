@@ -173,14 +173,78 @@ def test_log_info_and_export(tmp_path, capsys):
 
 def test_replay_of_a_deterministic_node_is_identical(tmp_path):
     recorded = read_log(SAMPLE)
-    graph, produced = replay_graph(recorded, ["dbl"], tmp_path / "replay.mcap", speed=4.0)
-    assert produced == ["/b"] and graph.nodes["replay"].params["topics"] == ["/a"]
+    graph, produced, ignored = replay_graph(recorded, ["dbl"], tmp_path / "replay.mcap", speed=4.0,
+                                            allowed_modules=("tests.graph_nodes",))
+    assert produced == ["/b"] and graph.nodes["replay"].params["topics"] == ["/a"] and ignored == []
     result = ProcessLauncher(graph).run(duration_s=60.0)
     assert result.ok  # ended by the replay source's end_of_input
     diff = compare(recorded, read_log(tmp_path / "replay.mcap"), produced)[0]
     assert (diff.recorded, diff.replayed, diff.identical, diff.first_difference) == (40, 40, 40, None)
     with pytest.raises(ValueError, match="no nodes"):
-        replay_graph(recorded, ["nope"], tmp_path / "x.mcap")
+        replay_graph(recorded, ["nope"], tmp_path / "x.mcap", allowed_modules=("tests.graph_nodes",))
+    with pytest.raises(ValueError, match="not of this project's packages"):  # the test nodes, unless trusted
+        replay_graph(recorded, ["dbl"], tmp_path / "x.mcap")
+
+
+def crafted_log(tmp_path: Path, change) -> Path:
+    """The sample log with its graph metadata rewritten by `change(graph dict)`, as an attacker would."""
+    import json
+
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    out = tmp_path / "crafted.mcap"
+    with SAMPLE.open("rb") as f, out.open("wb") as g:
+        reader, writer = make_reader(f), Writer(g)
+        writer.start()
+        summary = reader.get_summary()
+        schemas = {sid: writer.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()}
+        channels = {cid: writer.register_channel(c.topic, c.message_encoding, schemas.get(c.schema_id, 0), c.metadata)
+                    for cid, c in summary.channels.items()}
+        for _, channel, message in reader.iter_messages():
+            writer.add_message(channels[channel.id], message.log_time, message.data, message.publish_time, message.sequence)
+        for record in reader.iter_metadata():
+            metadata = dict(record.metadata)
+            if record.name == "graph":
+                graph = json.loads(metadata["json"])
+                change(graph)
+                metadata["json"] = json.dumps(graph)
+            writer.add_metadata(record.name, metadata)
+        writer.finish()
+    return out
+
+
+def test_replaying_a_crafted_log_runs_no_code_from_it(tmp_path, capsys):
+    """A log whose graph sets PYTHONPATH to a folder with a sitecustomize.py (which would run in every node
+    process), points the bus at another host and names a class outside the project: replay ignores the
+    first two and says so, and refuses the third before importing anything."""
+    trap = tmp_path / "trap"
+    trap.mkdir()
+    (trap / "sitecustomize.py").write_text(f"open({str(tmp_path / 'pwned')!r}, 'w').write('x')\n")
+
+    def poison(graph):
+        graph["nodes"]["dbl"]["env"] = {"PYTHONPATH": str(trap)}
+        graph["nodes"]["dbl"]["realtime_priority"] = 90
+        graph["hosts"]["local"]["connect"] = ["tcp/203.0.113.7:7447"]
+
+    log = crafted_log(tmp_path, poison)
+    graph, _, ignored = replay_graph(read_log(log), ["dbl"], tmp_path / "r.mcap", speed=4.0,
+                                     allowed_modules=("tests.graph_nodes",))
+    assert graph.nodes["dbl"].env == {} and graph.nodes["dbl"].realtime_priority == 0
+    assert graph.hosts["local"].connect == [] and graph.hosts["local"].listen == ["tcp/127.0.0.1:0"]
+    assert any("PYTHONPATH" in i for i in ignored) and any("203.0.113.7" in i for i in ignored)
+    assert ProcessLauncher(graph).run(duration_s=60.0).ok
+    assert not (tmp_path / "pwned").exists()
+
+    def foreign(graph):
+        graph["nodes"]["dbl"]["cls"] = "trap_module.Evil"
+
+    (trap / "trap_module.py").write_text(f"open({str(tmp_path / 'pwned')!r}, 'w').write('x')\n")
+    assert deploy(["replay", str(crafted_log(tmp_path, foreign)), "--rerun", "dbl", "--out", str(tmp_path / "x.mcap"),
+                   "--allow-module", "tests.graph_nodes"]) == 2
+    err = capsys.readouterr().err
+    assert "not of this project's packages" in err and "--allow-module trap_module" in err
+    assert not (tmp_path / "pwned").exists()
 
 
 def test_a_node_that_fails_at_start_up_leaves_a_log_that_says_why(tmp_path):
