@@ -11,6 +11,7 @@ import copy
 import dataclasses
 import importlib
 import json
+import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -190,6 +191,15 @@ def validate(graph: GraphConfig, source: str | Path) -> None:
 
     if not graph.nodes:
         raise ConfigError(source, "nodes", "a graph needs at least one node")
+    for key in ("heartbeat_period_s", "heartbeat_timeout_s", "startup_timeout_s", "shutdown_timeout_s"):
+        value = getattr(graph, key)
+        if not (math.isfinite(value) and value > 0):  # a zero period spins, a NaN timeout never fires
+            raise ConfigError(source, key, f"must be a positive number of seconds, got {value}")
+    if graph.heartbeat_timeout_s <= graph.heartbeat_period_s:
+        raise ConfigError(source, "heartbeat_timeout_s", f"{graph.heartbeat_timeout_s} s is not longer than the "
+                          f"heartbeat period {graph.heartbeat_period_s} s: every node would be lost")
+    if not (math.isfinite(graph.safe_stop_grace_s) and graph.safe_stop_grace_s >= 0):
+        raise ConfigError(source, "safe_stop_grace_s", f"must be >= 0 s, got {graph.safe_stop_grace_s}")
     if graph.lockstep:
         if not graph.clock.step_hz > 0 or graph.clock.step_hz == float("inf"):
             raise ConfigError(source, "clock.step_hz", f"must be a positive number, got {graph.clock.step_hz}")
@@ -208,8 +218,11 @@ def validate(graph: GraphConfig, source: str | Path) -> None:
             raise ConfigError(source, f"{where}.class", str(exc)) from None
         if spec.host not in graph.hosts:
             raise ConfigError(source, f"{where}.host", f"unknown host {spec.host!r} (hosts: {sorted(graph.hosts)})")
-        if spec.rate_hz < 0:
-            raise ConfigError(source, f"{where}.rate_hz", "must be >= 0")
+        if not (math.isfinite(spec.rate_hz) and spec.rate_hz >= 0):
+            raise ConfigError(source, f"{where}.rate_hz", f"must be a finite number >= 0, got {spec.rate_hz}")
+        if not (math.isfinite(spec.heartbeat_timeout_s) and spec.heartbeat_timeout_s >= 0):
+            raise ConfigError(source, f"{where}.heartbeat_timeout_s", f"must be >= 0 s (0: the graph's), got "
+                              f"{spec.heartbeat_timeout_s}")
         if graph.lockstep and spec.rate_hz > graph.clock.step_hz:
             raise ConfigError(source, f"{where}.rate_hz", f"{spec.rate_hz} Hz is faster than the lockstep clock's "
                               f"{graph.clock.step_hz} steps/s")

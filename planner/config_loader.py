@@ -8,6 +8,8 @@ with one message that says where, not with a KeyError deep in a node.
 from __future__ import annotations
 
 import dataclasses
+import math
+import re
 import types
 import typing
 from pathlib import Path
@@ -27,13 +29,41 @@ class ConfigError(ValueError):
         super().__init__(f"{source}: {field or '<root>'}: {message}")
 
 
+class StrictLoader(yaml.SafeLoader):
+    """PyYAML's safe loader with two YAML 1.1 habits removed: a key given twice in one mapping is an error
+    (PyYAML keeps the last, so a second node of the same name silently replaced the first), and numbers in
+    YAML 1.2's forms are numbers (`1e9`, `1.0e9`, `-2E-3` are strings to YAML 1.1)."""
+
+
+def _no_duplicate_keys(loader: StrictLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
+    seen: dict[Any, yaml.Node] = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                "while constructing a mapping", node.start_mark,
+                f"found key {key!r} twice (first on line {seen[key].start_mark.line + 1})", key_node.start_mark)
+        seen[key] = key_node
+    return loader.construct_mapping(node, deep=deep)
+
+
+StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _no_duplicate_keys)
+StrictLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float", re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"))
+
+
+def parse_yaml(text: str, source: str | Path = "<yaml>") -> Any:
+    try:
+        return yaml.load(text, Loader=StrictLoader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError as exc:
+        raise ConfigError(source, "", f"invalid YAML: {exc}") from None
+
+
 def load_yaml(path: Path) -> Any:
     if not path.is_file():
         raise ConfigError(path, "", "file not found")
-    try:
-        return yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError(path, "", f"invalid YAML: {exc}") from None
+    return parse_yaml(path.read_text(), path)
 
 
 def from_dict(cls: type[T], data: Any, source: str | Path, field: str = "") -> T:
@@ -110,6 +140,8 @@ def _convert(tp: Any, value: Any, source: str | Path, field: str) -> Any:
         # YAML reads `1` as int; accept ints for floats, never bools.
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(source, field, f"expected a number, got {type(value).__name__} {value!r}")
+        if not math.isfinite(value):  # a NaN limit or timeout compares false with everything: it disables checks
+            raise ConfigError(source, field, f"must be a finite number, got {value!r}")
         return float(value)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):

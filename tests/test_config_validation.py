@@ -1,0 +1,61 @@
+"""Values that would weaken safety are refused with the file and the field named; YAML is read strictly."""
+
+from __future__ import annotations
+
+import pytest
+
+from deploy.graph import load_graph
+from planner.config_loader import ConfigError, parse_yaml
+
+GRAPH = """
+name: probe
+{extra}
+nodes:
+  src:
+    class: tests.graph_nodes.CountingSource
+    rate_hz: {rate}
+    publishes: {{out: /a}}
+  sink:
+    class: tests.graph_nodes.FileSink
+    params: {{path: /tmp/never-written.txt}}
+    subscribes: {{in: /a}}
+"""
+
+
+def graph_file(tmp_path, extra="", rate="10"):
+    path = tmp_path / "g.yaml"
+    path.write_text(GRAPH.format(extra=extra, rate=rate))
+    return path
+
+
+def test_a_good_graph_loads(tmp_path):
+    assert set(load_graph(graph_file(tmp_path)).nodes) == {"src", "sink"}
+
+
+@pytest.mark.parametrize("extra, rate, field, why", [
+    ("heartbeat_timeout_s: .nan", "10", "heartbeat_timeout_s", "finite"),
+    ("", ".nan", "nodes.src.rate_hz", "finite"),
+    ("", ".inf", "nodes.src.rate_hz", "finite"),
+    ("heartbeat_period_s: 0", "10", "heartbeat_period_s", "positive"),
+    ("heartbeat_timeout_s: -1", "10", "heartbeat_timeout_s", "positive"),
+    ("heartbeat_period_s: 3.0", "10", "heartbeat_timeout_s", "not longer than the heartbeat period"),
+    ("startup_timeout_s: 0", "10", "startup_timeout_s", "positive"),
+])
+def test_values_that_disable_a_safety_check_are_refused(tmp_path, extra, rate, field, why):
+    path = graph_file(tmp_path, extra, rate)
+    with pytest.raises(ConfigError, match=why) as err:
+        load_graph(path)
+    assert err.value.field == field and str(path) in str(err.value)
+
+
+def test_a_key_given_twice_is_an_error_not_a_silent_override(tmp_path):
+    path = graph_file(tmp_path)
+    text = path.read_text().replace("  sink:", "  src:\n    class: tests.graph_nodes.Doubler\n  sink:")
+    path.write_text(text)
+    with pytest.raises(ConfigError, match="found key 'src' twice"):
+        load_graph(path)
+
+
+def test_yaml_1_2_numbers_are_numbers():
+    data = parse_yaml("effort: 1.0e9\nsmall: 5e-3\nneg: -2E+2\nplain: 1.5\nint: 7\nword: e9\n")
+    assert data == {"effort": 1.0e9, "small": 0.005, "neg": -200.0, "plain": 1.5, "int": 7, "word": "e9"}
