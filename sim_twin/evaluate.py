@@ -42,6 +42,9 @@ def load_grasps(path: Path, hand: str = "leap") -> list[Grasp]:
         raise GraspFileError(f"{path}: invalid JSON: {exc}") from None
     if not isinstance(data, dict) or not isinstance(data.get("grasps"), list):
         raise GraspFileError(f'{path}: expected {{"grasps": [...]}}')
+    if not data["grasps"]:
+        raise GraspFileError(f"{path}: the file holds no grasps")
+    limits = {j.name: (j.lower, j.upper) for j in load_assembly(hand).joints}
     grasps: list[Grasp | None] = []
     by_links: list[tuple[int, dict]] = []
     for i, g in enumerate(data["grasps"]):
@@ -58,8 +61,14 @@ def load_grasps(path: Path, hand: str = "leap") -> list[Grasp]:
             raise GraspFileError(f"{where}: needs object, wrist_pose (4x4) and joints {{name: rad}} ({exc})") from None
         if pose.shape != (4, 4) or not np.allclose(pose[3], [0, 0, 0, 1]):
             raise GraspFileError(f"{where}.wrist_pose: expected a 4x4 homogeneous transform")
+        if not np.isfinite(pose).all() or not all(np.isfinite(v) for v in joints.values()):
+            raise GraspFileError(f"{where}: NaN or infinite values")
         if not np.allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-5):
             raise GraspFileError(f"{where}.wrist_pose: rotation part is not orthonormal")
+        outside = [f"{n} {v:.3f} (limits {limits[n][0]:.3f} .. {limits[n][1]:.3f})" for n, v in joints.items()
+                   if n in limits and not limits[n][0] - 1e-6 <= v <= limits[n][1] + 1e-6]
+        if outside:  # the hand cannot take this grasp: evaluating it would judge a different one
+            raise GraspFileError(f"{where}.joints: outside the {hand} hand's limits: {', '.join(outside)}")
         grasps.append(Grasp(obj, pose, joints))
     if by_links:
         _solve_link_pose_grasps(path, hand, by_links, grasps)

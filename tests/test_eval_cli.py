@@ -49,6 +49,15 @@ def test_malformed_grasp_files_are_clear_errors(tmp_path, capsys):
     bad.write_text("{not json")
     with pytest.raises(GraspFileError, match="invalid JSON"):
         load_grasps(bad)
+    bad.write_text(json.dumps({"grasps": []}))  # once printed "nan%"
+    with pytest.raises(GraspFileError, match="holds no grasps"):
+        load_grasps(bad)
+    joints = {n: 0.0 for n in load_assembly("leap").joint_names}
+    for value, why in ((10.0, r"joints: outside the leap hand's limits: 1 10.000"), (float("nan"), "NaN")):
+        bad.write_text(json.dumps({"grasps": [{"object": "cylinder", "wrist_pose": np.eye(4).tolist(),
+                                               "joints": {**joints, "1": value}}]}))
+        with pytest.raises(GraspFileError, match=why):
+            load_grasps(bad)
 
 
 def test_link_pose_grasps_go_through_hand_ik(grasp_file, tmp_path):

@@ -50,6 +50,8 @@ def _write_modified(tmp_path: Path, edit) -> Path:
         (lambda d: d["joints"][0].__setitem__("velocity", -1.0), "joints[0].velocity", "must be > 0"),
         (lambda d: d.__setitem__("kind", "gripper"), "kind", "must be one of"),
         (lambda d: d["driver"]["device_ids"].__setitem__("joint8", 8), "driver.device_ids.joint8", "unknown joint"),
+        (lambda d: d["driver"]["device_ids"].__setitem__("joint3", 2), "driver.device_ids.joint3", "id 2 is already joint 'joint2'"),
+        (lambda d: d["joints"][0].__setitem__("effort", float("nan")), "joints[0].effort", "finite"),
     ],
 )
 def test_malformed_config_names_file_and_field(tmp_path, edit, field, message):

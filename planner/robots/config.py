@@ -195,6 +195,11 @@ def validate_robot_config(cfg: RobotConfig) -> None:
         for name in getattr(cfg.driver, section):
             if name not in seen:
                 raise ConfigError(src, f"driver.{section}.{name}", f"unknown joint {name!r}")
+    by_id: dict[int, str] = {}
+    for name, device_id in cfg.driver.device_ids.items():
+        if device_id in by_id:  # two joints on one motor: commanding the shadowed one would move nothing
+            raise ConfigError(src, f"driver.device_ids.{name}", f"id {device_id} is already joint {by_id[device_id]!r}'s")
+        by_id[device_id] = name
     for name, d in cfg.driver.directions.items():
         if d not in (-1, 1):
             raise ConfigError(src, f"driver.directions.{name}", f"must be +1 or -1, got {d}")
