@@ -295,6 +295,7 @@ def cmd_run(args) -> int:
     from deploy.launcher import ProcessLauncher
     from deploy.preflight import format_checks, graph_checks, needs_hardware
     from deploy.recorder import recorder_spec
+    from deploy.transport import BusError
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     if args.graph is None and not args.twin:
@@ -327,7 +328,7 @@ def cmd_run(args) -> int:
                 graph = replace(graph, nodes={"recorder": recorder_spec(graph, path, attachments), **graph.nodes})
                 print(f"recording to {path}")
             launcher = ProcessLauncher(graph, args.host)
-        except (ConfigError, ValueError, ImportError, DescriptionError, UnknownRobotError) as exc:
+        except (ConfigError, ValueError, ImportError, DescriptionError, UnknownRobotError, BusError) as exc:
             print(f"deploy: error: {exc}", file=sys.stderr)
             return 2
         result = launcher.run(args.duration)
@@ -478,9 +479,10 @@ def cmd_estop(args) -> int:
     import time
 
     from deploy.codec import codec_for
-    from deploy.graph import SAFE_STOP_TOPIC, load_graph
-    from deploy.messages import SafeStop
-    from deploy.transport import ZenohBus
+    from deploy.graph import SAFE_STOP_TOPIC, STATUS_TOPIC, load_graph
+    from deploy.launcher import ESTOP_ACK
+    from deploy.messages import SafeStop, Status
+    from deploy.transport import BusError, ZenohBus
 
     try:
         graph = load_graph(args.graph)
@@ -492,7 +494,15 @@ def cmd_estop(args) -> int:
         print(f"deploy: error: {args.graph}: host {args.host!r} listens on an ephemeral port; give it a fixed "
               "listen endpoint (hosts: {name: {listen: [tcp/127.0.0.1:7447]}}) to reach it from outside", file=sys.stderr)
         return 2
-    bus = ZenohBus(graph.name, "client", [], endpoints)
+    try:
+        bus = ZenohBus(graph.name, "client", [], endpoints)
+    except BusError:
+        print(f"deploy: error: no graph {graph.name} is running: nothing listens at {', '.join(endpoints)}",
+              file=sys.stderr)
+        return 1
+    acks: list[str] = []
+    status = codec_for(Status)
+    bus.subscribe(STATUS_TOPIC, lambda env: acks.append(m.message) if (m := status.decode(env.payload)).event == ESTOP_ACK else None)
     publisher = bus.publisher(SAFE_STOP_TOPIC)
     deadline = time.monotonic() + 2.0
     while not publisher.matched() and time.monotonic() < deadline:
@@ -501,11 +511,17 @@ def cmd_estop(args) -> int:
         bus.close()
         print(f"deploy: error: no graph {graph.name} answers at {endpoints}", file=sys.stderr)
         return 1
-    for _ in range(3):  # best effort against a lost packet; the drivers act on the first
-        publisher.put(codec_for(SafeStop).encode(SafeStop(time.time_ns(), args.reason)))
-        time.sleep(0.05)
+    stop = SafeStop(time.time_ns(), args.reason)
+    deadline = time.monotonic() + 2.0
+    while not any(a.startswith(f"{stop.stamp_ns} ") for a in acks) and time.monotonic() < deadline:
+        publisher.put(codec_for(SafeStop).encode(stop))  # repeated against a lost packet; the drivers act on the first
+        time.sleep(0.1)
     bus.close()
-    print(f"e-stop sent to {graph.name}: every driver holds, then disables; the graph stops")
+    if not any(a.startswith(f"{stop.stamp_ns} ") for a in acks):
+        print(f"deploy: error: the e-stop reached {', '.join(endpoints)} but no supervisor of {graph.name} acknowledged "
+              "it within 2 s: something else may hold that port. Use the hardware e-stop.", file=sys.stderr)
+        return 1
+    print(f"e-stop acknowledged by {graph.name}'s supervisor: every driver holds, then disables; the graph stops")
     return 0
 
 

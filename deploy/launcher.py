@@ -80,6 +80,10 @@ def start_order(graph: GraphConfig, groups: dict[str, list[str]]) -> list[str]:
     return order
 
 
+ESTOP_ACK = "estop_received"
+"""The supervisor's status event for an e-stop it received; its message starts with the stop's stamp."""
+
+
 class Supervisor:
     def __init__(self, graph: GraphConfig, bus: Bus, host: str = "local"):
         self.graph, self.bus, self.host = graph, bus, host
@@ -122,10 +126,14 @@ class Supervisor:
                 self._stop_requested.set()
 
     def _on_safe_stop(self, stop: SafeStop) -> None:
-        """A safe stop not of our making is an e-stop (`deploy estop`, a button node, another host)."""
+        """A safe stop not of our making is an e-stop (`deploy estop`, a button node, another host); it is
+        acknowledged on /status (`deploy estop` waits for that, so a stop that reached no supervisor is
+        reported as such)."""
         with self._lock:
-            if not self._stopping:
-                self.failures.append(("estop", "estop", stop.reason))
+            if self._stopping:
+                return
+            self.failures.append(("estop", "estop", stop.reason))
+        self._publish_status(Level.ERROR, ESTOP_ACK, f"{SUPERVISOR_PREFIX}:{self.host}", f"{stop.stamp_ns} {stop.reason}")
 
     def request_stop(self) -> None:
         self._stop_requested.set()

@@ -116,6 +116,10 @@ def zenoh_config(mode: str, listen: list[str], connect: list[str]):
     return config
 
 
+class BusError(RuntimeError):
+    """The bus cannot be opened: an endpoint to listen on is taken, or nothing answers at one to connect to."""
+
+
 class ZenohBus:
     """One Zenoh session per process. Each host's supervisor is a router (the only
     listener); node processes are clients of their host's router, and routers of
@@ -127,7 +131,12 @@ class ZenohBus:
 
         self._zenoh = zenoh
         self.prefix = f"tro/{graph}"
-        self.session = zenoh.open(zenoh_config(mode, listen, connect))
+        try:
+            self.session = zenoh.open(zenoh_config(mode, listen, connect))
+        except zenoh.ZError as exc:
+            where = (f"cannot listen on {', '.join(listen)} (in use: another graph running? `deploy estop` stops it)"
+                     if listen else f"nothing answers at {', '.join(connect)}")
+            raise BusError(f"{where}: {str(exc).split(' at ')[0]}") from None
         self._keep: list = []  # declared subscribers live as long as the bus
 
     def key(self, topic: str) -> str:

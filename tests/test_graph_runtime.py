@@ -358,6 +358,48 @@ def test_estop_from_the_command_line_stops_the_graph(tmp_path):
     result = results["result"]
     assert result.reason == "estop" and any(e.event == "estop" and e.message == "operator" for e in result.events)
     assert any(line == "safe_stop operator" for line in values(sink))  # the drivers were told directly
+    assert any(e.event == "estop_received" for e in result.events)  # the acknowledgement deploy estop waited for
     data["hosts"] = {"local": {"listen": ["tcp/127.0.0.1:0"]}}
     graph_file.write_text(yaml.safe_dump(data))
     assert deploy(["estop", "--graph", str(graph_file)]) == 2  # an ephemeral port cannot be reached
+
+
+def test_estop_says_when_no_graph_runs_or_no_supervisor_answers(tmp_path, capsys):
+    """Nothing on the graph's port: a clear error, no traceback. A stranger's router on the port (it takes the
+    SafeStop, and nothing acts on it): not reported as sent, but as unacknowledged."""
+    from deploy.cli import main as deploy
+    from deploy.transport import ZenohBus, free_loopback_endpoint
+
+    endpoint = free_loopback_endpoint()
+    data = chain(tmp_path / "sink.txt")
+    data["hosts"] = {"local": {"listen": [endpoint]}}
+    graph_file = tmp_path / "graph.yaml"
+    graph_file.write_text(yaml.safe_dump(data))
+    assert deploy(["estop", "--graph", str(graph_file)]) == 1
+    assert "is running: nothing listens at" in capsys.readouterr().err
+    taken = []
+    impostor = ZenohBus(data["name"], "router", [endpoint], [])
+    impostor.subscribe("/safety/stop", lambda env: taken.append(env))
+    try:
+        assert deploy(["estop", "--graph", str(graph_file)]) == 1
+    finally:
+        impostor.close()
+    err = capsys.readouterr().err
+    assert taken and "no supervisor" in err and "hardware e-stop" in err
+
+
+def test_run_on_a_taken_port_says_so_without_a_traceback(tmp_path, capsys):
+    from deploy.cli import main as deploy
+    from deploy.transport import ZenohBus, free_loopback_endpoint
+
+    endpoint = free_loopback_endpoint()
+    data = chain(tmp_path / "sink.txt")
+    data["hosts"] = {"local": {"listen": [endpoint]}}
+    graph_file = tmp_path / "graph.yaml"
+    graph_file.write_text(yaml.safe_dump(data))
+    squatter = ZenohBus("other", "router", [endpoint], [])
+    try:
+        assert deploy(["run", "--graph", str(graph_file), "--no-log", "--duration", "1"]) == 2
+    finally:
+        squatter.close()
+    assert f"cannot listen on {endpoint} (in use" in capsys.readouterr().err
