@@ -374,11 +374,12 @@ def cmd_log_info(args) -> int:
     from deploy.mcap_log import LogError, format_info, read_log
 
     try:
-        print(format_info(read_log(args.file)))
+        log = read_log(args.file)
     except (FileNotFoundError, LogError) as exc:
         print(f"deploy: error: {exc}", file=sys.stderr)
         return 2
-    return 0
+    print(format_info(log))
+    return 0 if log.intact else 1  # something was lost (or never written): say so in the exit status too
 
 
 def cmd_log_export(args) -> int:

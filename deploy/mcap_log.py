@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from mcap.records import Attachment, Channel, Chunk, Message, Metadata, Schema
+from mcap.records import Attachment, Channel, Chunk, Message, Metadata, Schema, Statistics
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from deploy.codec import MESSAGE_TYPES, codec_for
@@ -45,6 +45,17 @@ class RunLog:
     """Unreadable parts, each naming its byte offset; empty for an intact file."""
     complete: bool = False
     """The file ends with a valid footer (the recorder finished)."""
+    recorded_messages: int | None = None
+    """The message count the recorder wrote in the file's statistics (None: no summary, e.g. a killed recorder)."""
+
+    @property
+    def lost_messages(self) -> int | None:
+        """Messages the file says it holds but that could not be read; None when it does not say."""
+        return None if self.recorded_messages is None else self.recorded_messages - len(self.messages)
+
+    @property
+    def intact(self) -> bool:
+        return self.complete and not self.errors and not self.lost_messages
 
     def topic(self, name: str) -> list[LogMessage]:
         return [m for m in self.messages if m.topic == name]
@@ -106,7 +117,12 @@ def read_log(path: Path) -> RunLog:
                         for inner in breakup_chunk(record, validate_crc=True):
                             take(inner, offset)
                     except Exception as exc:  # a damaged chunk: skip it, keep reading the next ones
-                        log.errors.append(f"offset {offset}: unreadable chunk ({type(exc).__name__}: {exc})")
+                        span = (record.message_end_time - record.message_start_time) / 1e9
+                        log.errors.append(f"offset {offset}: unreadable chunk, its messages from "
+                                          f"{record.message_start_time} ns ({span:.2f} s) lost "
+                                          f"({type(exc).__name__}: {exc})")
+                elif isinstance(record, Statistics):
+                    log.recorded_messages = record.message_count
                 else:
                     take(record, offset)
                     if type(record).__name__ == "Footer":
@@ -173,7 +189,15 @@ FAILURE_EVENTS = ("node_failed", "node_died", "heartbeat_lost", "startup_timeout
 
 
 def format_info(log: RunLog) -> str:
-    lines = [f"{log.path}: {len(log.messages)} messages, {'complete' if log.complete else 'INCOMPLETE (no footer)'}"]
+    if log.intact:
+        state = "complete"
+    else:
+        lost = log.lost_messages
+        state = ", ".join(filter(None, [
+            "" if log.complete else "INCOMPLETE (no footer: the recorder did not finish)",
+            f"DAMAGED: {len(log.errors)} unreadable part(s)" if log.errors else "",
+            f"{lost} of {log.recorded_messages} recorded messages lost" if lost else ""]))
+    lines = [f"{log.path}: {len(log.messages)} messages, {state}"]
     if log.messages:
         t0, t1 = log.messages[0].log_ns, log.messages[-1].log_ns
         lines.append(f"time range: {t0} .. {t1} ns (Unix), {(t1 - t0) / 1e9:.2f} s")

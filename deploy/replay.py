@@ -116,6 +116,9 @@ def replay_graph(log: RunLog, rerun: list[str], out: Path, speed: float = 1.0, s
     from deploy.recorder import recorder_spec
 
     graph = recorded_graph(log, allowed_modules)
+    if not log.messages:
+        raise ValueError(f"{log.path}: no readable messages to replay" + (f" ({len(log.errors)} unreadable part(s))"
+                                                                          if log.errors else ""))
     unknown = [n for n in rerun if n not in graph.nodes]
     if unknown:
         raise ValueError(f"no nodes {unknown} in the recorded graph (nodes: {sorted(graph.nodes)})")

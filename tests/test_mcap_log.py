@@ -132,6 +132,8 @@ def test_truncated_and_corrupt_files_read_up_to_the_damage(tmp_path):
     log = read_log(bad)
     assert len(log.errors) == 1 and f"offset {chunk.chunk_start_offset}" in log.errors[0]
     assert 0 < len(log.messages) < 400 and log.messages[-1].log_ns == 2000 + 399
+    assert log.lost_messages == 400 - len(log.messages) and not log.intact
+    assert deploy(["log", "info", str(bad)]) == 1  # what was lost is in the exit status as well
 
 
 def test_sigkill_during_recording_leaves_a_readable_file(tmp_path):
@@ -184,6 +186,22 @@ def test_replay_of_a_deterministic_node_is_identical(tmp_path):
         replay_graph(recorded, ["nope"], tmp_path / "x.mcap", allowed_modules=("tests.graph_nodes",))
     with pytest.raises(ValueError, match="not of this project's packages"):  # the test nodes, unless trusted
         replay_graph(recorded, ["dbl"], tmp_path / "x.mcap")
+
+
+def test_a_log_whose_only_chunk_is_damaged_says_everything_was_lost(tmp_path, capsys):
+    from mcap.reader import make_reader
+
+    with SAMPLE.open("rb") as f:
+        chunk = make_reader(f).get_summary().chunk_indexes[0]
+    data = bytearray(SAMPLE.read_bytes())
+    data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0xFF
+    bad = tmp_path / "flipped.mcap"
+    bad.write_bytes(bytes(data))
+    assert deploy(["log", "info", str(bad)]) == 1
+    first = capsys.readouterr().out.split("\n")[0]
+    assert "0 messages, DAMAGED: 1 unreadable part(s), 252 of 252 recorded messages lost" in first
+    assert deploy(["replay", str(bad), "--rerun", "dbl", "--allow-module", "tests.graph_nodes"]) == 2
+    assert "no readable messages to replay" in capsys.readouterr().err
 
 
 def crafted_log(tmp_path: Path, change) -> Path:
