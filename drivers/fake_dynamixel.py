@@ -124,6 +124,8 @@ def _serve(master: int, ids: list[int], commands) -> None:
                 motors[motor].silent = True
             elif kind == "overload":
                 motors[motor].set_hardware_error(dx.HW_OVERLOAD)
+            elif kind == "overheating":  # the motor's temperature limit: it latches the bit and drops torque
+                motors[motor].set_hardware_error(dx.HW_OVERHEATING)
             elif kind == "goal":  # where a motor is (teleport, for tests of the mapping)
                 motor_id, ticks = motor
                 motors[motor_id].position = float(ticks)

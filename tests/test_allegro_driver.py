@@ -100,3 +100,19 @@ def test_drivers_check_reads_the_hand_and_switches_nothing_on(capsys, request):
     assert code == 1 and "temperature_throttle" in out  # a fault reported by the hand fails the check
     assert f"{robot.joint_names[15]} +0.500" in out and out.count("answers") == 4
     assert deploy(["drivers", "check", "--hand", "allegro", "--interface", "virtual", "--channel", "nobody-here"]) == 2
+
+
+def test_nan_and_out_of_limit_commands_are_refused(hand):
+    driver, fake = hand
+    with pytest.raises(CommandError, match="non-finite"):
+        driver.command(JointTargets(0, "base", ("joint_1.0",), np.array([np.nan])))
+    with pytest.raises(CommandError):
+        driver.command(JointTargets(0, "base", ("joint_1.0",), np.array([10.0])))  # far past its limit
+    assert set(driver.guard.rejections) >= {"non_finite"}
+
+
+def test_a_hand_that_drops_off_the_bus_goes_limp_with_a_fault(hand):
+    driver, fake = hand
+    fake.stop()  # unplugged: nothing answers any more
+    time.sleep(0.3)
+    assert any(f.startswith("no_response") for f in driver.read_state().faults)

@@ -157,3 +157,27 @@ def test_hand_node_publishes_reports_and_safe_stops():
         torque = [node.driver.packets.read1ByteTxRx(node.driver.port, m, dx.TORQUE_ENABLE[0])[0] for m in range(16)]
         assert torque == [0] * 16  # held, then disabled
         node.close()
+
+
+def test_a_nan_command_is_refused_and_moves_nothing(hand):
+    driver, _ = hand
+    before = settle(driver, 5).position.copy()
+    with pytest.raises(CommandError, match="non-finite"):
+        driver.command(JointTargets(0, "base", ("1", "5"), np.array([np.nan, 0.1])))
+    assert driver.guard.rejections == {"non_finite": 1}
+    goal = driver.packets.read4ByteTxRx(driver.port, 1, dx.GOAL_POSITION[0])[0]
+    assert np.allclose(settle(driver, 10).position, before, atol=2e-3)
+    assert driver.packets.read4ByteTxRx(driver.port, 1, dx.GOAL_POSITION[0])[0] == goal
+
+
+def test_an_overheating_motor_is_a_named_fault_and_commands_stop(hand):
+    """The motor's temperature limit latches the overheating bit and switches its torque off: the driver names
+    the fault and the joint, and refuses commands until a reboot."""
+    driver, bus = hand
+    bus.inject("overheating", 12)
+    time.sleep(0.05)
+    state = settle(driver, driver.config.hardware_error_every + 1)
+    assert "overheating:12" in state.faults
+    with pytest.raises(CommandError, match="faulted"):
+        driver.command(JointTargets(0, "base", ("12",), np.array([0.0])))
+    assert driver.packets.read1ByteTxRx(driver.port, 12, dx.TORQUE_ENABLE[0])[0] == 0

@@ -149,3 +149,21 @@ def test_state_comes_from_the_real_time_report(arm):
     api.inject_error(35)
     time.sleep(0.03)
     assert "C35 safety boundary limit" in driver.read_state().faults
+
+
+def test_a_nan_command_never_reaches_the_controller(arm):
+    driver, api = arm
+    calls = len(api.calls)
+    with pytest.raises(CommandError, match="non-finite"):
+        driver.command(JointTargets(0, "base", ("joint1",), np.array([np.nan])))
+    assert not any(c.startswith("set_servo") for c in api.calls[calls:])
+
+
+def test_a_servo_error_stops_streaming_with_its_name(arm):
+    """A servo fault (over-temperature among its causes) is the controller's C1x error: streaming stops."""
+    driver, api = arm
+    api.inject_error(14)
+    time.sleep(0.02)
+    assert any("C14 servo motor 4 error" in f for f in driver.read_state().faults)
+    with pytest.raises(CommandError):
+        driver.command(JointTargets(0, "base", ("joint1",), np.array([0.0])))
