@@ -327,7 +327,7 @@ def cmd_run(args) -> int:
                 path = args.log or _default_log_path()
                 graph = replace(graph, nodes={"recorder": recorder_spec(graph, path, attachments), **graph.nodes})
                 print(f"recording to {path}")
-            launcher = ProcessLauncher(graph, args.host)
+            launcher = ProcessLauncher(graph, args.host, insecure=args.insecure)
         except (ConfigError, ValueError, ImportError, DescriptionError, UnknownRobotError, BusError) as exc:
             print(f"deploy: error: {exc}", file=sys.stderr)
             return 2
@@ -483,17 +483,22 @@ def cmd_estop(args) -> int:
     from deploy.graph import SAFE_STOP_TOPIC, STATUS_TOPIC, load_graph
     from deploy.launcher import ESTOP_ACK
     from deploy.messages import SafeStop, Status
-    from deploy.transport import BusError, ZenohBus
+    from deploy.transport import PRIVATE, BusError, ZenohBus, resolve_endpoint
 
     try:
         graph = load_graph(args.graph)
     except ConfigError as exc:
         print(f"deploy: error: {exc}", file=sys.stderr)
         return 2
-    endpoints = [e for e in graph.hosts[args.host].listen if not e.endswith(":0")]
-    if not endpoints:
-        print(f"deploy: error: {args.graph}: host {args.host!r} listens on an ephemeral port; give it a fixed "
-              "listen endpoint (hosts: {name: {listen: [tcp/127.0.0.1:7447]}}) to reach it from outside", file=sys.stderr)
+    fixed = [e for e in graph.hosts[args.host].listen if e not in (PRIVATE, "tcp/127.0.0.1:0")]
+    if not fixed:
+        print(f"deploy: error: {args.graph}: host {args.host!r} listens on an endpoint named per run; give it a fixed "
+              "one (hosts: {local: {listen: [private:fixed]}}) to reach it from outside", file=sys.stderr)
+        return 2
+    try:
+        endpoints = [resolve_endpoint(e, graph.name, listening=False) for e in fixed]
+    except BusError as exc:
+        print(f"deploy: error: {exc}", file=sys.stderr)
         return 2
     try:
         bus = ZenohBus(graph.name, "client", [], endpoints)
@@ -711,6 +716,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--log", type=Path, help="MCAP path (default: runs/logs/run_<time>.mcap)")
     run.add_argument("--no-log", action="store_true", help="do not record")
     run.add_argument("--no-preflight", action="store_true", help="start a hardware graph without checking its devices")
+    run.add_argument("--insecure", action="store_true",
+                     help="let a host listen off loopback although the bus authenticates nobody (isolated lab networks)")
     run.add_argument("--host", default="local", help="run this host's nodes of a multi-host graph")
     run.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
     run.set_defaults(func=cmd_run)

@@ -66,8 +66,10 @@ class NodeSpec:
 
 @dataclass(frozen=True)
 class HostSpec:
-    listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:0"])
-    """Zenoh endpoints this host's supervisor listens on; loopback only by default."""
+    listen: list[str] = field(default_factory=lambda: ["private"])
+    """Zenoh endpoints this host's supervisor listens on. Default `private`: a Unix socket in a folder only
+    this user may enter (deploy/transport.py); `private:fixed` names it by the graph, so `deploy estop`
+    finds it; TCP endpoints off loopback need `deploy run --insecure` (the bus has no authentication)."""
     connect: list[str] = field(default_factory=list)
     """Endpoints of other hosts' supervisors to join."""
 

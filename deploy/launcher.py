@@ -32,7 +32,7 @@ from deploy.graph import END_OF_INPUT, HEARTBEAT_TOPIC, SAFE_STOP_TOPIC, STATUS_
 from deploy.lockstep import LockstepMaster
 from deploy.messages import Heartbeat, Level, SafeStop, Status
 from deploy.runner import SUPERVISOR_PREFIX, NodeRunner
-from deploy.transport import Bus, LocalBus, ZenohBus, free_loopback_endpoint
+from deploy.transport import Bus, BusError, LocalBus, ZenohBus, off_loopback, resolve_endpoint
 
 log = logging.getLogger(__name__)
 
@@ -306,12 +306,18 @@ class _SignalStop:
 class ProcessLauncher:
     """One OS process per process group of `host`; this process is the host's Zenoh router."""
 
-    def __init__(self, graph: GraphConfig, host: str = "local"):
+    def __init__(self, graph: GraphConfig, host: str = "local", insecure: bool = False):
+        """`insecure`: listen off loopback although the bus authenticates nobody (a trusted lab network)."""
         if host not in graph.hosts:
             raise ValueError(f"host {host!r} not in the graph's hosts {sorted(graph.hosts)}")
         self.graph, self.host = graph, host
         spec = graph.hosts[host]
-        listen = [free_loopback_endpoint() if e == "tcp/127.0.0.1:0" else e for e in spec.listen]
+        exposed = [e for e in spec.listen if off_loopback(e)]
+        if exposed and not insecure:
+            raise BusError(f"host {host!r} would listen on {', '.join(exposed)}, reachable from other machines, and "
+                           "the bus authenticates nobody there (anyone could read it or publish commands); use a "
+                           "private or loopback endpoint, or pass --insecure on a trusted, isolated network")
+        listen = [resolve_endpoint(e, graph.name) for e in spec.listen]
         self.endpoint = listen[0]
         self.bus = ZenohBus(graph.name, "router", listen, spec.connect)
         self.supervisor = Supervisor(graph, self.bus, host)

@@ -129,7 +129,7 @@ def replay_graph(log: RunLog, rerun: list[str], out: Path, speed: float = 1.0, s
             ignored.append(f"{n}: env {', '.join(f'{k}={v}' for k, v in sorted(spec.env.items()))}")
         if spec.realtime_priority or spec.cpus:
             ignored.append(f"{n}: scheduling (priority {spec.realtime_priority}, cpus {spec.cpus})")
-    endpoints = [e for h in graph.hosts.values() for e in (*h.listen, *h.connect) if e != "tcp/127.0.0.1:0"]
+    endpoints = [e for h in graph.hosts.values() for e in (*h.listen, *h.connect) if e not in ("private", "tcp/127.0.0.1:0")]
     if endpoints:
         ignored.append(f"hosts' endpoints {', '.join(endpoints)}")
     types = graph.topic_types()

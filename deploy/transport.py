@@ -12,12 +12,16 @@ from __future__ import annotations
 
 import fnmatch
 import json
+import os
 import socket
+import stat
 import struct
+import tempfile
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol
 
 _ATTACHMENT = struct.Struct("<qQ")  # publish time (Unix ns), sequence
@@ -97,6 +101,64 @@ def _matches(pattern: str, topic: str) -> bool:
     return fnmatch.fnmatchcase(topic, pattern) if "*" in pattern else pattern == topic
 
 
+class BusError(RuntimeError):
+    """The bus cannot be opened: an endpoint to listen on is taken, or nothing answers at one to connect to."""
+
+
+PRIVATE = "private"
+"""The default listen endpoint: a Unix socket in a folder only this user may enter (no other local user can
+read the bus, publish on it, or catch its e-stops), named by the graph and the launcher's process."""
+PRIVATE_FIXED = "private:fixed"
+"""The same, at a path named by the graph alone: `deploy estop --graph G` finds the running graph there."""
+LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "[::1]", "::1")
+
+
+def runtime_dir() -> Path:
+    """The user's private folder for bus sockets: $XDG_RUNTIME_DIR/tro-deploy, else /tmp/tro-deploy-<uid>;
+    created 0700, and refused when another user owns it or others may enter it."""
+    base = os.environ.get("XDG_RUNTIME_DIR")
+    folder = Path(base) / "tro-deploy" if base else Path(tempfile.gettempdir()) / f"tro-deploy-{os.getuid()}"
+    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+    info = folder.lstat()
+    if info.st_uid != os.getuid() or info.st_mode & 0o077 or not stat.S_ISDIR(info.st_mode):
+        raise BusError(f"{folder} is not private to this user (owner {info.st_uid}, mode {oct(info.st_mode & 0o777)}): "
+                       "remove it, or set XDG_RUNTIME_DIR")
+    return folder
+
+
+def _clear_stale(path: Path) -> None:
+    """A socket file left by a run that did not exit cleanly: nobody accepts on it, so it is removed."""
+    if not path.exists():
+        return
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as probe:
+        try:
+            probe.connect(str(path))
+        except OSError:
+            path.unlink(missing_ok=True)
+
+
+def resolve_endpoint(endpoint: str, graph: str, listening: bool = True) -> str:
+    """A graph's endpoint as Zenoh takes it: `private` / `private:fixed` -> a Unix socket in `runtime_dir()`,
+    `tcp/127.0.0.1:0` -> a free loopback port; anything else as written."""
+    if endpoint in (PRIVATE, PRIVATE_FIXED):
+        name = f"{graph}.sock" if endpoint == PRIVATE_FIXED else f"{graph}-{os.getpid()}.sock"
+        path = runtime_dir() / name
+        if listening:
+            _clear_stale(path)
+        return f"unixsock-stream/{path}"
+    if endpoint == "tcp/127.0.0.1:0":
+        return free_loopback_endpoint()
+    return endpoint
+
+
+def off_loopback(endpoint: str) -> bool:
+    """A TCP/UDP endpoint another machine can reach (Unix sockets and loopback addresses cannot)."""
+    if not endpoint.startswith(("tcp/", "udp/", "tls/", "quic/")):
+        return False
+    host = endpoint.split("/", 1)[1].rsplit(":", 1)[0]
+    return host not in LOOPBACK_HOSTS
+
+
 def free_loopback_endpoint() -> str:
     """A TCP endpoint on 127.0.0.1 with a port the OS just reported free (Zenoh cannot report
     the port it picked for `:0`, and node processes must know where to connect)."""
@@ -114,10 +176,6 @@ def zenoh_config(mode: str, listen: list[str], connect: list[str]):
     config.insert_json5("listen/endpoints", json.dumps(listen))
     config.insert_json5("connect/endpoints", json.dumps(connect))
     return config
-
-
-class BusError(RuntimeError):
-    """The bus cannot be opened: an endpoint to listen on is taken, or nothing answers at one to connect to."""
 
 
 class ZenohBus:

@@ -403,3 +403,34 @@ def test_run_on_a_taken_port_says_so_without_a_traceback(tmp_path, capsys):
     finally:
         squatter.close()
     assert f"cannot listen on {endpoint} (in use" in capsys.readouterr().err
+
+
+def test_the_bus_is_private_by_default_and_refuses_the_network_unasked(tmp_path, monkeypatch):
+    import os
+    import socket as socket_module
+    import stat
+
+    from deploy.transport import BusError, resolve_endpoint, runtime_dir
+
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
+    launcher = ProcessLauncher(graph_from_dict(chain(tmp_path / "sink.txt")))
+    try:
+        assert launcher.endpoint.startswith(f"unixsock-stream/{tmp_path}/tro-deploy/")
+        folder = runtime_dir()
+        info = folder.stat()
+        assert info.st_uid == os.getuid() and stat.S_IMODE(info.st_mode) == 0o700
+    finally:
+        launcher.bus.close()
+    folder.chmod(0o755)  # a folder others may enter is not private
+    with pytest.raises(BusError, match="not private"):
+        runtime_dir()
+    folder.chmod(0o700)
+    stale = folder / "g.sock"  # left by a run that died: nobody accepts on it
+    with socket_module.socket(socket_module.AF_UNIX, socket_module.SOCK_STREAM) as s:
+        s.bind(str(stale))
+    assert stale.exists() and resolve_endpoint("private:fixed", "g") == f"unixsock-stream/{stale}"
+    assert not stale.exists()
+    data = chain(tmp_path / "sink.txt")
+    data["hosts"] = {"local": {"listen": ["tcp/0.0.0.0:7999"]}}
+    with pytest.raises(BusError, match="authenticates nobody"):
+        ProcessLauncher(graph_from_dict(data))

@@ -249,7 +249,7 @@ def test_replaying_a_crafted_log_runs_no_code_from_it(tmp_path, capsys):
     graph, _, ignored = replay_graph(read_log(log), ["dbl"], tmp_path / "r.mcap", speed=4.0,
                                      allowed_modules=("tests.graph_nodes",))
     assert graph.nodes["dbl"].env == {} and graph.nodes["dbl"].realtime_priority == 0
-    assert graph.hosts["local"].connect == [] and graph.hosts["local"].listen == ["tcp/127.0.0.1:0"]
+    assert graph.hosts["local"].connect == [] and graph.hosts["local"].listen == ["private"]
     assert any("PYTHONPATH" in i for i in ignored) and any("203.0.113.7" in i for i in ignored)
     assert ProcessLauncher(graph).run(duration_s=60.0).ok
     assert not (tmp_path / "pwned").exists()

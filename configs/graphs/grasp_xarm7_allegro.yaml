@@ -7,7 +7,7 @@
 name: grasp_xarm7_allegro
 heartbeat_timeout_s: 2.0
 hosts:
-  local: {listen: ["tcp/127.0.0.1:7447"]}   # a fixed loopback port: `deploy estop` finds the graph here
+  local: {listen: [private:fixed]}   # a private socket named by the graph: `deploy estop` finds it
 nodes:
   arm:
     class: drivers.nodes.XArmNode
