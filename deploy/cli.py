@@ -291,7 +291,7 @@ def cmd_run(args) -> int:
     import tempfile
     from dataclasses import replace
 
-    from deploy.graph import load_graph, validate
+    from deploy.graph import DRY_RUN_PREFIX, dry_run, load_graph, validate
     from deploy.launcher import ProcessLauncher
     from deploy.preflight import format_checks, graph_checks, needs_hardware
     from deploy.recorder import recorder_spec
@@ -309,6 +309,9 @@ def cmd_run(args) -> int:
         try:
             source = args.graph or TWIN_GRAPH
             graph = _with_robot(load_graph(source), args.robot, args.hand)
+            if args.dry_run:
+                graph = dry_run(graph)
+                print(f"dry run: joint commands go to {DRY_RUN_PREFIX}/..., no driver receives them")
             validate(graph, source)
             if needs_hardware(graph) and not args.no_preflight:
                 checks = graph_checks(graph)
@@ -333,6 +336,8 @@ def cmd_run(args) -> int:
             return 2
         result = launcher.run(args.duration)
     print(f"graph {graph.name} stopped: {result.reason}")
+    if args.dry_run:  # nothing moved, so no verdict: the run is good when the graph ran
+        return 0 if result.ok else 1
     return _verdict(graph, result)
 
 
@@ -716,6 +721,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--log", type=Path, help="MCAP path (default: runs/logs/run_<time>.mcap)")
     run.add_argument("--no-log", action="store_true", help="do not record")
     run.add_argument("--no-preflight", action="store_true", help="start a hardware graph without checking its devices")
+    run.add_argument("--dry-run", action="store_true",
+                     help="everything runs and the drivers connect and report, but no joint command reaches them "
+                          "(they are logged under /dry_run)")
     run.add_argument("--insecure", action="store_true",
                      help="let a host listen off loopback although the bus authenticates nobody (isolated lab networks)")
     run.add_argument("--host", default="local", help="run this host's nodes of a multi-host graph")

@@ -144,6 +144,24 @@ class GraphConfig:
         return replace(self, nodes={n: s for n, s in self.nodes.items() if n not in nodes})
 
 
+DRY_RUN_PREFIX = "/dry_run"
+
+
+def dry_run(graph: GraphConfig) -> GraphConfig:
+    """The graph with every joint command cut off from its drivers: each topic of JointTargets is published
+    under /dry_run instead and its subscribers (the arm and hand drivers, or the twin) lose the subscription.
+    Cameras, perception, the model and the planner run; the drivers connect and report, and move nothing;
+    the log holds the commands that would have been sent."""
+    targets = {topic for spec in graph.nodes.values() for port, topic in spec.publishes.items()
+               if node_class(spec.cls).outputs[port].__name__ == "JointTargets"}
+    nodes = {}
+    for name, spec in graph.nodes.items():
+        publishes = {p: DRY_RUN_PREFIX + t if t in targets else t for p, t in spec.publishes.items()}
+        subscribes = {p: s for p, s in spec.subscribes.items() if s.topic not in targets}
+        nodes[name] = replace(spec, publishes=publishes, subscribes=subscribes)
+    return replace(graph, nodes=nodes)
+
+
 def graph_to_json(graph: GraphConfig) -> str:
     return json.dumps(dataclasses.asdict(graph), indent=1)
 

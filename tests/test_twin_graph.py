@@ -89,3 +89,21 @@ def test_hardware_graph_is_wired(capsys):
     assert "no hardware graph for xarm7 + shadow" in capsys.readouterr().err
     assert deploy(["run", "--twin", "--hand", "nope", "--no-log", "--duration", "1"]) == 2
     assert "unknown hand 'nope'" in capsys.readouterr().err
+
+
+def test_a_dry_run_plans_and_logs_commands_that_no_driver_receives(tmp_path):
+    """The twin stands in for the drivers: it runs, reports its joints, and never gets a target; the motion
+    node's commands are in the log under /dry_run."""
+    import numpy as np
+
+    from deploy.cli import main as deploy
+    from deploy.mcap_log import read_log
+
+    log_path = tmp_path / "dry.mcap"
+    assert deploy(["run", "--twin", "--dry-run", "--duration", "4", "--log", str(log_path)]) == 0
+    log = read_log(log_path)
+    assert not log.topic("/arm/targets") and not log.topic("/hand/targets")
+    planned = [log.decode(m).position for m in log.topic("/dry_run/arm/targets")]
+    assert len(planned) > 50 and np.abs(planned[-1] - planned[0]).max() > 0.05  # the approach was planned
+    states = [log.decode(m).position for m in log.topic("/arm/state")]
+    assert len(states) > 50 and np.abs(states[-1] - states[0]).max() < 1e-3  # and nothing moved
