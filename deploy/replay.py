@@ -112,7 +112,7 @@ def replay_graph(log: RunLog, rerun: list[str], out: Path, speed: float = 1.0, s
     """The graph that re-runs `rerun` on the log's other topics, the topics whose outputs are compared, and
     what of the log was ignored (environment, scheduling, endpoints). A node class outside this project's
     packages and `allowed_modules` is refused before anything is imported."""
-    from deploy.graph import HostSpec
+    from deploy.graph import ClockSpec, HostSpec
     from deploy.recorder import recorder_spec
 
     graph = recorded_graph(log, allowed_modules)
@@ -141,8 +141,10 @@ def replay_graph(log: RunLog, rerun: list[str], out: Path, speed: float = 1.0, s
                                              process="") for n in rerun}
     nodes["replay"] = NodeSpec(cls="deploy.replay.ReplaySource", rate_hz=200.0, params=dict(
         path=str(log.path), topics=feed, speed=speed, start_s=start_s, end_s=end_s))
+    # the replay source paces the recorded messages by their log times: a lockstep graph replays on the wall
+    # clock (its re-run nodes stamp from their inputs, which carry the simulated times)
     replayed = replace(graph, name=f"{graph.name}_replay", nodes=nodes, hosts={"local": HostSpec()},
-                       external_topics={t: types[t] for t in feed})
+                       external_topics={t: types[t] for t in feed}, clock=ClockSpec())
     replayed = replace(replayed, nodes={"recorder": recorder_spec(replayed, out), **replayed.nodes})
     return replayed, produced, ignored
 

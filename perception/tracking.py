@@ -34,6 +34,22 @@ import numpy as np
 from perception.cloud import voxel_downsample
 
 
+POSE_GRID = 1e-7
+"""m (and rotation-matrix units): the grid the tracked pose is snapped to, far below the tracker's accuracy."""
+
+
+def snapped_pose(pose: np.ndarray, grid: float = POSE_GRID) -> np.ndarray:
+    """The pose on a fine grid, its rotation re-orthonormalised. ICP's result differs in its last bits from run
+    to run on the same input (1e-16 to 1e-13 here: sums in another order), and a grasp's contact physics
+    turns such noise in the plan into millimetres, so the same episode would not give the same verdict; on
+    the grid, the noise is gone except in the rare case that it straddles a grid line."""
+    out = np.eye(4)
+    out[:3, 3] = np.round(pose[:3, 3] / grid) * grid
+    u, _, vt = np.linalg.svd(np.round(pose[:3, :3] / grid) * grid)
+    out[:3, :3] = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
+    return out
+
+
 @dataclass(frozen=True)
 class TrackerConfig:
     backend: Literal["open3d", "kiss"] = "open3d"
@@ -91,11 +107,11 @@ class ObjectTracker:
     def reset(self) -> None:
         self.model, self.pose, self._velocity, self.lost, self._lost_frames = None, None, np.eye(4), False, 0
 
-    def _register(self, scene: np.ndarray, initial: np.ndarray) -> tuple[np.ndarray, float, float]:
-        """base <- object, fitness, inlier RMSE."""
-        if self.config.backend == "open3d":
-            return self._register_open3d(scene, initial)
-        return self._register_kiss(scene, initial)
+    def _register(self, scene: np.ndarray, initial: np.ndarray) -> tuple[np.ndarray, tuple[float, float]]:
+        """base <- object (snapped: `snapped_pose`), (fitness, inlier RMSE)."""
+        pose, _ = (self._register_open3d if self.config.backend == "open3d" else self._register_kiss)(scene, initial)
+        pose = snapped_pose(pose)
+        return pose, self._fitness(scene, pose)
 
     def _register_open3d(self, scene: np.ndarray, initial: np.ndarray):
         import open3d as o3d
@@ -168,7 +184,7 @@ class ObjectTracker:
         if found.fitness < self.config.min_fitness:
             return TrackResult("no_object", None, found.fitness, found.rmse, None,
                                f"the known model explains {found.fitness:.0%} of the view")
-        self.pose, self.model = found.pose, self._capped(self.known_model)
+        self.pose, self.model = snapped_pose(found.pose), self._capped(self.known_model)
         return TrackResult("initialised", self.pose.copy(), found.fitness, found.rmse, self.known_model.copy())
 
     def update(self, points: np.ndarray | None, support: np.ndarray | None = None) -> TrackResult:
