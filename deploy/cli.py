@@ -215,6 +215,12 @@ def cmd_train_patches(args) -> int:
     return 0
 
 
+GRASPABLE_EXTENT = (0.01, 0.40)
+"""m: the largest extent of an object a dexterous hand can grasp (a 1 mm "object" gave grasps 94 mm off)."""
+MAX_GRASP_IK_ERROR = 0.005
+"""m: the median fingertip residual of the hand IK above which the generated grasps are not the hand's."""
+
+
 def cmd_grasp(args) -> int:
     import json
 
@@ -237,6 +243,10 @@ def cmd_grasp(args) -> int:
             cloud = (raw - centroid)[farthest_point_indices(raw, points)] if len(raw) > points else raw - centroid
         else:
             cloud = object_cloud(named_object(args.object), points, np.random.default_rng(args.seed), args.partial)
+        extent = float(np.ptp(cloud, axis=0).max())
+        if not GRASPABLE_EXTENT[0] <= extent <= GRASPABLE_EXTENT[1]:
+            raise ValueError(f"the object is {extent * 100:.1f} cm across: a hand grasps objects of "
+                             f"{GRASPABLE_EXTENT[0] * 100:.0f}-{GRASPABLE_EXTENT[1] * 100:.0f} cm (is it in metres?)")
         condition = None
         if args.condition:
             data = json.loads(args.condition.read_text())
@@ -259,6 +269,11 @@ def cmd_grasp(args) -> int:
           f"{'' if args.no_refine else ' and AB-TTA'}); "
           f"IK residual median {np.median(grasps.ik_error) * 1e3:.2f} mm, max {grasps.ik_error.max() * 1e3:.2f} mm")
     print(f"wrote {args.out / 'grasps.json'} (deploy eval grasps reads it), grasps.npz, {png}")
+    if np.median(grasps.ik_error) > MAX_GRASP_IK_ERROR:
+        print(f"deploy: error: the hand cannot take these grasps (median IK residual "
+              f"{np.median(grasps.ik_error) * 1e3:.1f} mm > {MAX_GRASP_IK_ERROR * 1e3:.0f} mm): the model's link "
+              "poses do not fit the hand; is the object of a graspable size and shape?", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -71,3 +71,10 @@ def test_grasps_from_a_scanned_mesh_and_from_point_cloud_files(scanned_mesh, tmp
     for name, why in (("mm.npy", "in metres"), ("nan.npy", "1 points are NaN"), ("none.ply", "not found")):
         assert main(["grasp", "--cloud", str(tmp_path / name), "--out", str(tmp_path / "x")]) == 2
         assert why in capsys.readouterr().err
+
+
+def test_an_object_no_hand_can_grasp_is_refused(tmp_path, capsys):
+    points = np.random.default_rng(0).uniform(-0.0005, 0.0005, (600, 3))  # a 1 mm speck
+    np.save(tmp_path / "speck.npy", points)
+    assert main(["grasp", "--cloud", str(tmp_path / "speck.npy"), "--out", str(tmp_path / "x")]) == 2
+    assert "0.1 cm across" in capsys.readouterr().err
