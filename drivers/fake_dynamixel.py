@@ -110,6 +110,7 @@ def _serve(master: int, ids: list[int], commands) -> None:
             corrupt_next = False
         os.write(master, data)
 
+    commands.send(("ready", None))  # the port is served from here on: the test may connect
     while True:
         while commands.poll():
             kind, motor = commands.recv()
@@ -197,6 +198,10 @@ class FakeDynamixelBus:
     def start(self) -> FakeDynamixelBus:
         self._process.start()
         os.close(self._master)  # the bus process owns it now: when it closes it, the port is gone
+        # a driver that connects before the bus process serves loses its first packets (on a loaded machine
+        # all of its retries): wait for the bus to say it is up
+        if not self._commands.poll(30.0) or self._commands.recv()[0] != "ready":
+            raise RuntimeError("the fake Dynamixel bus did not start")
         return self
 
     def inject(self, fault: str, motor: int | tuple | None = None) -> None:
