@@ -291,3 +291,21 @@ def test_a_known_mesh_that_explains_nothing_is_no_detection():
     seg = segment_object(depth, D435_640x480, CAMERA, SegmentationConfig(pixel_stride=2))
     result = ObjectTracker(known_model=surface_points(named_object("sphere"), 2000)[0]).update(seg.points, seg.table)
     assert result.state == "no_object" and "explains" in result.detail and result.pose is None
+
+
+def test_the_tracked_pose_is_snapped_so_floating_noise_does_not_carry_on():
+    """ICP's pose varies in its last bits from run to run; two poses that differ only by such noise snap to the
+    same pose, which is a proper rigid transform within the grid of the original."""
+    from scipy.spatial.transform import Rotation
+
+    from perception.tracking import POSE_GRID, snapped_pose
+
+    pose = np.eye(4)
+    pose[:3, :3] = Rotation.from_rotvec([0.3, -0.2, 1.1]).as_matrix()
+    pose[:3, 3] = [0.512345678, -0.0412345, 0.071]
+    noisy = pose.copy()
+    noisy[:3, :] += 1e-14 * np.random.default_rng(0).normal(size=(3, 4))
+    a, b = snapped_pose(pose), snapped_pose(noisy)
+    assert np.array_equal(a, b)
+    assert np.allclose(a[:3, :3] @ a[:3, :3].T, np.eye(3), atol=1e-12) and np.linalg.det(a[:3, :3]) > 0
+    assert np.abs(a - pose).max() < 2 * POSE_GRID

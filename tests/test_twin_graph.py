@@ -107,3 +107,19 @@ def test_a_dry_run_plans_and_logs_commands_that_no_driver_receives(tmp_path):
     assert len(planned) > 50 and np.abs(planned[-1] - planned[0]).max() > 0.05  # the approach was planned
     states = [log.decode(m).position for m in log.topic("/arm/state")]
     assert len(states) > 50 and np.abs(states[-1] - states[0]).max() < 1e-3  # and nothing moved
+
+
+@pytest.mark.slow
+def test_the_model_pipeline_gives_the_same_episode_twice(tmp_path):
+    """The whole pipeline (perception, T(R,O), lift prediction, execution) in lockstep: every message of the
+    two runs identical (status texts aside: they quote compute times), so the object's trajectory too."""
+    from deploy.cli import GRAPHS
+
+    graph = load_graph(GRAPHS / "twin_tro_grasp.yaml")
+    logs = []
+    for k in range(2):
+        run_episode(graph, tmp_path / f"run{k}.mcap")
+        logs.append(read_log(tmp_path / f"run{k}.mcap"))
+    for topic in ("/object/pose", "/grasp/candidates", "/arm/targets", "/twin/object_truth"):
+        a, b = ([m.payload for m in log.topic(topic)] for log in logs)
+        assert a and a == b, topic
