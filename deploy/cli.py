@@ -308,6 +308,7 @@ def cmd_run(args) -> int:
 
     from deploy.graph import DRY_RUN_PREFIX, dry_run, load_graph, validate
     from deploy.launcher import ProcessLauncher
+    from deploy.live_view import live_view_spec
     from deploy.preflight import format_checks, graph_checks, needs_hardware
     from deploy.recorder import recorder_spec
     from deploy.transport import BusError
@@ -341,6 +342,9 @@ def cmd_run(args) -> int:
             for robot, hand in sorted(robots, key=str):
                 urdf = load_assembly(hand, robot).export(Path(tmp) / f"{f'{robot}_' if robot else ''}{hand}.urdf")
                 attachments[urdf.name] = str(urdf)
+            if args.live is not None:
+                graph = replace(graph, nodes={**graph.nodes, "live_view": live_view_spec(graph, args.live)})
+                print(f"live view: open ws://127.0.0.1:{args.live} in Foxglove")
             if not args.no_log:
                 path = args.log or _default_log_path()
                 graph = replace(graph, nodes={"recorder": recorder_spec(graph, path, attachments), **graph.nodes})
@@ -736,6 +740,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--log", type=Path, help="MCAP path (default: runs/logs/run_<time>.mcap)")
     run.add_argument("--no-log", action="store_true", help="do not record")
     run.add_argument("--no-preflight", action="store_true", help="start a hardware graph without checking its devices")
+    run.add_argument("--live", type=int, nargs="?", const=8765, default=None, metavar="PORT",
+                     help="serve the running graph to Foxglove over WebSocket on 127.0.0.1 (default port 8765)")
     run.add_argument("--dry-run", action="store_true",
                      help="everything runs and the drivers connect and report, but no joint command reaches them "
                           "(they are logged under /dry_run)")
