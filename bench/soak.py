@@ -1,0 +1,129 @@
+"""Soak: twin episodes back to back for a while (an hour by default), each a full graph launch recorded to
+MCAP. Checks what a long lab session needs: no crash (every graph ends as asked), every episode with a
+verdict, no message lost (per-publisher sequence numbers in each log), and memory that stays flat - the peak
+resident memory of this process (the launcher and supervisor) and of every node process, per episode, within
+10 % of the first episodes'. Prints a table, writes JSON and a PNG of the memory over the episodes.
+
+    python bench/soak.py [--minutes 60] [--graph configs/graphs/twin_scripted_grasp.yaml]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import psutil  # noqa: E402
+
+from deploy.graph import load_graph  # noqa: E402
+from deploy.mcap_log import read_log, summarise  # noqa: E402
+from deploy.provenance import provenance  # noqa: E402
+from sim_twin.episodes import run_episode  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+TOLERANCE = 0.10
+
+
+class MemorySampler:
+    """Peak RSS (MiB) of this process and of each node process (by its node group name) while it runs."""
+
+    def __init__(self, period_s: float = 0.5):
+        self.period_s, self.peaks, self._stop = period_s, {}, threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _sample(self) -> None:
+        me = psutil.Process()
+        for process in [me, *me.children(recursive=True)]:
+            try:
+                cmd = process.cmdline()
+                name = "launcher" if process.pid == me.pid else cmd[cmd.index("--process") + 1] if "--process" in cmd else ""
+                if name:
+                    self.peaks[name] = max(self.peaks.get(name, 0.0), process.memory_info().rss / 2**20)
+            except (psutil.Error, ValueError, IndexError):
+                continue
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self._sample()
+            self._stop.wait(self.period_s)
+
+    def __enter__(self) -> MemorySampler:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join(5.0)
+
+
+def plot(path: Path, rows: list[dict]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = sorted({n for r in rows for n in r["peak_rss_mib"]})
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for name in names:
+        ax.plot([r["episode"] for r in rows], [r["peak_rss_mib"].get(name, float("nan")) for r in rows], label=name)
+    ax.set_xlabel("episode")
+    ax.set_ylabel("peak RSS (MiB)")
+    ax.set_title("soak: memory per episode")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--graph", type=Path, default=REPO / "configs" / "graphs" / "twin_scripted_grasp.yaml")
+    parser.add_argument("--minutes", type=float, default=60.0)
+    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "soak.json")
+    args = parser.parse_args()
+    graph = load_graph(args.graph)
+    rows, end = [], time.monotonic() + 60.0 * args.minutes
+    print(f"{'#':>3} {'verdict':<18} {'graph':<10} {'lost':>5} {'launcher MiB':>12} {'largest node MiB':>22}")
+    with tempfile.TemporaryDirectory() as tmp:
+        while time.monotonic() < end:
+            k = len(rows)
+            log_path = Path(tmp) / f"episode_{k:03d}.mcap"
+            with MemorySampler() as memory:
+                episode = run_episode(graph, log_path)
+            log = read_log(log_path)
+            lost = sum(s.lost for s in summarise(log)) + (log.lost_messages or 0) + len(log.errors)
+            rows.append(dict(episode=k, verdict=episode.verdict, graph_ok=episode.result.ok,
+                             graph_reason=episode.result.reason, lost_messages=lost, complete=log.complete,
+                             peak_rss_mib=dict(memory.peaks), wall_seconds=episode.wall_seconds))
+            largest = max(((n, v) for n, v in memory.peaks.items() if n != "launcher"), key=lambda x: x[1], default=("-", 0))
+            print(f"{k:>3} {episode.verdict:<18} {episode.result.reason:<10} {lost:>5} "
+                  f"{memory.peaks.get('launcher', 0):>12.0f} {largest[0]:>14} {largest[1]:>7.0f}", flush=True)
+            log_path.unlink()
+    first = rows[: max(1, min(3, len(rows)))]
+    growth = {}
+    for name in sorted({n for r in rows for n in r["peak_rss_mib"]}):
+        base = max(r["peak_rss_mib"].get(name, 0.0) for r in first)
+        last = max(r["peak_rss_mib"].get(name, 0.0) for r in rows[-len(first):])
+        growth[name] = last / base - 1.0 if base else 0.0
+    checks = dict(
+        crashes=sum(not r["graph_ok"] for r in rows), without_verdict=sum(r["verdict"] == "none" for r in rows),
+        lost_messages=sum(r["lost_messages"] for r in rows), memory_growth=growth,
+        memory_flat=all(g <= TOLERANCE for g in growth.values()))
+    print(f"{len(rows)} episodes: crashes {checks['crashes']}, without a verdict {checks['without_verdict']}, "
+          f"lost messages {checks['lost_messages']}, memory growth (last vs first episodes) "
+          + ", ".join(f"{n} {g:+.0%}" for n, g in growth.items()) + f"; flat within {TOLERANCE:.0%}: {checks['memory_flat']}")
+    record = provenance(None, graph=str(args.graph), minutes=args.minutes)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(dict(record, checks=checks, episodes=rows), indent=1))
+    plot(args.out.with_suffix(".png"), rows)
+    print(f"wrote {args.out} and {args.out.with_suffix('.png')}")
+
+
+if __name__ == "__main__":
+    main()
