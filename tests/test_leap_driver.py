@@ -181,3 +181,29 @@ def test_an_overheating_motor_is_a_named_fault_and_commands_stop(hand):
     with pytest.raises(CommandError, match="faulted"):
         driver.command(JointTargets(0, "base", ("12",), np.array([0.0])))
     assert driver.packets.read1ByteTxRx(driver.port, 12, dx.TORQUE_ENABLE[0])[0] == 0
+
+
+def test_the_hand_node_holds_when_targets_stop():
+    """Targets flowed, then stopped for longer than the watchdog: the node holds the hand where it is (the goal
+    written back to the motors' present position) and says so once."""
+    from drivers.nodes import LeapHandNode, LeapNodeParams
+    from tests.test_perception import Collector
+
+    with FakeDynamixelBus() as bus:
+        io = Collector()
+        node = LeapHandNode(LeapNodeParams(port=bus.port), io)
+        node.start()
+        start = node.driver.read_state().position.copy()
+        for k in range(1, 31):  # joint "1" moving towards 0.3 rad, a command per cycle
+            node.on_message("targets", JointTargets(0, "base", ("1",), np.array([start[1] + 0.01 * k])))
+            node.tick(time.time_ns())
+            time.sleep(0.005)
+        assert not [e for e in io.events if e[1] == "watchdog"]
+        time.sleep(node.driver.guard.config.watchdog_s + 0.1)
+        for _ in range(3):
+            node.tick(time.time_ns())
+        assert [e[1] for e in io.events].count("watchdog") == 1 and node.holding
+        present = node.driver.packets.read4ByteTxRx(node.driver.port, 1, dx.PRESENT_POSITION[0])[0]
+        goal = node.driver.packets.read4ByteTxRx(node.driver.port, 1, dx.GOAL_POSITION[0])[0]
+        assert abs(goal - present) < 20  # ticks: held where it is, not driven on to the last target
+        node.close()
