@@ -15,6 +15,8 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+import numpy as np
+
 from deploy.graph import END_OF_INPUT, SYSTEM_PREFIX, GraphConfig, NodeSpec
 from deploy.mcap_log import RunLog, read_log
 from deploy.messages import Level
@@ -157,24 +159,61 @@ class TopicDiff:
     identical: int
     first_difference: int | None
     """Index of the first message that differs (or is missing), None if all match."""
+    largest: str = ""
+    """The largest difference of the messages paired by index, in the message's units (mm / deg / rad), for
+    poses, joints and clouds; empty for other types or when all match."""
+
+
+def _difference(a, b) -> dict[str, float]:
+    """How far apart two decoded messages of one type are: poses in mm and deg, joints in rad, points in mm."""
+    def poses(m):
+        if hasattr(m, "transforms"):
+            return [t.matrix for t in m.transforms]
+        if getattr(m, "pose", None) is not None:
+            return [m.pose]
+        return []
+
+    out = {}
+    pa, pb = poses(a), poses(b)
+    if pa and len(pa) == len(pb):
+        out["mm"] = max(1e3 * float(np.linalg.norm(x[:3, 3] - y[:3, 3])) for x, y in zip(pa, pb))
+        cos = [(np.trace(x[:3, :3].T @ y[:3, :3]) - 1) / 2 for x, y in zip(pa, pb)]
+        out["deg"] = max(float(np.degrees(np.arccos(np.clip(c, -1, 1)))) for c in cos)
+    for field in ("position", "joints"):
+        x, y = getattr(a, field, None), getattr(b, field, None)
+        if x is not None and y is not None and np.shape(x) == np.shape(y):
+            out["rad"] = float(np.abs(np.asarray(x) - np.asarray(y)).max()) if np.size(x) else 0.0
+    x, y = getattr(a, "points", None), getattr(b, "points", None)
+    if x is not None and y is not None and np.shape(x) == np.shape(y) and np.size(x):
+        out["points mm"] = 1e3 * float(np.abs(np.asarray(x) - np.asarray(y)).max())
+    return out
 
 
 def compare(recorded: RunLog, replayed: RunLog, topics: list[str]) -> list[TopicDiff]:
     out = []
     for topic in topics:
-        a = [m.payload for m in recorded.topic(topic)]
-        b = [m.payload for m in replayed.topic(topic)]
+        ma, mb = recorded.topic(topic), replayed.topic(topic)
+        a, b = [m.payload for m in ma], [m.payload for m in mb]
         same = [x == y for x, y in zip(a, b)]
         first = next((i for i, s in enumerate(same) if not s), None)
         if first is None and len(a) != len(b):
             first = min(len(a), len(b))
-        out.append(TopicDiff(topic, len(a), len(b), sum(same), first))
+        largest: dict[str, float] = {}
+        for x, y, equal in zip(ma, mb, same):
+            if not equal:
+                try:
+                    for unit, value in _difference(recorded.decode(x), replayed.decode(y)).items():
+                        largest[unit] = max(largest.get(unit, 0.0), value)
+                except (KeyError, ValueError):  # a type without a decoder here: counted, not measured
+                    break
+        text = ", ".join(f"{v:.3g} {u}" for u, v in largest.items())
+        out.append(TopicDiff(topic, len(a), len(b), sum(same), first, text))
     return out
 
 
 def format_diff(diffs: list[TopicDiff]) -> str:
-    lines = [f"{'topic':<28} {'recorded':>9} {'replayed':>9} {'identical':>9}  first difference"]
+    lines = [f"{'topic':<28} {'recorded':>9} {'replayed':>9} {'identical':>9}  {'first difference':<16}  largest"]
     for d in diffs:
         lines.append(f"{d.topic:<28} {d.recorded:>9} {d.replayed:>9} {d.identical:>9}  "
-                     f"{'-' if d.first_difference is None else d.first_difference}")
+                     f"{'-' if d.first_difference is None else d.first_difference!s:<16}  {d.largest or '-'}")
     return "\n".join(lines)

@@ -281,3 +281,37 @@ def test_a_node_that_fails_at_start_up_leaves_a_log_that_says_why(tmp_path):
     assert failed and failed[0].node == "src" and failed[0].message.startswith("FileNotFoundError:")
     assert any(e.event == "safe_stop" and e.node.startswith("_supervisor") for e in events)
     assert format_info(log).split("\n")[1].startswith("stopped by a failure: node_failed src: FileNotFoundError")
+
+
+def test_replay_differences_are_reported_in_their_units(tmp_path):
+    """A re-run whose pose is 2 mm and 1 deg off, whose joint is 0.05 rad off: the diff says how far, not
+    only that the bytes differ."""
+    from deploy.replay import format_diff
+    from scipy.spatial.transform import Rotation
+
+    class Quiet:
+        def report(self, *a):
+            pass
+
+    def write(path, shift_m, turn_deg, joint):
+        recorder = Recorder(RecorderParams(str(path), {"/object/pose": "Transforms", "/arm/targets": "JointTargets"}), Quiet())
+        recorder.start()
+        pose = np.eye(4)
+        pose[:3, :3] = Rotation.from_euler("z", turn_deg, degrees=True).as_matrix()
+        pose[:3, 3] = [0.5 + shift_m, 0.0, 0.05]
+        for k in range(3):
+            recorder.on_raw(RawMessage("/object/pose", codec_for(m.Transforms).encode(
+                m.Transforms(k, (m.Transform("base", "object", pose),))), k, k + 1, 1000 + k))
+            recorder.on_raw(RawMessage("/arm/targets", codec_for(m.JointTargets).encode(
+                m.JointTargets(k, "base", ("joint1",), np.array([joint]))), k, k + 1, 1000 + k))
+        recorder.close()
+        return read_log(path)
+
+    a = write(tmp_path / "a.mcap", 0.0, 0.0, 0.1)
+    b = write(tmp_path / "b.mcap", 0.002, 1.0, 0.15)
+    pose, joints = compare(a, b, ["/object/pose", "/arm/targets"])
+    assert pose.identical == 0 and pose.largest.startswith("2 mm") and "1 deg" in pose.largest
+    assert joints.largest == "0.05 rad"
+    assert "2 mm, 1 deg" in format_diff([pose, joints])
+    same = compare(a, a, ["/object/pose"])[0]
+    assert same.identical == 3 and same.largest == ""
