@@ -183,24 +183,31 @@ def check_realsense(node: str, serial: str = "", rs=None) -> list[Check]:
 def graph_checks(graph, rs=None, xarm_api_factory: Callable | None = None, xarm_port: int = XARM_PORT) -> list[Check]:
     """The checks of every device a graph's nodes open (`rs`, `xarm_api_factory`, `xarm_port`: where tests put
     the fakes)."""
+    from deploy.graph import node_class
+
     checks = []
     for name, spec in graph.nodes.items():
-        p = spec.params
+        if spec.cls not in DEVICE_NODES:
+            continue
+        p = node_class(spec.cls).make_params(spec.params, graph.name, f"nodes.{name}.params")  # the node's defaults
         if spec.cls == "drivers.nodes.XArmNode":
-            checks += check_xarm(name, p.get("ip", "192.168.1.208"), p.get("robot", "xarm7"), xarm_port,
-                                 xarm_api_factory)
+            checks += check_xarm(name, p.ip, p.robot, xarm_port, xarm_api_factory)
         elif spec.cls == "drivers.nodes.LeapHandNode":
-            checks += check_leap(name, p.get("port", "/dev/ttyUSB0"), p.get("hand", "leap"))
+            checks += check_leap(name, p.port, p.hand)
         elif spec.cls == "drivers.nodes.AllegroHandNode":
-            checks += check_allegro(name, p.get("interface", "socketcan"), p.get("channel", "can0"), p.get("hand", "allegro"))
-        elif spec.cls == "perception.nodes.RealSenseNode":
-            checks += check_realsense(name, str(p.get("serial", "")), rs)
+            checks += check_allegro(name, p.interface, p.channel, p.hand)
+        else:
+            checks += check_realsense(name, p.serial, rs)
     return checks
 
 
+DEVICE_NODES = ("drivers.nodes.XArmNode", "drivers.nodes.LeapHandNode", "drivers.nodes.AllegroHandNode",
+                "perception.nodes.RealSenseNode")
+"""The node classes that open a device, and so have preflight checks."""
+
+
 def needs_hardware(graph) -> bool:
-    return any(spec.cls in ("drivers.nodes.XArmNode", "drivers.nodes.LeapHandNode", "drivers.nodes.AllegroHandNode",
-                            "perception.nodes.RealSenseNode") for spec in graph.nodes.values())
+    return any(spec.cls in DEVICE_NODES for spec in graph.nodes.values())
 
 
 def format_checks(checks: list[Check]) -> str:
