@@ -118,7 +118,8 @@ def main() -> None:
     assembly = load_assembly(args.hand, args.robot)
     hand = HandModel(load_assembly(args.hand))
     fingers = finger_of_links(assembly)
-    thumb = list(assembly.hand.config.fingertip_links).index(assembly.hand.config.thumb_tip)
+    thumb_tip = assembly.hand.config.thumb_tip
+    thumb = list(assembly.hand.config.fingertip_links).index(thumb_tip)
     predictors = {"hull_lift": LiftPrediction(assembly),
                   "hull_lift_friction_0.7": LiftPrediction(assembly, LiftCheckConfig(friction=0.7))}
     rows = []
@@ -153,11 +154,14 @@ def main() -> None:
             for name, predictor in predictors.items():  # the motion node's lift prediction
                 predicted = predictor(track.pose @ grasps.wrist_poses[k], joints)
                 row[name] = float(predicted.success) + 0.5 * (predicted.outcome == "dropped")
+                row[f"{name}_thumb"] = int(thumb_tip in predicted.lifted_with)
+                row[f"{name}_fingers"] = len(predicted.lifted_with)
+                row[f"{name}_pushed_mm"] = 1e3 * predicted.pushed
             # the known-mesh mode's prediction: the true shape, the grasp where a registration error puts it
             on_mesh = check(shape, believed @ grasps.wrist_poses[k], joints)
             row["mesh_lift"] = float(on_mesh.success) + 0.5 * (on_mesh.outcome == "dropped")
             rows.append(dict(episode=number, object=episode["name"], candidate=k, outcome=result.outcome, reason=result.reason,
-                             rise_m=result.rise,
+                             rise_m=result.rise, pushed_mm=1e3 * result.pushed,
                              lifted=bool(result.success), pipeline=episode["reason_class"], **row))
         done = [r for r in rows if r["episode"] == number]
         tqdm.write(f"{number:>3} {episode['name']:<18} {episode['reason_class']:<24} lift-valid "
@@ -182,10 +186,21 @@ def main() -> None:
     picks["any"] = float(np.mean([any(r["lifted"] for r in c) for c in by_episode.values()]))
     print("episodes whose top candidate by each feature lifts: "
           + ", ".join(f"{k} {v:.0%}" for k, v in picks.items()))
+    print(f"\n{'accept when':<44} {'passed':>6} {'lifted':>7}   (precision; plannable candidates)")
+    rules = {}
+    for name in predictors:
+        for pushed in (None, 10.0, 5.0):
+            for with_thumb in (False, True):
+                rule = name + (" & thumb" if with_thumb else "") + (f" & pushed < {pushed:.0f} mm" if pushed else "")
+                passed = [r for r in planned if r[name] == 1.0 and (r[f"{name}_thumb"] or not with_thumb)
+                          and (pushed is None or r[f"{name}_pushed_mm"] < pushed)]
+                rules[rule] = dict(passed=len(passed), lifted=sum(r["lifted"] for r in passed),
+                                   precision=float(np.mean([r["lifted"] for r in passed])) if passed else float("nan"))
+                print(f"{rule:<44} {len(passed):>6} {rules[rule]['lifted']:>7}   {rules[rule]['precision']:.0%}")
     record = provenance(None, logs=str(args.logs), pipeline=str(args.pipeline), robot=args.robot, hand=args.hand)
     record["checkpoint"] = pipeline.get("checkpoint")  # the weights that made the candidates
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(dict(record, candidates=rows, auc=aucs, top_pick_lifts=picks), indent=1))
+    args.out.write_text(json.dumps(dict(record, candidates=rows, auc=aucs, top_pick_lifts=picks, rules=rules), indent=1))
     print(f"wrote {args.out}")
 
 

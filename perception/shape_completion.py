@@ -42,3 +42,24 @@ def view_hull(points: np.ndarray, camera: np.ndarray, table_z: float = 0.0) -> t
     inward = np.einsum("ij,ij->i", normal, vertices[triangles[:, 0]] - vertices.mean(0)) < 0
     triangles[inward] = triangles[inward][:, ::-1]
     return vertices, triangles
+
+
+def resting_sphere(points: np.ndarray, table_z: float = 0.0, tolerance: float = 0.002) -> tuple[np.ndarray, float] | None:
+    """(centre (3,), radius) of the sphere resting on the table that the points of one view lie on, within
+    `tolerance` (m, RMS), else None. A ball rolls where its convex view hull - flat where it was dropped onto
+    the table - stands still, so a lift simulated on the hull misses how a push sends a ball away."""
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) < 10 or not np.isfinite(points).all():
+        return None
+    # |p - c|^2 = r^2 is linear in (c, r^2 - |c|^2): one least-squares solve
+    a = np.column_stack([2.0 * points, np.ones(len(points))])
+    solution, *_ = np.linalg.lstsq(a, (points**2).sum(1), rcond=None)
+    centre = solution[:3]
+    radius_sq = solution[3] + centre @ centre
+    if radius_sq <= 0.0:
+        return None
+    radius = float(np.sqrt(radius_sq))
+    residual = np.sqrt(np.mean((np.linalg.norm(points - centre, axis=1) - radius) ** 2))
+    if residual > tolerance or abs(centre[2] - radius - table_z) > 2.5 * tolerance:
+        return None
+    return centre, radius

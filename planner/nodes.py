@@ -117,12 +117,19 @@ class MotionParams:
     predict_lift: bool = False
     """Before executing a candidate, simulate its lift on the solid completed from the object's cloud
     (perception.shape_completion.view_hull; sim_twin.lift_check.LiftPrediction) and skip it when it drops
-    there; needs the object_cloud and tf inputs. When no candidate of a set passes, the next set is waited
-    for once, then the best plannable one is executed anyway."""
+    there; needs the object_cloud and tf inputs. When no candidate of predict_sets sets in a row passes, the
+    one of the last set that came closest in its simulation is executed anyway."""
     predict_limit: int = 6
     """Candidates of one set simulated at most (about a second each on one core)."""
+    predict_sets: int = 2
+    """Candidate sets in a row without a predicted hold before executing the closest anyway (each set is a new
+    sampling; an attempt predicted to fail knocks the object over as often as not)."""
     camera_frame: str = "camera_depth_optical_frame"
     """The camera's frame in the tf input: the completion mirrors the cloud across its line of sight."""
+
+
+PREDICTED_NEARNESS = {"dropped": 3, "slipped": 2, "timeout": 1}
+"""How near a failed lift prediction came to a hold (a missing outcome: not at all), then the less pushed."""
 
 
 class MotionNode(Node):
@@ -294,8 +301,8 @@ class MotionNode(Node):
 
     def _choose(self, plannable, grasps: GraspCandidates):
         """The first plannable candidate; with predict_lift, the first whose lift simulated on the completed
-        solid holds (at most predict_limit simulated), else - after waiting for one more set ("wait") - the
-        first plannable. None: nothing plannable."""
+        solid holds (at most predict_limit simulated), else "wait" for the next set, and after predict_sets
+        sets the one whose simulation came closest. None: nothing plannable."""
         import time
 
         if self.predictor is None:
@@ -303,37 +310,45 @@ class MotionNode(Node):
         if self.cloud is None or self.camera is None:
             self.io.report(Level.WARNING, "lift_prediction", "no object cloud or camera pose yet: not predicting")
             return next(plannable, None)
-        from perception.shape_completion import view_hull
+        from perception.shape_completion import resting_sphere, view_hull
 
-        self.predictor.set_object(*view_hull(self.cloud, self.camera))
-        first, tried, start = None, 0, time.perf_counter()
+        ball = resting_sphere(self.cloud)
+        if ball is not None:
+            self.predictor.set_sphere(*ball)
+        else:
+            self.predictor.set_object(*view_hull(self.cloud, self.camera))
+        closest, tried, start = None, 0, time.perf_counter()
         for r, plan in plannable:
-            first = first or (r, plan)
             if tried >= self.params.predict_limit:
                 break
             tried += 1
             k = r.index
             wrist = self.object_pose @ grasps.wrist_poses[k]
-            result = self.predictor(wrist, dict(zip(grasps.joint_names, map(float, grasps.joints[k]))))
+            result = self.predictor(wrist, dict(zip(grasps.joint_names, map(float, grasps.joints[k]))), plan)
             self.io.report(Level.INFO, "lift_prediction", f"candidate {k}: {result.outcome} on the completed solid "
-                                                          f"({result.reason})")
+                                                          f"({result.reason}; object pushed {1e3 * result.pushed:.0f} mm)")
             if result.success:
                 self.unpredicted = 0
                 self.io.report(Level.INFO, "lift_predicted", f"candidate {k}: held on the completed solid, "
                                                              f"{tried} simulated in {time.perf_counter() - start:.1f} s")
                 return r, plan
-        if first is None:
+            nearness = (PREDICTED_NEARNESS.get(result.outcome, 0), -result.pushed)
+            if closest is None or nearness > closest[0]:
+                closest = (nearness, r, plan)
+        if closest is None:
             return None
         self.unpredicted += 1
-        if self.unpredicted < 2:
+        if self.unpredicted < self.params.predict_sets:
             self.io.report(Level.WARNING, "lift_prediction", f"none of {tried} candidates held on the completed solid: "
-                                                             "waiting for the next set")
+                                                             f"waiting for the next set ({self.unpredicted} of "
+                                                             f"{self.params.predict_sets})")
             self.fresh_after_ns = grasps.stamp_ns + 1
             return "wait"
         self.unpredicted = 0
-        self.io.report(Level.WARNING, "lift_prediction", f"none of {tried} held on the completed solid in two sets: "
-                                                         f"executing the best plannable (candidate {first[0].index})")
-        return first
+        _, r, plan = closest
+        self.io.report(Level.WARNING, "lift_prediction", f"none held on the completed solid in {self.params.predict_sets} "
+                                                         f"sets: executing the closest of the last (candidate {r.index})")
+        return r, plan
 
     def _control(self) -> None:
         from drivers.safety import CommandError

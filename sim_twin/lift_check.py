@@ -22,7 +22,7 @@ import numpy as np
 from deploy.messages import JointTargets
 from drivers.safety import CommandError, SafetyConfig, palm_workspace_check
 from planner.motion.grasp_execution import (
-    TERMINAL, ExecutionConfig, GraspExecutor, GraspPlanConfig, Phase, PlanningError, finger_of_joints, hand_target,
+    TERMINAL, ExecutionConfig, GraspExecutor, GraspPlan, GraspPlanConfig, Phase, PlanningError, finger_of_joints, hand_target,
     plan_grasp, with_clear_path,
 )
 from planner.motion.trajectory import OnlineTrajectory
@@ -65,6 +65,11 @@ class LiftResult:
     rise: float
     """m the object rose by the end (0 when not attempted)."""
     phases: tuple[str, ...] = ()
+    lifted_with: tuple[str, ...] = ()
+    """Fingertip links of the fingers blocked as the lift began (empty: no lift)."""
+    pushed: float = 0.0
+    """m the object moved across the table from where it rested until the lift began (or the attempt ended):
+    a close that shoves the object holds it by luck, if at all."""
 
 
 class LiftCheck:
@@ -88,17 +93,24 @@ class LiftCheck:
         return hand_target(ik, palm, q[[ik.joint_names.index(n) for n in ik.hand_joints]])
 
     def __call__(self, shape: ObjectShape, wrist_pose: np.ndarray, joints: dict[str, float],
-                 place_xy: tuple[float, float] | None = None, yaws: tuple[float, ...] | None = None) -> LiftResult:
+                 place_xy: tuple[float, float] | None = None, yaws: tuple[float, ...] | None = None,
+                 plan: GraspPlan | None = None) -> LiftResult:
         """The grasp (hand root at `wrist_pose` in the object frame) on `shape` resting at `place_xy` turned by
-        each of `yaws` in turn until plannable (default: the config's)."""
+        each of `yaws` in turn until plannable (default: the config's). With `plan` (whole-body configurations
+        from its start on), that plan is run as it is, from its start, at the first yaw: the attempt the
+        planner is about to make, path included."""
         c = self.config
         why = []
         for yaw in c.yaws if yaws is None else yaws:
             scene = TwinScene(self.assembly, TwinConfig(robot_friction=c.friction))
+            if plan is not None:
+                scene.reset(plan.start)
             scene.add_object(shape, c.place_xy if place_xy is None else place_xy, yaw,
                              ObjectPhysics(static_friction=c.friction, dynamic_friction=c.friction))
             scene.step(c.settle_steps)
             start = scene.object_pose(shape.name)
+            if plan is not None:
+                break
             try:
                 plan = plan_grasp(self.ik, self.palm_target(start, np.asarray(wrist_pose, float), joints),
                                   scene.qpos(), GraspPlanConfig(lift_height=c.lift_height))
@@ -109,6 +121,7 @@ class LiftCheck:
             if not blocked:
                 break
             why.append(f"yaw {yaw:+.2f}: path {blocked}")
+            plan = None
         else:
             return LiftResult(False, "unplannable", "; ".join(why), 0.0)
         arm, hand = SimJointDriver(scene, self.assembly.arm.config), SimJointDriver(scene, self.assembly.hand.config)
@@ -121,7 +134,10 @@ class LiftCheck:
         steps, t = max(1, round(dt / scene.config.timestep)), 0.0
         executor.start(0.0)
         n = len(arm.joint_names)
+        pushed = None
         while executor.phase not in TERMINAL and t < c.timeout_s:
+            if pushed is None and executor.phase == Phase.LIFT:
+                pushed = float(np.linalg.norm(scene.object_pose(shape.name)[:2, 3] - start[:2, 3]))
             q = executor.update(t, scene.qpos())
             try:  # the drivers' guards, as on the robot: a refused command is a fault that ends the attempt
                 arm.command(JointTargets(scene.clock.now_ns(), "base", arm.joint_names, q[:n]))
@@ -131,14 +147,17 @@ class LiftCheck:
                 break
             scene.step(steps)
             t += dt
-        rise = float(scene.object_pose(shape.name)[2, 3] - start[2, 3])
-        phases = tuple(tr.target.value for tr in executor.transitions)
+        end = scene.object_pose(shape.name)
+        rise = float(end[2, 3] - start[2, 3])
+        pushed = float(np.linalg.norm(end[:2, 3] - start[:2, 3])) if pushed is None else pushed
+        found = dict(phases=tuple(tr.target.value for tr in executor.transitions), lifted_with=executor.lifted_with,
+                     pushed=pushed)
         why = [tr.reason for tr in executor.transitions if tr.target in (Phase.RETREAT, Phase.DONE, Phase.ABORTED)]
         reason = why[0] if why else (executor.transitions[-1].reason if executor.transitions else "")
         if executor.phase == Phase.DONE:
             held = rise > c.min_rise
-            return LiftResult(held, "lifted" if held else "dropped", reason, rise, phases)
-        return LiftResult(False, executor.failure or "timeout", reason, rise, phases)
+            return LiftResult(held, "lifted" if held else "dropped", reason, rise, **found)
+        return LiftResult(False, executor.failure or "timeout", reason, rise, **found)
 
 
 class LiftPrediction:
@@ -169,10 +188,17 @@ class LiftPrediction:
         self.shape = ObjectShape("perceived", "mesh", mesh_path=str(path))
         self.centre = vertices.mean(0)  # the mesh object's frame: its vertices' mean, base axes (planner.objects)
 
-    def __call__(self, wrist_base: np.ndarray, joints: dict[str, float]) -> LiftResult:
-        """The grasp with its hand root at `wrist_base` (base frame) on the solid."""
+    def set_sphere(self, centre: np.ndarray, radius: float) -> None:
+        """A ball (base frame, resting on the table) for the next predictions: it rolls when pushed."""
+        self.shape = ObjectShape("perceived", "sphere", size=(float(radius),))
+        self.centre = np.asarray(centre, dtype=float)
+
+    def __call__(self, wrist_base: np.ndarray, joints: dict[str, float], plan: GraspPlan | None = None) -> LiftResult:
+        """The grasp with its hand root at `wrist_base` (base frame) on the solid; with `plan`, by that plan
+        (the one the arm would run: its approach can knock the object over where a fresh plan's does not)."""
         if self.shape is None:
             raise ValueError("no object: set_object first")
         in_hull = np.asarray(wrist_base, dtype=float).copy()
         in_hull[:3, 3] -= self.centre
-        return self.check(self.shape, in_hull, joints, place_xy=(float(self.centre[0]), float(self.centre[1])), yaws=(0.0,))
+        return self.check(self.shape, in_hull, joints, place_xy=(float(self.centre[0]), float(self.centre[1])), yaws=(0.0,),
+                          plan=plan)

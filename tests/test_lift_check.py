@@ -31,12 +31,14 @@ def test_the_bringup_grasp_lifts_the_cylinder(check):
     result = check(named_object("cylinder"), wrist, joints)
     assert result.success and result.outcome == "lifted" and result.rise > 0.08, result
     assert result.phases[-3:] == ("lift", "hold", "done") and "thumb_tip_head" in result.reason
+    assert "thumb_tip_head" in result.lifted_with and len(result.lifted_with) >= 2 and result.pushed < 0.04, result
 
 
 def test_a_grasp_beside_the_object_finds_no_contact_and_one_under_the_table_is_unplannable(check):
     wrist, joints = bringup((0.0, -0.20, 0.0))  # the same hand 20 cm to the side: it closes on air
     beside = check(named_object("cylinder"), wrist, joints)
     assert not beside.success and beside.outcome == "no_contact" and "lift" not in beside.phases, beside
+    assert beside.lifted_with == () and beside.pushed < 0.005, beside  # it closed on air: nothing moved
     wrist, joints = bringup((0.0, 0.0, -0.12))  # the palm 7 cm below the table top
     under = check(named_object("cylinder"), wrist, joints)
     assert not under.success and under.outcome == "unplannable" and under.phases == (), under
@@ -68,6 +70,21 @@ def test_the_view_hull_completes_a_cylinder_seen_from_one_side():
         view_hull(points, np.array([0.5, 0.0, 1.0]) + [points.mean(0)[0] - 0.5, points.mean(0)[1], 0])
 
 
+def test_a_ball_is_recognised_from_its_visible_cap_and_a_cylinder_is_not():
+    from perception.shape_completion import resting_sphere
+    from planner.objects import ObjectShape, surface_points
+
+    camera = np.array([0.95, 0.0, 0.65])
+    points, normals = surface_points(ObjectShape("ball", "sphere", size=(0.04,)), 4000, seed=1)
+    points = points + [0.5, 0.1, 0.04]
+    seen = points[np.einsum("ij,ij->i", normals, camera - points) > 0]
+    noisy = seen + np.random.default_rng(0).normal(scale=0.0005, size=seen.shape)
+    centre, radius = resting_sphere(noisy)
+    assert centre == pytest.approx([0.5, 0.1, 0.04], abs=0.002) and radius == pytest.approx(0.04, abs=0.002)
+    assert resting_sphere(noisy + [0.0, 0.0, 0.03]) is None  # the same cap floating 3 cm up rests on nothing
+    assert resting_sphere(visible_cylinder_points((0.5, 0.0), camera)) is None
+
+
 def test_a_lift_predicted_on_the_view_hull_follows_the_grasp(check):
     """The bringup grasp, simulated on the solid completed from the cylinder's visible points, holds; the same
     hand 20 cm to the side closes on air: the prediction says so before any arm moves."""
@@ -84,5 +101,13 @@ def test_a_lift_predicted_on_the_view_hull_follows_the_grasp(check):
     wrist, joints = bringup()
     held = predictor(on_table @ wrist, joints)
     assert held.success and held.outcome == "lifted", held
+    # the plan the arm would run, handed over as it is: run from its own start (here a raised arm)
+    from planner.motion.grasp_execution import GraspPlanConfig, plan_grasp
+
+    start = check.ik.home.copy()
+    start[1] -= 0.3
+    plan = plan_grasp(check.ik, check.palm_target(on_table, wrist, joints), start, GraspPlanConfig())
+    by_plan = predictor(on_table @ wrist, joints, plan)
+    assert by_plan.success and by_plan.phases[0] == "approach", by_plan
     wrist, joints = bringup((0.0, -0.20, 0.0))
     assert predictor(on_table @ wrist, joints).outcome == "no_contact"

@@ -49,7 +49,7 @@ nodes:
     heartbeat_timeout_s: 30.0   # ranking solves IK for every candidate, and predicting lifts simulates some
     # predict_lift: a candidate is executed only if its lift, simulated on the solid completed from the cloud,
     # holds (docs/motion.md)
-    params: {robot: xarm7, hand: leap, control_hz: 120, object_frame: object, attempts: 3, predict_lift: true,
+    params: {robot: xarm7, hand: leap, control_hz: 120, object_frame: object, attempts: 3, predict_lift: true, predict_sets: 3,
              end_run: true}   # the run ends at the verdict
     subscribes:   # in lockstep a step's messages are dispatched in this order: the clock (arm state) last
       hand_state: /hand/state

@@ -266,6 +266,8 @@ class GraspExecutor:
         self.transitions: list[Transition] = []
         self.failure = ""
         """Why the attempt failed, one of: timeout, no_contact, slipped, fault; empty while it has not."""
+        self.lifted_with: tuple[str, ...] = ()
+        """The fingertip links of the fingers blocked when the lift began (empty until it does)."""
         self._entered = 0.0
         self._closing = self.plan.closed.copy()
         self._steps = 0
@@ -302,8 +304,11 @@ class GraspExecutor:
         short = self.trajectory.state.position - measured
         return {int(f) for f, d in zip(self.fingers, short) if f >= 0 and d > self.config.blocked_error}
 
+    def _names(self, fingers: set[int]) -> tuple[str, ...]:
+        return tuple(self.finger_names[f] if f < len(self.finger_names) else str(f) for f in sorted(fingers))
+
     def _named(self, fingers: set[int]) -> str:
-        names = [self.finger_names[f] if f < len(self.finger_names) else str(f) for f in sorted(fingers)]
+        names = self._names(fingers)
         return f"{len(fingers)} finger(s) blocked" + (f" ({', '.join(names)})" if names else "")
 
     def _rise(self, object_height: float | None) -> str:
@@ -367,6 +372,7 @@ class GraspExecutor:
         c = self.config
         blocked = self.blocked_fingers(measured)
         if len(blocked) >= c.min_fingers and (self.thumb is None or self.thumb in blocked):
+            self.lifted_with = self._names(blocked)
             self._go(now, Phase.LIFT, f"closed: {self._named(blocked)} after {self._steps} extra step(s): lifting",
                      self._lift_target(), c.lift_speed)
             return
@@ -375,6 +381,7 @@ class GraspExecutor:
         room = free & (self._closing < upper - 1e-6)
         if self._steps >= c.max_close_steps or not room.any():
             if len(blocked) >= c.min_fingers:  # no thumb, but fingers on it: letting go would knock it over
+                self.lifted_with = self._names(blocked)
                 self._go(now, Phase.LIFT, f"closed without the thumb: {self._named(blocked)} after {self._steps} "
                                           "extra step(s): lifting", self._lift_target(), c.lift_speed)
                 return
