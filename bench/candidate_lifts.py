@@ -156,6 +156,7 @@ def main() -> None:
                 row[name] = float(predicted.success) + 0.5 * (predicted.outcome == "dropped")
                 row[f"{name}_thumb"] = int(thumb_tip in predicted.lifted_with)
                 row[f"{name}_fingers"] = len(predicted.lifted_with)
+                row[f"{name}_held_fingers"] = len(predicted.held_with)
                 row[f"{name}_pushed_mm"] = 1e3 * predicted.pushed
             # the known-mesh mode's prediction: the true shape, the grasp where a registration error puts it
             on_mesh = check(shape, believed @ grasps.wrist_poses[k], joints)
@@ -186,17 +187,20 @@ def main() -> None:
     picks["any"] = float(np.mean([any(r["lifted"] for r in c) for c in by_episode.values()]))
     print("episodes whose top candidate by each feature lifts: "
           + ", ".join(f"{k} {v:.0%}" for k, v in picks.items()))
-    print(f"\n{'accept when':<44} {'passed':>6} {'lifted':>7}   (precision; plannable candidates)")
+    print(f"\n{'accept when':<56} {'passed':>6} {'lifted':>7}   (precision; plannable candidates)")
     rules = {}
     for name in predictors:
-        for pushed in (None, 10.0, 5.0):
+        for pushed in (None, 20.0, 10.0):
             for with_thumb in (False, True):
-                rule = name + (" & thumb" if with_thumb else "") + (f" & pushed < {pushed:.0f} mm" if pushed else "")
-                passed = [r for r in planned if r[name] == 1.0 and (r[f"{name}_thumb"] or not with_thumb)
-                          and (pushed is None or r[f"{name}_pushed_mm"] < pushed)]
-                rules[rule] = dict(passed=len(passed), lifted=sum(r["lifted"] for r in passed),
-                                   precision=float(np.mean([r["lifted"] for r in passed])) if passed else float("nan"))
-                print(f"{rule:<44} {len(passed):>6} {rules[rule]['lifted']:>7}   {rules[rule]['precision']:.0%}")
+                for held in (1, 2):
+                    rule = (name + (" & thumb" if with_thumb else "") + (f" & held by {held}+" if held > 1 else "")
+                            + (f" & pushed < {pushed:.0f} mm" if pushed else ""))
+                    passed = [r for r in planned if r[name] == 1.0 and (r[f"{name}_thumb"] or not with_thumb)
+                              and r[f"{name}_held_fingers"] >= held
+                              and (pushed is None or r[f"{name}_pushed_mm"] < pushed)]
+                    rules[rule] = dict(passed=len(passed), lifted=sum(r["lifted"] for r in passed),
+                                       precision=float(np.mean([r["lifted"] for r in passed])) if passed else float("nan"))
+                    print(f"{rule:<56} {len(passed):>6} {rules[rule]['lifted']:>7}   {rules[rule]['precision']:.0%}")
     record = provenance(None, logs=str(args.logs), pipeline=str(args.pipeline), robot=args.robot, hand=args.hand)
     record["checkpoint"] = pipeline.get("checkpoint")  # the weights that made the candidates
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -67,6 +67,8 @@ class LiftResult:
     phases: tuple[str, ...] = ()
     lifted_with: tuple[str, ...] = ()
     """Fingertip links of the fingers blocked as the lift began (empty: no lift)."""
+    held_with: tuple[str, ...] = ()
+    """Those blocked at the end of the hold (empty: not held)."""
     pushed: float = 0.0
     """m the object moved across the table from where it rested until the lift began (or the attempt ended):
     a close that shoves the object holds it by luck, if at all."""
@@ -151,7 +153,7 @@ class LiftCheck:
         rise = float(end[2, 3] - start[2, 3])
         pushed = float(np.linalg.norm(end[:2, 3] - start[:2, 3])) if pushed is None else pushed
         found = dict(phases=tuple(tr.target.value for tr in executor.transitions), lifted_with=executor.lifted_with,
-                     pushed=pushed)
+                     held_with=executor.held_with, pushed=pushed)
         why = [tr.reason for tr in executor.transitions if tr.target in (Phase.RETREAT, Phase.DONE, Phase.ABORTED)]
         reason = why[0] if why else (executor.transitions[-1].reason if executor.transitions else "")
         if executor.phase == Phase.DONE:

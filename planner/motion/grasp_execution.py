@@ -268,6 +268,8 @@ class GraspExecutor:
         """Why the attempt failed, one of: timeout, no_contact, slipped, fault; empty while it has not."""
         self.lifted_with: tuple[str, ...] = ()
         """The fingertip links of the fingers blocked when the lift began (empty until it does)."""
+        self.held_with: tuple[str, ...] = ()
+        """Those still blocked at the end of the hold (empty unless done)."""
         self._entered = 0.0
         self._closing = self.plan.closed.copy()
         self._steps = 0
@@ -359,6 +361,7 @@ class GraspExecutor:
             if self.phase == Phase.LIFT and self._arrived(measured):
                 self._go(now, Phase.HOLD, f"lifted {100 * self.lift_height:.0f} cm: holding")
             elif self.phase == Phase.HOLD and elapsed >= c.hold_seconds:
+                self.held_with = self._names(blocked)
                 self._go(now, Phase.DONE, f"held {elapsed:.1f} s, {self._named(blocked)}{self._rise(object_height)}")
         elif self.phase == Phase.RETREAT and self._arrived(measured):
             self._go(now, Phase.RETURN, "clear of the object: back to the start", self.plan.start)
