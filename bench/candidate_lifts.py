@@ -2,7 +2,7 @@
 predicts it.
 
 For each episode log of `bench/pipeline.py --keep-logs DIR`: the first candidate set the grasp node sent
-(object frame = the tracked pose of that frame), each candidate run by the lift check (sim_twin/lift_check.py:
+(object frame = the tracked pose of that frame), each candidate run by the lift check (planner/motion/lift_check.py:
 gravity, the table, the pipeline's executor) on the true object at the episode's placement, beside features
 the planner can compute from what it sees - the grasp node's score, and from the tracked cloud (one view, PCA
 normals): Q1, the deepest penetration, the links and fingers in contact, the thumb in contact, the palm's
@@ -28,14 +28,15 @@ import numpy as np  # noqa: E402
 from scipy.spatial import cKDTree  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
+from core.object_set import named_object  # noqa: E402
+from core.robots.description import load_assembly  # noqa: E402
+from core.robots.hand_model import HandModel  # noqa: E402
 from deploy.mcap_log import read_log  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
-from planner.metrics import evaluate_quality, grasp_contacts  # noqa: E402
-from planner.objects import named_object  # noqa: E402
-from planner.robots.description import load_assembly  # noqa: E402
-from planner.robots.hand_model import HandModel  # noqa: E402
 from perception.shape_completion import view_hull  # noqa: E402
-from sim_twin.lift_check import LiftCheck, LiftCheckConfig, LiftPrediction  # noqa: E402
+from planner.metrics import evaluate_quality, grasp_contacts  # noqa: E402
+from planner.motion.lift_check import LiftCheck, LiftCheckConfig, LiftPrediction  # noqa: E402
+from sim_twin.grasp_world import TwinGraspWorlds  # noqa: E402
 
 
 def cloud_normals(points: np.ndarray, neighbours: int = 16) -> np.ndarray:
@@ -120,8 +121,9 @@ def main() -> None:
     fingers = finger_of_links(assembly)
     thumb_tip = assembly.hand.config.thumb_tip
     thumb = list(assembly.hand.config.fingertip_links).index(thumb_tip)
-    predictors = {"hull_lift": LiftPrediction(assembly),
-                  "hull_lift_friction_0.7": LiftPrediction(assembly, LiftCheckConfig(friction=0.7))}
+    worlds = TwinGraspWorlds(assembly)
+    predictors = {"hull_lift": LiftPrediction(assembly, worlds),
+                  "hull_lift_friction_0.7": LiftPrediction(assembly, TwinGraspWorlds(assembly, friction=0.7))}
     rows = []
     logs = sorted(args.logs.glob("episode_*.mcap"))
     for path in tqdm(logs, desc="episodes"):
@@ -134,7 +136,7 @@ def main() -> None:
         grasps, track, truth, camera = inputs
         episode = episodes[number]
         shape = named_object(episode["name"])
-        check = LiftCheck(assembly, LiftCheckConfig(place_xy=(episode["x"], episode["y"]), yaws=(episode["yaw"],)))
+        check = LiftCheck(assembly, worlds, LiftCheckConfig(place_xy=(episode["x"], episode["y"]), yaws=(episode["yaw"],)))
         in_truth = np.linalg.inv(truth) @ track.pose  # tracked object frame in the true object's frame
         points = np.asarray(track.points, float) @ track.pose[:3, :3].T + track.pose[:3, 3]
         for predictor in predictors.values():

@@ -21,12 +21,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
+from core.object_set import load_object_set  # noqa: E402
+from core.object_set import named_object  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
 from planner.grasp_data.loader import object_cloud  # noqa: E402
-from planner.grasp_data.object_set import load_object_set  # noqa: E402
 from planner.grasp_models import DEFAULT_CHECKPOINT  # noqa: E402
 from planner.grasp_models.inference import GraspGenerator  # noqa: E402
-from planner.objects import named_object  # noqa: E402
 from sim_twin.evaluate import evaluate_grasps  # noqa: E402
 from sim_twin.harness import Grasp  # noqa: E402
 from sim_twin.object_motion import ConstantVelocity, RandomPerturbation  # noqa: E402

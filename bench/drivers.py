@@ -22,12 +22,12 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 
 import numpy as np  # noqa: E402
 
-from deploy.messages import JointTargets  # noqa: E402
+from core.messages import JointTargets  # noqa: E402
+from core.robots.config import load_robot_config  # noqa: E402
 from drivers.allegro_hand import AllegroDriverConfig, AllegroHandDriver  # noqa: E402
 from drivers.fake_allegro import FakeAllegro  # noqa: E402
 from drivers.fake_dynamixel import FakeDynamixelBus  # noqa: E402
 from drivers.leap_hand import LeapDriverConfig, LeapHandDriver  # noqa: E402
-from planner.robots.config import load_robot_config  # noqa: E402
 
 
 def bench_leap(cycles: int) -> dict:

@@ -1,5 +1,5 @@
 """The grasp dataset's lift-valid share: harness-valid training grasps (gravity off, pushes) run by the lift
-check (sim_twin/lift_check.py: the object on the table, gravity, the pipeline's executor on the arm, the object
+check (planner/motion/lift_check.py: the object on the table, gravity, the pipeline's executor on the arm, the object
 turned 0/90/180/-90 deg until the arm can plan the grasp). Prints per object family the grasps lifted, the
 plannable ones and the lifted share of those, and the outcomes; writes JSON and a bar chart PNG.
 
@@ -19,11 +19,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
+from core.object_set import named_object  # noqa: E402
+from core.robots.description import load_assembly  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
 from planner.grasp_data.dataset import ObjectGrasps, list_shards  # noqa: E402
-from planner.objects import named_object  # noqa: E402
-from planner.robots.description import load_assembly  # noqa: E402
-from sim_twin.lift_check import LiftCheck  # noqa: E402
+from planner.motion.lift_check import LiftCheck  # noqa: E402
+from sim_twin.grasp_world import TwinGraspWorlds  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -66,7 +67,8 @@ def main() -> None:
     if not shards:
         raise SystemExit(f"no {args.hand} {args.split} shards under {args.data}")
     picked = [shards[i] for i in sorted(rng.choice(len(shards), min(args.objects, len(shards)), replace=False))]
-    check = LiftCheck(load_assembly(args.hand, args.robot))
+    assembly = load_assembly(args.hand, args.robot)
+    check = LiftCheck(assembly, TwinGraspWorlds(assembly))
     rows = []
     for path in tqdm(picked, desc="objects"):
         grasps = ObjectGrasps.load(path)

@@ -17,10 +17,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from core.object_set import named_object
+from core.objects import surface_points
 from planner.grasp_models import DEFAULT_CHECKPOINT
 from planner.grasp_models.inference import GraspGenerator
 from planner.grasp_models.refine import ABTTAConfig
-from planner.objects import named_object, surface_points
 
 
 def main() -> None:

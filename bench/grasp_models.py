@@ -24,14 +24,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
+from core.object_set import load_object_set  # noqa: E402
+from core.object_set import named_object
+from core.objects import surface_points  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
 from planner.grasp_data.loader import object_cloud  # noqa: E402
-from planner.grasp_data.object_set import load_object_set  # noqa: E402
 from planner.grasp_models import DEFAULT_CHECKPOINT  # noqa: E402
 from planner.grasp_models.inference import GraspGenerator  # noqa: E402
 from planner.grasp_models.refine import ABTTAConfig  # noqa: E402
 from planner.metrics import MAX_PENETRATION, evaluate_quality, joint_std, occupancy_deltas  # noqa: E402
-from planner.objects import named_object, surface_points  # noqa: E402
 from sim_twin.evaluate import evaluate_grasps, evaluate_robust  # noqa: E402
 from sim_twin.harness import Grasp, RobustConfig  # noqa: E402
 
@@ -82,10 +83,12 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
         if lift:  # what execution does with each grasp: the object on the table, gravity, the executor, a hold
             from collections import Counter
 
-            from planner.robots.description import load_assembly
-            from sim_twin.lift_check import LiftCheck
+            from core.robots.description import load_assembly
+            from planner.motion.lift_check import LiftCheck
+            from sim_twin.grasp_world import TwinGraspWorlds
 
-            checker = LiftCheck(load_assembly(hand, "xarm7"))
+            assembly = load_assembly(hand, "xarm7")
+            checker = LiftCheck(assembly, TwinGraspWorlds(assembly))
             checks = [checker(named_object(g.object), g.wrist_pose, g.joints) for g in grasp_list]
             plannable = [c.success for c in checks if c.outcome != "unplannable"]
             lifted = dict(lift_success_rate=float(np.mean([c.success for c in checks])),
@@ -139,7 +142,7 @@ def main() -> None:
     parser.add_argument("--penetration-margin", type=float, default=ABTTAConfig().penetration_margin,
                         help="AB-TTA's clearance margin, m (the twin pipeline's grasp node uses 0)")
     parser.add_argument("--lift", action="store_true",
-                        help="also run each grasp through the lift check (sim_twin/lift_check.py: table, gravity, the "
+                        help="also run each grasp through the lift check (planner/motion/lift_check.py: table, gravity, the "
                              "pipeline's executor; a few seconds per grasp)")
     parser.add_argument("--robust", type=int, default=0, metavar="K",
                         help="also the robust verdict: the harness under K perturbations of the grasp (3 mm / 3 deg, "

@@ -17,10 +17,10 @@ from pathlib import Path
 
 import torch
 
-from planner.robots.description import load_assembly
-from planner.robots.hand_model import HandModel
-from planner.robots.kinematics import Kinematics, pose_matrix
-from planner.robots.placo_model import WholeBodyModel
+from core.robots.description import load_assembly
+from core.robots.hand_model import HandModel
+from core.robots.kinematics import Kinematics, pose_matrix
+from core.robots.placo_model import WholeBodyModel
 
 
 def _time(fn, min_seconds: float = 0.3, device: str = "cpu") -> float:

@@ -21,13 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
+from core.robots.description import load_assembly
+from core.robots.limits import JointLimits
 from deploy.graph import graph_from_dict
 from deploy.launcher import ProcessLauncher
 from planner.motion.grasp_execution import hand_target
 from planner.motion.trajectory import OnlineTrajectory
 from planner.motion.whole_body_ik import WholeBodyIK, WholeBodyIKConfig
-from planner.robots.description import load_assembly
-from planner.robots.limits import JointLimits
 
 
 def targets(ik: WholeBodyIK, n: int, seed: int = 0) -> list:

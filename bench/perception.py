@@ -26,11 +26,11 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from core.object_set import named_object  # noqa: E402
+from core.robots.description import load_assembly  # noqa: E402
 from perception.cloud import SegmentationConfig, segment_object  # noqa: E402
 from perception.self_filter import RobotSelfFilter  # noqa: E402
 from perception.tracking import ObjectTracker, TrackerConfig  # noqa: E402
-from planner.objects import named_object  # noqa: E402
-from planner.robots.description import load_assembly  # noqa: E402
 from sim_twin.camera import TwinCamera, TwinCameraConfig  # noqa: E402
 from sim_twin.depth_camera import D435_640x480, DepthNoise  # noqa: E402
 from sim_twin.object_motion import ConstantVelocity, RandomPerturbation  # noqa: E402

@@ -30,12 +30,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's 
 
 import numpy as np  # noqa: E402
 
+from core.object_set import load_object_set  # noqa: E402
+from deploy.episodes import run_episode  # noqa: E402
 from deploy.graph import load_graph  # noqa: E402
 from deploy.mcap_log import read_log  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
-from planner.grasp_data.object_set import load_object_set  # noqa: E402
 from planner.grasp_models import DEFAULT_CHECKPOINT  # noqa: E402
-from sim_twin.episodes import run_episode  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 PLACEMENT = dict(x=(0.40, 0.60), y=(-0.15, 0.15))

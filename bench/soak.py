@@ -21,10 +21,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import psutil  # noqa: E402
 
+from deploy.episodes import run_episode  # noqa: E402
 from deploy.graph import load_graph  # noqa: E402
 from deploy.mcap_log import read_log, summarise  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
-from sim_twin.episodes import run_episode  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 TOLERANCE = 0.10

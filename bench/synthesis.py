@@ -20,13 +20,13 @@ import tempfile
 from collections import defaultdict
 from pathlib import Path
 
+from core.object_generator import FAMILIES
+from core.object_set import load_object_set
+from core.robots.description import load_assembly
+from core.robots.hand_model import HandModel
 from planner.grasp_data.dataset import load_split
-from planner.grasp_data.object_generator import FAMILIES
-from planner.grasp_data.object_set import load_object_set
 from planner.grasp_data.pipeline import generate
 from planner.grasp_data.synthesis import SynthesisConfig
-from planner.robots.description import load_assembly
-from planner.robots.hand_model import HandModel
 from sim_twin.evaluate import RefiningValidator
 
 

@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from deploy.messages import JointTargets
-from planner.objects import named_object
-from planner.robots.description import load_assembly
+from core.messages import JointTargets
+from core.object_set import named_object
+from core.robots.description import load_assembly
 from sim_twin.camera import TwinCamera, TwinCameraConfig
 from sim_twin.depth_camera import DepthNoise
 from sim_twin.drivers import SimJointDriver

@@ -8,10 +8,10 @@ import os
 import sys
 from pathlib import Path
 
-from planner.config_loader import ConfigError
-from planner.robots.config import UnknownRobotError
+from core.config_loader import ConfigError
+from core.robots.config import UnknownRobotError
+from core.robots.description import Assembly, DescriptionError, load_assembly
 from planner.grasp_models import DEFAULT_CHECKPOINT
-from planner.robots.description import Assembly, DescriptionError, load_assembly
 
 
 DEFAULT_DATASET = Path(__file__).resolve().parents[1] / "data" / "grasps"
@@ -67,7 +67,7 @@ def cmd_robot_export(args) -> int:
 
 
 def cmd_twin(args) -> int:
-    from planner.objects import ObjectError
+    from core.objects import ObjectError
     from sim_twin.demo import run_twin_demo  # sapien/open3d: imported only when used
 
     if args.robot in ("none", ""):
@@ -83,8 +83,8 @@ def cmd_twin(args) -> int:
 
 
 def cmd_eval_grasps(args) -> int:
-    from planner.config_loader import from_dict, load_yaml
-    from planner.objects import ObjectError
+    from core.config_loader import from_dict, load_yaml
+    from core.objects import ObjectError
     from sim_twin.evaluate import GraspFileError, evaluate_grasps, format_summary, load_grasps, summarize, write_results
     from sim_twin.harness import HarnessConfig
 
@@ -96,10 +96,12 @@ def cmd_eval_grasps(args) -> int:
         if args.lift:
             from tqdm import tqdm
 
-            from planner.objects import named_object
-            from sim_twin.lift_check import LiftCheck
+            from core.object_set import named_object
+            from planner.motion.lift_check import LiftCheck
+            from sim_twin.grasp_world import TwinGraspWorlds
 
-            check = LiftCheck(load_assembly(args.hand, args.robot))
+            assembly = load_assembly(args.hand, args.robot)
+            check = LiftCheck(assembly, TwinGraspWorlds(assembly))
             lifts = [check(named_object(g.object), g.wrist_pose, g.joints)
                      for g in tqdm(grasps, desc="lift check", unit="grasp", disable=args.quiet)]
     except (GraspFileError, ObjectError, ValueError, DescriptionError, UnknownRobotError) as exc:
@@ -125,10 +127,10 @@ def _shard(text: str) -> tuple[int, int]:
 def cmd_data_generate(args) -> int:
     import torch
 
-    from planner.grasp_data.object_set import load_object_set
+    from core.object_set import load_object_set
+    from core.robots.hand_model import HandModel
     from planner.grasp_data.pipeline import generate
     from planner.grasp_data.synthesis import SynthesisConfig
-    from planner.robots.hand_model import HandModel
     from sim_twin.evaluate import RefiningValidator
 
     if args.threads:
@@ -183,7 +185,7 @@ def cmd_data_info(args) -> int:
 
 
 def cmd_train_grasp(args) -> int:
-    from planner.config_loader import from_dict, load_yaml
+    from core.config_loader import from_dict, load_yaml
     from planner.grasp_models.train import TrainConfig, Trainer
 
     from sim_twin.evaluate import HarnessValidation
@@ -202,7 +204,7 @@ def cmd_train_grasp(args) -> int:
 
 
 def cmd_train_patches(args) -> int:
-    from planner.config_loader import from_dict, load_yaml
+    from core.config_loader import from_dict, load_yaml
     from planner.grasp_models.pretrain_patches import PatchPretrainConfig, PatchPretrainer
 
     try:
@@ -224,10 +226,11 @@ def cmd_grasp(args) -> int:
 
     import numpy as np
 
+    from core.object_set import named_object
+    from core.objects import ObjectError
+    from core.pointcloud import farthest_point_indices, load_cloud
     from planner.grasp_data.loader import object_cloud
     from planner.grasp_models.inference import GraspGenerator, plot_grasps
-    from planner.objects import ObjectError, named_object
-    from planner.pointcloud import farthest_point_indices, load_cloud
 
     centroid = None
     try:
@@ -448,15 +451,13 @@ def cmd_calibrate_camera(args) -> int:
     import cv2
     import numpy as np
     import yaml
-    from scipy.spatial.transform import Rotation
 
-    from deploy.messages import CameraIntrinsics
+    from core.messages import CameraIntrinsics
+    from core.poses import pose_from_xyz_rpy
     from perception.calibration import CalibrationError, CharucoBoardSpec, camera_extrinsics
 
     spec = CharucoBoardSpec(args.squares[0], args.squares[1], args.square, args.marker, args.dictionary)
-    board = np.eye(4)
-    board[:3, :3] = Rotation.from_euler("xyz", args.board_pose[3:]).as_matrix()
-    board[:3, 3] = args.board_pose[:3]
+    board = pose_from_xyz_rpy(args.board_pose[:3], args.board_pose[3:])
     try:
         if args.images is not None:
             files = sorted(p for p in args.images.iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
@@ -496,10 +497,10 @@ def cmd_calibrate_camera(args) -> int:
 def cmd_estop(args) -> int:
     import time
 
+    from core.messages import SafeStop, Status
     from deploy.codec import codec_for
     from deploy.graph import SAFE_STOP_TOPIC, STATUS_TOPIC, load_graph
     from deploy.launcher import ESTOP_ACK
-    from deploy.messages import SafeStop, Status
     from deploy.transport import PRIVATE, BusError, ZenohBus, resolve_endpoint
 
     try:
@@ -549,8 +550,8 @@ def cmd_estop(args) -> int:
 
 
 def cmd_robot_recover(args) -> int:
+    from core.robots.config import load_robot_config
     from drivers.xarm7 import XArm7Driver, XArmDriverConfig
-    from planner.robots.config import load_robot_config
 
     if not args.yes:
         answer = input(f"Clear the errors of the xArm at {args.ip} and re-enable its motors? The arm may hold or move "
@@ -571,8 +572,8 @@ def cmd_robot_recover(args) -> int:
 
 
 def _check_allegro(args) -> int:
+    from core.robots.config import load_robot_config
     from drivers.allegro_hand import AllegroDriverConfig, AllegroHandDriver
-    from planner.robots.config import load_robot_config
 
     config = AllegroDriverConfig(interface=args.interface, channel=args.channel)
     try:
@@ -594,7 +595,7 @@ def _check_allegro(args) -> int:
 
 
 def cmd_drivers_check(args) -> int:
-    from planner.robots.config import load_robot_config
+    from core.robots.config import load_robot_config
 
     if args.arm is not None:
         from drivers.xarm7 import XArm7Driver, XArmDriverConfig
@@ -676,7 +677,7 @@ def build_parser() -> argparse.ArgumentParser:
     grasps.add_argument("--config", type=Path, help="YAML overriding HarnessConfig fields")
     grasps.add_argument("--quiet", action="store_true", help="no progress bar")
     grasps.add_argument("--lift", action="store_true", help="also the lift check: the object on the table under "
-                        "gravity, the grasp run by the pipeline's executor on the arm (sim_twin/lift_check.py)")
+                        "gravity, the grasp run by the pipeline's executor on the arm (planner/motion/lift_check.py)")
     grasps.add_argument("--robot", default="xarm7", help="the arm the lift check plans with")
     grasps.set_defaults(func=cmd_eval_grasps)
 

@@ -20,7 +20,7 @@ from foxglove_schemas_protobuf.RawImage_pb2 import RawImage as FoxRawImage
 from google.protobuf.descriptor_pb2 import FileDescriptorSet
 from scipy.spatial.transform import Rotation
 
-from deploy import messages as m
+from core import messages as m
 from deploy.schemas import PROTO
 
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
-from planner.config_loader import ConfigError, from_dict, load_yaml
+from core.config_loader import ConfigError, from_dict, load_yaml
 
 SYSTEM_PREFIX = "/_graph/"
 HEARTBEAT_TOPIC = SYSTEM_PREFIX + "heartbeat"
@@ -24,8 +24,6 @@ STATUS_TOPIC = "/status"
 SAFE_STOP_TOPIC = "/safety/stop"
 CLOCK_TOPIC = SYSTEM_PREFIX + "clock"
 STEP_DONE_TOPIC = SYSTEM_PREFIX + "step_done"
-END_OF_INPUT = "end_of_input"
-"""Status event of a finite source (a replay) that is done: the supervisor stops the graph."""
 
 
 @dataclass(frozen=True)
@@ -167,7 +165,7 @@ def graph_to_json(graph: GraphConfig) -> str:
 
 
 def node_class(path: str) -> type:
-    from deploy.node import Node
+    from core.node import Node
 
     module, _, name = path.rpartition(".")
     try:
@@ -175,7 +173,7 @@ def node_class(path: str) -> type:
     except (ImportError, AttributeError, ValueError) as exc:
         raise ImportError(f"node class {path!r} not found: {exc}") from None
     if not (isinstance(cls, type) and issubclass(cls, Node)):
-        raise TypeError(f"{path} is not a deploy.node.Node")
+        raise TypeError(f"{path} is not a core.node.Node")
     return cls
 
 

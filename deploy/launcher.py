@@ -27,10 +27,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
 
+from core.messages import Heartbeat, Level, SafeStop, Status
+from core.node import END_OF_INPUT
 from deploy.codec import codec_for
-from deploy.graph import END_OF_INPUT, HEARTBEAT_TOPIC, SAFE_STOP_TOPIC, STATUS_TOPIC, GraphConfig, graph_to_json
+from deploy.graph import HEARTBEAT_TOPIC, SAFE_STOP_TOPIC, STATUS_TOPIC, GraphConfig, graph_to_json
 from deploy.lockstep import LockstepMaster
-from deploy.messages import Heartbeat, Level, SafeStop, Status
 from deploy.runner import SUPERVISOR_PREFIX, NodeRunner
 from deploy.transport import Bus, BusError, LocalBus, ZenohBus, off_loopback, resolve_endpoint
 

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from core.messages import Level
+from core.node import Node, RawMessage
 from deploy.codec import codec_for
 from deploy.graph import GraphConfig, NodeSpec
-from deploy.messages import Level
-from deploy.node import Node, RawMessage
 
 
 @dataclass(frozen=True)

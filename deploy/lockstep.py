@@ -34,9 +34,9 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
+from core.messages import ClockTick, StepDone
 from deploy.codec import codec_for
 from deploy.graph import CLOCK_TOPIC, STEP_DONE_TOPIC, GraphConfig
-from deploy.messages import ClockTick, StepDone
 from deploy.transport import Bus
 
 

@@ -16,9 +16,9 @@ import numpy as np
 from mcap.records import Attachment, Channel, Chunk, Message, Metadata, Schema, Statistics
 from mcap.stream_reader import StreamReader, breakup_chunk
 
+from core.messages import Heartbeat, Status
 from deploy.codec import MESSAGE_TYPES, codec_for
 from deploy.graph import SYSTEM_PREFIX, STATUS_TOPIC
-from deploy.messages import Heartbeat, Status
 
 
 class LogError(ValueError):

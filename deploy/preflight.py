@@ -56,8 +56,8 @@ def check_xarm(node: str, ip: str, robot: str = "xarm7", port: int = XARM_PORT, 
         return [Check(item, "fail", f"does not answer on TCP {port} ({exc.strerror or exc})",
                       "check the Ethernet cable, that the control box is on, and the controller's IP (this PC "
                       "needs an address in its subnet, e.g. 192.168.1.x); or set the arm node's ip")]
+    from core.robots.config import load_robot_config
     from drivers.xarm7 import XArm7Driver, XArmDriverConfig
-    from planner.robots.config import load_robot_config
 
     extra = {} if api_factory is None else {"api_factory": api_factory}
     driver = XArm7Driver(load_robot_config(robot, "arm"), XArmDriverConfig(ip=ip), **extra)
@@ -112,8 +112,8 @@ def check_leap(node: str, port: str, hand: str = "leap") -> list[Check]:
     checks = check_serial(node, port, "LEAP hand")
     if any(c.status == "fail" for c in checks):
         return checks
+    from core.robots.config import load_robot_config
     from drivers.leap_hand import LeapDriverConfig, LeapHandDriver
-    from planner.robots.config import load_robot_config
 
     item = f"{node}: LEAP hand motors on {port}"
     try:
@@ -143,8 +143,8 @@ def check_allegro(node: str, interface: str, channel: str, hand: str = "allegro"
         if state == "down":
             return [Check(item, "fail", f"{channel} is down",
                           f"sudo ip link set {channel} up type can bitrate 1000000")]
+    from core.robots.config import load_robot_config
     from drivers.allegro_hand import AllegroDriverConfig, AllegroHandDriver
-    from planner.robots.config import load_robot_config
 
     try:
         report = AllegroHandDriver(load_robot_config(hand, "hand"),

@@ -13,8 +13,8 @@ from typing import Literal
 
 import numpy as np
 
-from deploy.messages import CameraInfo, CameraIntrinsics, DepthImage, JointTargets, PointCloud
-from deploy.node import Node
+from core.messages import CameraInfo, CameraIntrinsics, DepthImage, JointTargets, PointCloud
+from core.node import Node
 
 
 @dataclass(frozen=True)
@@ -119,7 +119,7 @@ class BusyModel(Node):
     def start(self) -> None:
         import torch
 
-        from planner.grasp_models.train import build_model
+        from planner.grasp_models.weights import build_model
 
         torch.set_num_threads(1)
         self.model, _ = build_model(self.params.preset, ["leap"])

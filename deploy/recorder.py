@@ -17,9 +17,9 @@ from typing import Literal
 
 from mcap.writer import CompressionType, Writer
 
+from core.node import Node, RawMessage
 from deploy.codec import codec_for
 from deploy.graph import GraphConfig, NodeSpec, graph_to_json
-from deploy.node import Node, RawMessage
 
 LIBRARY = "tro-deploy"
 

@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.graph import END_OF_INPUT, SYSTEM_PREFIX, GraphConfig, NodeSpec
+from core.messages import Level
+from core.node import END_OF_INPUT, Node
+from deploy.graph import SYSTEM_PREFIX, GraphConfig, NodeSpec
 from deploy.mcap_log import RunLog, read_log
-from deploy.messages import Level
-from deploy.node import Node
 
 @dataclass(frozen=True)
 class ReplaySourceParams:

@@ -20,14 +20,14 @@ import time
 import traceback
 from typing import Any
 
+from core.messages import ClockTick, Heartbeat, Level, SafeStop, Status, StepDone
+from core.node import Node, RawMessage
 from deploy.codec import DecodeError, codec_for
 from deploy.graph import (
     CLOCK_TOPIC, HEARTBEAT_TOPIC, SAFE_STOP_TOPIC, STATUS_TOPIC, STEP_DONE_TOPIC, GraphConfig, node_class,
 )
 from deploy.inbox import Inbox
 from deploy.lockstep import StepGate, gated_ports, participants
-from deploy.messages import ClockTick, Heartbeat, Level, SafeStop, Status, StepDone
-from deploy.node import Node, RawMessage
 from deploy.transport import Bus, Envelope
 
 log = logging.getLogger(__name__)

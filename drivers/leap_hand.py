@@ -27,12 +27,12 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.messages import JointState, JointTargets
+from core.driver_interfaces import JointDriver
+from core.messages import JointState, JointTargets
+from core.robots.config import RobotConfig
+from core.robots.limits import JointLimits
+from core.safety import CommandError, CommandGuard, SafetyConfig
 from drivers import dynamixel_protocol as dx
-from drivers.interfaces import JointDriver
-from drivers.safety import CommandError, CommandGuard, SafetyConfig
-from planner.robots.config import RobotConfig
-from planner.robots.limits import JointLimits
 
 log = logging.getLogger(__name__)
 

@@ -12,8 +12,8 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from deploy.messages import JointState, JointTargets, Level
-from deploy.node import Node
+from core.messages import JointState, JointTargets, Level
+from core.node import Node
 
 
 class JointDriverNode(Node):
@@ -30,7 +30,7 @@ class JointDriverNode(Node):
         self.holding = False
 
     def on_message(self, port: str, message: JointTargets) -> None:
-        from drivers.safety import CommandError
+        from core.safety import CommandError
 
         try:
             self.driver.command(message)
@@ -72,9 +72,9 @@ class XArmNode(JointDriverNode):
     Params = XArmNodeParams
 
     def make_driver(self):
+        from core.robots.config import load_robot_config
+        from core.robots.description import load_assembly
         from drivers.xarm7 import XArm7Driver, XArmDriverConfig
-        from planner.robots.config import load_robot_config
-        from planner.robots.description import load_assembly
 
         p = self.params
         self.robot = p.robot
@@ -94,8 +94,8 @@ class LeapHandNode(JointDriverNode):
     Params = LeapNodeParams
 
     def make_driver(self):
+        from core.robots.config import load_robot_config
         from drivers.leap_hand import LeapDriverConfig, LeapHandDriver
-        from planner.robots.config import load_robot_config
 
         self.robot = self.params.hand
         return LeapHandDriver(load_robot_config(self.params.hand, "hand"),
@@ -113,8 +113,8 @@ class AllegroHandNode(JointDriverNode):
     Params = AllegroNodeParams
 
     def make_driver(self):
+        from core.robots.config import load_robot_config
         from drivers.allegro_hand import AllegroDriverConfig, AllegroHandDriver
-        from planner.robots.config import load_robot_config
 
         self.robot = self.params.hand
         return AllegroHandDriver(load_robot_config(self.params.hand, "hand"),

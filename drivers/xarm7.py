@@ -23,12 +23,12 @@ from typing import Literal
 
 import numpy as np
 
-from deploy.messages import JointState, JointTargets
+from core.driver_interfaces import JointDriver
+from core.messages import JointState, JointTargets
+from core.robots.config import RobotConfig
+from core.robots.limits import JointLimits
+from core.safety import CommandError, CommandGuard, SafetyConfig, palm_workspace_check
 from drivers import xarm_codes as xc
-from drivers.interfaces import JointDriver
-from drivers.safety import CommandError, CommandGuard, SafetyConfig, palm_workspace_check
-from planner.robots.config import RobotConfig
-from planner.robots.limits import JointLimits
 
 log = logging.getLogger(__name__)
 

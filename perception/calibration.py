@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from deploy.messages import CameraIntrinsics
+from core.messages import CameraIntrinsics
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ from typing import Literal
 
 import numpy as np
 
-from deploy.messages import CameraIntrinsics
+from core.messages import CameraIntrinsics
 
 
 def depth_to_points(depth_mm: np.ndarray, intrinsics: CameraIntrinsics, base_from_camera: np.ndarray,

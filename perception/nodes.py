@@ -14,10 +14,11 @@ from typing import Literal
 
 import numpy as np
 
-from deploy.messages import (
+from core.messages import (
     CameraInfo, ColorImage, DepthImage, JointState, Level, ObjectTrack, PointCloud, Transform, Transforms,
 )
-from deploy.node import Node
+from core.node import Node
+from core.poses import pose_from_xyz_rpy
 
 
 @dataclass(frozen=True)
@@ -31,7 +32,7 @@ class PerceptionParams:
     camera_timeout_s: float = 1.0
     """No depth frame for this long: the camera is reported silent."""
     object_model: str = ""
-    """The object's mesh (a file, a named object or an object-set id: planner.objects.named_object), registered
+    """The object's mesh (a file, a named object or an object-set id: core.objects.named_object), registered
     to the first view and tracked: the track's points are then the whole mesh surface in the tracked pose, not
     the camera's side of it (perception/tracking.py). Empty: the model is built from the views."""
     object_frame: str = "object"
@@ -44,17 +45,18 @@ class PerceptionNode(Node):
     outputs = {"track": ObjectTrack, "object_pose": Transforms, "object_cloud": PointCloud}
 
     def start(self) -> None:
+        from core.robots.description import load_assembly
         from perception.cloud import SegmentationConfig
         from perception.self_filter import RobotSelfFilter
         from perception.tracking import ObjectTracker, TrackerConfig
-        from planner.robots.description import load_assembly
 
         p = self.params
         self.assembly = load_assembly(p.hand, p.robot)
         self.robot_filter = RobotSelfFilter(self.assembly)
         known = None
         if p.object_model:
-            from planner.objects import named_object, surface_points
+            from core.object_set import named_object
+            from core.objects import surface_points
 
             known = surface_points(named_object(p.object_model), 3000)[0]
         self.tracker = ObjectTracker(TrackerConfig(backend=p.backend), known)
@@ -157,17 +159,12 @@ class RealSenseNode(Node):
     """The pyrealsense2 module (tests give a stand-in)."""
 
     def start(self) -> None:
-        from scipy.spatial.transform import Rotation
-
         from perception.realsense import RealSenseCamera, RealSenseConfig
 
         p = self.params
         self.camera = RealSenseCamera(RealSenseConfig(p.serial, p.width, p.height, p.fps), rs=self.rs)
         self.camera.connect()
-        pose = np.eye(4)
-        pose[:3, :3] = Rotation.from_euler("xyz", p.extrinsic_rpy).as_matrix()
-        pose[:3, 3] = p.extrinsic_xyz
-        self.extrinsic = pose
+        self.extrinsic = pose_from_xyz_rpy(p.extrinsic_xyz, p.extrinsic_rpy)
         self.lost_since: float | None = None
         self.last_try = 0.0
 

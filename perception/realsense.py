@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from deploy.messages import CameraIntrinsics, RGBDFrame
-from drivers.interfaces import CameraDriver
+from core.driver_interfaces import CameraDriver
+from core.messages import CameraIntrinsics, RGBDFrame
 
 
 class CameraError(RuntimeError):

@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from planner.robots.description import Assembly
-from planner.robots.geometry import Primitive, bounding_box, collision_primitives
+from core.robots.description import Assembly
+from core.robots.geometry import Primitive, bounding_box, collision_primitives
 
 
 class RobotSelfFilter:
     def __init__(self, assembly: Assembly, margin: float = 0.01):
-        from planner.robots.placo_model import WholeBodyModel
+        from core.robots.placo_model import WholeBodyModel
 
         self.model = WholeBodyModel(assembly)
         self.margin = margin

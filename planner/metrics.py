@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 from scipy.spatial.transform import Rotation
 
-from planner.robots.hand_model import HandModel
+from core.robots.hand_model import HandModel
 
 CONTACT_THRESHOLD = 0.01  # m, DGTR / DexGraspNet contact distance
 MAX_PENETRATION = 0.005  # m, DGTR's valid-Q1 and non-penetration threshold
@@ -200,13 +200,6 @@ def grasp_contacts(
 
 
 @torch.no_grad()
-def _penetration_batch(hand_model: HandModel, q: torch.Tensor, wrist: torch.Tensor, object_points: np.ndarray) -> np.ndarray:
-    poses = hand_model.link_poses(q, wrist)
-    pts = torch.as_tensor(object_points, dtype=hand_model.dtype, device=hand_model.device)
-    sd = hand_model.signed_distance(pts.expand(len(q), -1, -1), poses)  # (B, N), negative inside the hand
-    return (-sd).clamp(min=0).amax(1).cpu().numpy()
-
-
 def max_penetration(hand_model: HandModel, joints: ArrayLike, wrist_pose: ArrayLike, object_points: ArrayLike) -> float:
     """DGTR's Pen.: the deepest object surface point inside the hand (m, >= 0),
     from the hand's analytic signed distance. Only this direction, as DGTR; the
@@ -214,7 +207,7 @@ def max_penetration(hand_model: HandModel, joints: ArrayLike, wrist_pose: ArrayL
     q, w = _as_batch(hand_model, joints, wrist_pose)
     if len(q) != 1:
         raise ValueError("max_penetration takes one grasp; use evaluate_quality for a batch")
-    return float(_penetration_batch(hand_model, q, w, np.asarray(object_points, dtype=float).reshape(-1, 3))[0])
+    return float(hand_model.penetration_depth(q, w, object_points)[0])
 
 
 # --- batch summary ---------------------------------------------------------------
@@ -294,7 +287,7 @@ def evaluate_quality(
         sl = slice(start, start + _CHUNK)
         contacts = _contacts_batch(hand_model, q[sl], w[sl], tree, pts, nrm, contact_threshold)
         q1[sl] = [q1_epsilon(c, n, friction, cone_edges, torque_scale) for c, n, _ in contacts]
-        pen[sl] = _penetration_batch(hand_model, q[sl], w[sl], pts)
+        pen[sl] = hand_model.penetration_depth(q[sl], w[sl], pts)
     return summarize_quality(q1, pen, success, max_penetration)
 
 

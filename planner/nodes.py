@@ -17,17 +17,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from deploy.messages import GraspCandidates, JointState, JointTargets, Level, ObjectTrack, PointCloud, Transforms
-from deploy.node import Node
-
-
-def _pose(xyz, rpy) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    pose = np.eye(4)
-    pose[:3, :3] = Rotation.from_euler("xyz", rpy).as_matrix()
-    pose[:3, 3] = xyz
-    return pose
+from core.messages import GraspCandidates, JointState, JointTargets, Level, ObjectTrack, PointCloud, Transforms
+from core.node import END_OF_INPUT, Node
+from core.poses import pose_from_xyz_rpy
 
 
 def _hand_status(hand, palm_pose: np.ndarray, joints: dict[str, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -64,8 +56,8 @@ class ScriptedGraspNode(Node):
     outputs = {"grasps": GraspCandidates}
 
     def start(self) -> None:
-        from planner.robots.description import load_assembly
-        from planner.robots.hand_model import HandModel
+        from core.robots.description import load_assembly
+        from core.robots.hand_model import HandModel
 
         hand = HandModel(load_assembly(self.params.hand))
         config = hand.kinematics.assembly.hand.config
@@ -77,7 +69,7 @@ class ScriptedGraspNode(Node):
         palm_xyz = p.palm_xyz if p.palm_xyz is not None else default.palm_xyz
         palm_rpy = p.palm_rpy if p.palm_rpy is not None else default.palm_rpy
         try:
-            q, wrist, links = _hand_status(hand, _pose(palm_xyz, palm_rpy), joints)
+            q, wrist, links = _hand_status(hand, pose_from_xyz_rpy(palm_xyz, palm_rpy), joints)
         except ValueError as exc:
             raise ValueError(f"scripted grasp: {exc}") from None
         names = hand.kinematics.link_names  # links with geometry, then the fingertip frames
@@ -116,7 +108,7 @@ class MotionParams:
     """Declare the run over after the verdict (the supervisor stops the graph): a twin episode ends by itself."""
     predict_lift: bool = False
     """Before executing a candidate, simulate its lift on the solid completed from the object's cloud
-    (perception.shape_completion.view_hull; sim_twin.lift_check.LiftPrediction) and skip it when it drops
+    (perception.shape_completion.view_hull; planner.motion.lift_check.LiftPrediction in the twin) and skip it when it drops
     there; needs the object_cloud and tf inputs. When no candidate of predict_sets sets in a row passes, the
     one of the last set that came closest in its simulation is executed anyway."""
     predict_limit: int = 6
@@ -142,11 +134,11 @@ class MotionNode(Node):
     outputs = {"arm_targets": JointTargets, "hand_targets": JointTargets}
 
     def start(self) -> None:
-        from drivers.safety import CommandGuard, SafetyConfig, palm_workspace_check
+        from core.robots.description import load_assembly
+        from core.robots.limits import JointLimits
+        from core.safety import CommandGuard, SafetyConfig, palm_workspace_check
         from planner.motion.grasp_execution import finger_of_joints
         from planner.motion.whole_body_ik import WholeBodyIK
-        from planner.robots.description import load_assembly
-        from planner.robots.limits import JointLimits
 
         p = self.params
         self.assembly = load_assembly(p.hand, p.robot)
@@ -174,9 +166,11 @@ class MotionNode(Node):
         """Candidate sets in a row of which no candidate was predicted to lift."""
         self.predictor = None
         if p.predict_lift:
-            from sim_twin.lift_check import LiftCheckConfig, LiftPrediction
+            from planner.motion.lift_check import LiftCheckConfig, LiftPrediction
+            from sim_twin.grasp_world import TwinGraspWorlds
 
-            self.predictor = LiftPrediction(self.assembly, LiftCheckConfig(lift_height=p.lift_height))
+            self.predictor = LiftPrediction(self.assembly, TwinGraspWorlds(self.assembly),
+                                            LiftCheckConfig(lift_height=p.lift_height))
         self.verdict: str | None = None
         self.waiting_since: float | None = None
         """Control-clock time since the node has been waiting to plan (None while an attempt runs)."""
@@ -229,8 +223,6 @@ class MotionNode(Node):
         return at_rest and self.grasps.stamp_ns >= max(self.fresh_after_ns, self.rest[0])
 
     def _final(self, outcome: str, why: str) -> None:
-        from deploy.graph import END_OF_INPUT
-
         self.verdict = outcome
         self.io.report(Level.INFO if outcome == "lifted" else Level.ERROR, "verdict", f"{outcome}: {why}")
         if self.params.end_run:
@@ -351,7 +343,7 @@ class MotionNode(Node):
         return r, plan
 
     def _control(self) -> None:
-        from drivers.safety import CommandError
+        from core.safety import CommandError
         from planner.motion.grasp_execution import Phase
 
         q = self._q()
@@ -491,8 +483,8 @@ class GraspModelNode(Node):
                 raise ValueError(f"grasp model: {p.hand}'s config has no bringup_grasp; give approaches in the "
                                  "node's params, or approach: false")
             self.approach_joints = default.joints if default is not None else {}
-            self.approach_palms = [_pose(a.palm_xyz, a.palm_rpy) for a in p.approaches] or [
-                _pose(default.palm_xyz, default.palm_rpy)]
+            self.approach_palms = [pose_from_xyz_rpy(a.palm_xyz, a.palm_rpy) for a in p.approaches] or [
+                pose_from_xyz_rpy(default.palm_xyz, default.palm_rpy)]
 
     def approach_condition(self, object_pose: np.ndarray) -> np.ndarray:
         """Link poses (A, L, 4, 4) in the object frame of the approach hand statuses at an object at

@@ -15,8 +15,8 @@ import numpy as np
 import open3d as o3d
 import sapien
 
-from deploy.messages import CameraIntrinsics, RGBDFrame
-from drivers.interfaces import CameraDriver
+from core.driver_interfaces import CameraDriver
+from core.messages import CameraIntrinsics, RGBDFrame
 from sim_twin.depth_camera import (
     D435_640x480, DepthNoise, RaycastDepthRenderer, TriangleMesh, apply_noise, look_at, to_millimetres,
 )

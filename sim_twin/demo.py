@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.messages import JointTargets
-from planner.objects import named_object
-from planner.robots.description import Assembly
+from core.messages import JointTargets
+from core.object_set import named_object
+from core.robots.description import Assembly
 from sim_twin.camera import TwinCamera
 from sim_twin.clock import LockstepClock, RealTimeClock
 from sim_twin.depth_camera import write_depth_png, write_depth_preview_png

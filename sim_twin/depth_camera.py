@@ -21,7 +21,7 @@ import numpy as np
 import open3d as o3d
 import open3d.core as o3c
 
-from deploy.messages import CameraIntrinsics
+from core.messages import CameraIntrinsics
 
 
 # D435 depth module at 640x480: about 87 x 58 degrees.

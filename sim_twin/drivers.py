@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from deploy.messages import JointState, JointTargets
-from drivers.interfaces import JointDriver
-from drivers.safety import CommandGuard, SafetyConfig, palm_workspace_check
-from planner.robots.config import RobotConfig
-from planner.robots.limits import JointLimits
+from core.driver_interfaces import JointDriver
+from core.messages import JointState, JointTargets
+from core.robots.config import RobotConfig
+from core.robots.limits import JointLimits
+from core.safety import CommandGuard, SafetyConfig, palm_workspace_check
 from sim_twin.scene import TwinScene
 
 

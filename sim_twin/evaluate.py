@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from planner.robots.description import load_assembly
+from core.robots.description import load_assembly
 from sim_twin.harness import Grasp, GraspHarness, GraspResult, HarnessConfig, RobustConfig, RobustHarness, RobustResult
 
 
@@ -78,8 +78,8 @@ def load_grasps(path: Path, hand: str = "leap") -> list[Grasp]:
 def _solve_link_pose_grasps(path: Path, hand: str, entries: list[tuple[int, dict]], grasps: list) -> None:
     import torch
 
-    from planner.robots.hand_ik import solve_hand_ik
-    from planner.robots.hand_model import HandModel
+    from core.robots.hand_ik import solve_hand_ik
+    from core.robots.hand_model import HandModel
 
     model = HandModel(load_assembly(hand), dtype=torch.float64)
     targets = []
@@ -183,7 +183,7 @@ def evaluate_robust(hand: str, grasps: list[Grasp], config: RobustConfig = Robus
 
 
 def write_results(path: Path, grasps: list[Grasp], results: list[GraspResult], lifts: list | None = None) -> Path:
-    """lifts: the lift check's LiftResult per grasp (sim_twin/lift_check.py), when it ran."""
+    """lifts: the lift check's LiftResult per grasp (planner/motion/lift_check.py), when it ran."""
     rows = [dict(index=i, object=g.object, **r.to_dict()) for i, (g, r) in enumerate(zip(grasps, results))]
     for row, lift in zip(rows, lifts or []):
         row["lift"] = dict(success=lift.success, outcome=lift.outcome, reason=lift.reason, rise=lift.rise)
@@ -235,7 +235,7 @@ class RefiningValidator:
         self.flexing = self.harness.model.flexing_joint_names
 
     def __call__(self, object_id: str, wrist_pose: np.ndarray, joints: np.ndarray):
-        from planner.grasp_data.pipeline import Verdict
+        from core.validation import Verdict
 
         names = self.harness.joint_names
         grasp = Grasp(object_id, wrist_pose, dict(zip(names, map(float, joints))))
@@ -250,13 +250,14 @@ class HarnessValidation:
     """Training-time validation: grasps generated for val objects, judged by the harness."""
 
     def __init__(self, hands: list[str], objects: int = 10, grasps_per_object: int = 8, seed: int = 0):
-        from planner.grasp_data.object_set import load_object_set
+        from core.object_set import load_object_set
 
         self.hands, self.grasps_per_object, self.seed = hands, grasps_per_object, seed
         self.object_ids = [r.id for r in load_object_set().recipes("val")][:objects]
 
     def __call__(self, generator) -> dict[str, float]:
-        from planner.objects import named_object, surface_points
+        from core.object_set import named_object
+        from core.objects import surface_points
 
         metrics = {}
         for hand in self.hands:

@@ -24,10 +24,10 @@ import sapien
 import torch
 from scipy.spatial import cKDTree
 
-from planner.metrics import max_penetration
-from planner.objects import ObjectSDF, ObjectShape, named_object, surface_points
-from planner.robots.description import Assembly
-from planner.robots.hand_model import HandModel
+from core.object_set import named_object
+from core.objects import ObjectSDF, ObjectShape, surface_points
+from core.robots.description import Assembly
+from core.robots.hand_model import HandModel
 from sim_twin.objects import ObjectPhysics, build_object
 from sim_twin.scene import ROBOT_COLLISION_ID, ROBOT_IGNORE_BIT
 
@@ -128,8 +128,10 @@ class GraspHarness:
         depth or hand surface points inside the object, whichever is deeper (one
         direction alone saturates at half a thin part's thickness)."""
         q = self.joint_vector(grasp)
-        object_in_hand = max_penetration(self.model, q, grasp.wrist_pose, self._object_points(shape)[0])
-        poses = self.model.link_poses(torch.as_tensor(q)[None], torch.as_tensor(grasp.wrist_pose, dtype=torch.float64)[None])
+        q_batch = torch.as_tensor(q)[None]
+        wrist = torch.as_tensor(grasp.wrist_pose, dtype=torch.float64)[None]
+        object_in_hand = float(self.model.penetration_depth(q_batch, wrist, self._object_points(shape)[0])[0])
+        poses = self.model.link_poses(q_batch, wrist)
         hand_pts = self.model.surface_points(poses)[0].numpy()
         hand_in_object = float(np.clip(-self._object_sdf(shape)(hand_pts), 0, None).max())
         return max(object_in_hand, hand_in_object)

@@ -13,18 +13,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
-
-from deploy.messages import (
+from core.messages import (
     CameraInfo, DepthImage, JointState, JointTargets, Level, Transform, Transforms,
 )
-from deploy.node import Node
+from core.node import Node
+from core.poses import pose_from_xyz_rpy
 
 
 @dataclass(frozen=True)
 class TwinObject:
     name: str
-    """A named or procedural object id (planner.objects.named_object)."""
+    """A named or procedural object id (core.objects.named_object)."""
     x: float = 0.5
     y: float = 0.0
     yaw: float = 0.0
@@ -48,8 +47,8 @@ class TwinNode(Node):
                "transforms": Transforms, "object_truth": Transforms}
 
     def start(self) -> None:
-        from planner.objects import named_object
-        from planner.robots.description import load_assembly
+        from core.object_set import named_object
+        from core.robots.description import load_assembly
         from sim_twin.camera import TwinCamera, TwinCameraConfig
         from sim_twin.depth_camera import DepthNoise
         from sim_twin.drivers import SimJointDriver
@@ -72,7 +71,7 @@ class TwinNode(Node):
         self.objects = [shape.name for shape in shapes]  # a mesh file's object is named by its stem
 
     def on_message(self, port: str, message: JointTargets) -> None:
-        from drivers.safety import CommandError
+        from core.safety import CommandError
 
         driver = self.arm if port == "arm_targets" else self.hand
         try:
@@ -81,12 +80,8 @@ class TwinNode(Node):
             self.io.report(Level.WARNING, f"command_rejected:{exc.reason}", f"{port}: {exc}")
 
     def _static_transforms(self, stamp: int) -> Transforms:
-        from scipy.spatial.transform import Rotation
-
         mount = self.assembly.mount
-        flange = np.eye(4)
-        flange[:3, :3] = Rotation.from_euler("xyz", mount.rpy).as_matrix()
-        flange[:3, 3] = mount.xyz
+        flange = pose_from_xyz_rpy(mount.xyz, mount.rpy)
         return Transforms(stamp, (Transform(self.assembly.root_link, self.camera.frame_id, self.camera.pose),
                                   Transform(mount.parent_link, self.assembly.hand.config.root_link, flange)))
 

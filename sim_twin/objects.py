@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import sapien
 
-from planner.objects import ObjectShape, cache_dir, triangle_mesh
+from core.objects import ObjectShape, cache_dir, triangle_mesh, write_obj
 
 # SAPIEN's (PhysX's) cylinders and capsules run along x; ours run along z.
 _Z_TO_X = sapien.Pose(q=[np.sqrt(0.5), 0.0, np.sqrt(0.5), 0.0])
@@ -79,10 +79,3 @@ def convex_decomposition(mesh_path: str) -> tuple[tuple[np.ndarray, np.ndarray],
     np.savez(partial, **{f"v{i}": v for i, (v, _) in enumerate(parts)}, **{f"f{i}": f for i, (_, f) in enumerate(parts)})
     partial.replace(cached)
     return parts
-
-
-def write_obj(path: Path, vertices: np.ndarray, triangles: np.ndarray) -> Path:
-    lines = [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in vertices]
-    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in triangles]
-    path.write_text("\n".join(lines) + "\n")
-    return path

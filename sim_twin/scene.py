@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import sapien
 
-from planner.objects import ObjectShape
-from planner.robots.workcell import Table
-from planner.robots.description import Assembly
+from core.objects import ObjectShape
+from core.robots.description import Assembly
+from core.robots.workcell import Table
 from sim_twin.clock import Clock, LockstepClock
 from sim_twin.objects import ObjectPhysics, build_object
 

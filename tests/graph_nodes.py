@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.messages import JointTargets
-from deploy.node import Node
+from core.messages import JointTargets
+from core.node import Node
 
 
 @dataclass(frozen=True)

@@ -7,12 +7,12 @@ import time
 import numpy as np
 import pytest
 
-from deploy.messages import JointTargets
+from core.messages import JointTargets
+from core.robots.config import load_robot_config
+from core.safety import CommandError
 from drivers import allegro_protocol as ap
 from drivers.allegro_hand import AllegroDriverConfig, AllegroHandDriver
 from drivers.fake_allegro import FakeAllegro
-from drivers.safety import CommandError
-from planner.robots.config import load_robot_config
 from tests.test_graph_runtime import wait_for
 
 

@@ -40,10 +40,10 @@ def test_export_collision_only(tmp_path, capsys):
 def test_run_exit_status_is_the_verdict(capsys):
     """`deploy run` on a graph with a motion node exits 0 only when the object was lifted and held, and says
     so in one line; a graph without one exits on how the graph ran."""
+    from core.messages import Status
     from deploy.cli import GRAPHS, TWIN_GRAPH, _verdict
     from deploy.graph import load_graph
     from deploy.launcher import GraphResult
-    from deploy.messages import Status
 
     twin = load_graph(TWIN_GRAPH)
     lifted = Status(5, "motion", 2, "verdict", "lifted: held 2.0 s with 3 fingers blocked")

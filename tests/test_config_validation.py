@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
+from core.config_loader import ConfigError, parse_yaml
 from deploy.graph import load_graph
-from planner.config_loader import ConfigError, parse_yaml
 
 GRAPH = """
 name: probe

@@ -8,7 +8,7 @@ import open3d as o3d
 import pytest
 from scipy.spatial.transform import Rotation
 
-from deploy.messages import CameraIntrinsics
+from core.messages import CameraIntrinsics
 from sim_twin.depth_camera import (
     D435_640x480, DepthNoise, RaycastDepthRenderer, TriangleMesh,
     apply_noise, look_at, to_millimetres, write_depth_png, write_depth_preview_png,

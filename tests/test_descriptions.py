@@ -6,9 +6,9 @@ import pinocchio as pin
 import pytest
 import torch
 
-from planner.robots.descriptions.build_leap_urdf import OUTPUT, build_urdf
-from planner.robots.description import load_assembly
-from planner.robots.kinematics import Kinematics
+from core.robots.description import load_assembly
+from core.robots.descriptions.build_leap_urdf import OUTPUT, build_urdf
+from core.robots.kinematics import Kinematics
 
 POS_TOL = 1e-4  # 0.1 mm
 ROT_TOL = np.radians(0.1)
@@ -100,7 +100,7 @@ def test_allegro_matches_reference_tips_moved_to_sphere_centres(shared_robots):
 
 
 def test_committed_leap_urdf_is_the_generator_output():
-    assert OUTPUT.read_text() == build_urdf(), "run python -m planner.robots.descriptions.build_leap_urdf"
+    assert OUTPUT.read_text() == build_urdf(), "run python -m core.robots.descriptions.build_leap_urdf"
 
 
 def test_leap_description_is_light_and_keeps_upstream_names():

@@ -3,8 +3,8 @@ import json
 import numpy as np
 import pytest
 
+from core.robots.description import load_assembly
 from deploy.cli import main
-from planner.robots.description import load_assembly
 from sim_twin.evaluate import GraspFileError, evaluate_grasps, load_grasps, save_grasps
 from sim_twin.harness import Grasp, GraspHarness
 from tests.test_harness import FINGERS, _facing_cylinder
@@ -63,7 +63,7 @@ def test_malformed_grasp_files_are_clear_errors(tmp_path, capsys):
 def test_link_pose_grasps_go_through_hand_ik(grasp_file, tmp_path):
     import torch
 
-    from planner.robots.hand_model import HandModel
+    from core.robots.hand_model import HandModel
 
     model = HandModel(load_assembly("leap"), dtype=torch.float64)
     power = load_grasps(grasp_file)[0]

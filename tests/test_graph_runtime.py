@@ -15,10 +15,10 @@ from pathlib import Path
 import pytest
 import yaml
 
+from core.config_loader import ConfigError
 from deploy.graph import graph_from_dict
 from deploy.inbox import Inbox
 from deploy.launcher import ProcessLauncher, ThreadLauncher, start_order
-from planner.config_loader import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -187,10 +187,10 @@ def test_two_hosts_with_explicit_endpoints(tmp_path):
 
 def test_startup_barrier_waits_for_the_nodes_of_every_host(tmp_path):
     """A host's supervisor releases its nodes (starts beating) only once the other host's nodes have beaten too."""
+    from core.messages import Heartbeat
     from deploy.codec import codec_for
     from deploy.graph import HEARTBEAT_TOPIC
     from deploy.launcher import Supervisor
-    from deploy.messages import Heartbeat
     from deploy.runner import SUPERVISOR_PREFIX
     from deploy.transport import LocalBus
 

@@ -4,16 +4,16 @@ import numpy as np
 import pytest
 import torch
 
+from core.object_set import load_object_set
+from core.object_set import named_object
+from core.robots.description import load_assembly
+from core.robots.hand_model import HandModel
 from deploy.cli import main
 from planner.grasp_data.dataset import DatasetError, ObjectGrasps, list_shards, load_split
 from planner.grasp_data.loader import GraspDataset, visible_points
 from planner.grasp_data.object_field import ObjectField
-from planner.grasp_data.object_set import load_object_set
 from planner.grasp_data.pipeline import generate
 from planner.grasp_data.synthesis import GraspSynthesizer, SynthesisConfig
-from planner.objects import named_object
-from planner.robots.description import load_assembly
-from planner.robots.hand_model import HandModel
 from sim_twin.evaluate import RefiningValidator
 
 SMALL = SynthesisConfig(batch=6, iterations=60)

@@ -1,10 +1,10 @@
 import pytest
 import torch
 
-from planner.robots.description import load_assembly
-from planner.robots.hand_ik import solve_hand_ik
-from planner.robots.hand_model import HandModel
-from planner.robots.kinematics import pose_matrix
+from core.robots.description import load_assembly
+from core.robots.hand_ik import solve_hand_ik
+from core.robots.hand_model import HandModel
+from core.robots.kinematics import pose_matrix
 
 
 @pytest.mark.parametrize("hand", ["leap", "allegro"])

@@ -2,11 +2,11 @@ import numpy as np
 import pytest
 import torch
 
-from planner.pointcloud import bps_encode, normalize_to_unit_ball
-from planner.robots.description import load_assembly
-from planner.robots.geometry import collision_primitives, primitive_sdf
-from planner.robots.hand_model import HandModel, HandModelConfig
-from planner.robots.kinematics import pose_matrix
+from core.pointcloud import bps_encode, normalize_to_unit_ball
+from core.robots.description import load_assembly
+from core.robots.geometry import collision_primitives, primitive_sdf
+from core.robots.hand_model import HandModel, HandModelConfig
+from core.robots.kinematics import pose_matrix
 
 
 @pytest.fixture(scope="module", params=["leap", "allegro"])

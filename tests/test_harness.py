@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from planner.objects import named_object
-from planner.robots.description import load_assembly
+from core.object_set import named_object
+from core.robots.description import load_assembly
 from sim_twin.harness import DIRECTIONS, Grasp, GraspHarness, HarnessConfig
 
 FINGERS = ["1", "2", "3", "5", "6", "7", "9", "10", "11"]  # LEAP flexion joints

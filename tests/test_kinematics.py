@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 import torch
 
-from planner.robots.description import load_assembly
-from planner.robots.kinematics import Kinematics, pose_matrix
-from planner.robots.placo_model import WholeBodyModel
+from core.robots.description import load_assembly
+from core.robots.kinematics import Kinematics, pose_matrix
+from core.robots.placo_model import WholeBodyModel
 
 
 @pytest.fixture(scope="module")

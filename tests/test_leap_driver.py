@@ -8,12 +8,12 @@ import time
 import numpy as np
 import pytest
 
-from deploy.messages import JointTargets
+from core.messages import JointTargets
+from core.robots.config import load_robot_config
+from core.safety import CommandError
 from drivers import dynamixel_protocol as dx
 from drivers.fake_dynamixel import FakeDynamixelBus
 from drivers.leap_hand import LeapDriverConfig, LeapHandDriver, latency_timer_ms
-from drivers.safety import CommandError
-from planner.robots.config import load_robot_config
 
 
 @pytest.fixture()

@@ -5,23 +5,26 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner.nodes import _hand_status, _pose
-from planner.objects import named_object
-from planner.robots.description import load_assembly
-from planner.robots.hand_model import HandModel
-from sim_twin.lift_check import LiftCheck
+from core.object_set import named_object
+from core.poses import pose_from_xyz_rpy
+from core.robots.description import load_assembly
+from core.robots.hand_model import HandModel
+from planner.motion.lift_check import LiftCheck
+from planner.nodes import _hand_status
+from sim_twin.grasp_world import TwinGraspWorlds
 
 
 @pytest.fixture(scope="module")
 def check():
-    return LiftCheck(load_assembly("leap", "xarm7"))
+    assembly = load_assembly("leap", "xarm7")
+    return LiftCheck(assembly, TwinGraspWorlds(assembly))
 
 
 def bringup(offset=(0.0, 0.0, 0.0)):
     """The LEAP config's side grasp of the cylinder (palm in the object frame), as a wrist pose and joints."""
     hand = HandModel(load_assembly("leap"))
     grasp = hand.kinematics.assembly.hand.config.bringup_grasp
-    palm = _pose(np.add(grasp.palm_xyz, offset), grasp.palm_rpy)
+    palm = pose_from_xyz_rpy(np.add(grasp.palm_xyz, offset), grasp.palm_rpy)
     q, wrist, _ = _hand_status(hand, palm, grasp.joints)
     return wrist, dict(zip(hand.joint_names, map(float, q)))  # every joint, as grasp files give them
 
@@ -47,7 +50,7 @@ def test_a_grasp_beside_the_object_finds_no_contact_and_one_under_the_table_is_u
 
 def visible_cylinder_points(centre_xy, camera, count=1500, seed=0):
     """The cylinder's surface points a camera at `camera` sees (outward normal towards it), base frame."""
-    from planner.objects import surface_points
+    from core.objects import surface_points
 
     points, normals = surface_points(named_object("cylinder"), 6000, seed=seed)
     points = points + [centre_xy[0], centre_xy[1], named_object("cylinder").half_height()]
@@ -72,8 +75,8 @@ def test_the_view_hull_completes_a_cylinder_seen_from_one_side():
 
 
 def test_a_ball_is_recognised_from_its_visible_cap_and_a_cylinder_is_not():
+    from core.objects import ObjectShape, surface_points
     from perception.shape_completion import resting_sphere
-    from planner.objects import ObjectShape, surface_points
 
     camera = np.array([0.95, 0.0, 0.65])
     points, normals = surface_points(ObjectShape("ball", "sphere", size=(0.04,)), 4000, seed=1)
@@ -90,10 +93,10 @@ def test_a_lift_predicted_on_the_view_hull_follows_the_grasp(check):
     """The bringup grasp, simulated on the solid completed from the cylinder's visible points, holds; the same
     hand 20 cm to the side closes on air: the prediction says so before any arm moves."""
     from perception.shape_completion import view_hull
-    from sim_twin.lift_check import LiftCheckConfig, LiftPrediction
+    from planner.motion.lift_check import LiftCheckConfig, LiftPrediction
 
     camera = np.array([0.95, 0.0, 0.65])
-    predictor = LiftPrediction(load_assembly("leap", "xarm7"), LiftCheckConfig())
+    predictor = LiftPrediction(check.assembly, check.worlds, LiftCheckConfig())
     with pytest.raises(ValueError, match="set_object"):
         predictor(np.eye(4), {})
     predictor.set_object(*view_hull(visible_cylinder_points((0.5, 0.0), camera), camera))

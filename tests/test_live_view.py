@@ -9,12 +9,12 @@ import struct
 import numpy as np
 import pytest
 
-from deploy.codec import codec_for
-from deploy.live_view import LiveView, LiveViewParams
-from deploy.messages import (
+from core.messages import (
     DepthImage, GraspCandidates, JointState, Level, PointCloud, Status, Transform, Transforms,
 )
-from deploy.node import RawMessage
+from core.node import RawMessage
+from deploy.codec import codec_for
+from deploy.live_view import LiveView, LiveViewParams
 
 websockets = pytest.importorskip("websockets.sync.client")
 

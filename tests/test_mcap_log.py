@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deploy import messages as m
+from core import messages as m
+from core.node import RawMessage
 from deploy.cli import main as deploy
 from deploy.codec import CODECS, DecodeError, codec_for
 from deploy.graph import graph_from_dict
 from deploy.launcher import ProcessLauncher
 from deploy.mcap_log import LogError, read_log, summarise
-from deploy.node import RawMessage
 from deploy.recorder import Recorder, RecorderParams, recorder_spec
 from deploy.replay import compare, replay_graph
 from tests.test_graph_runtime import chain, values, wait_for

@@ -3,6 +3,9 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
+from core.robots.description import load_assembly
+from core.robots.geometry import collision_primitives
+from core.robots.hand_model import HandModel
 from planner.metrics import (
     contact_wrenches,
     evaluate_quality,
@@ -15,9 +18,6 @@ from planner.metrics import (
     q1_valid,
     summarize_quality,
 )
-from planner.robots.description import load_assembly
-from planner.robots.geometry import collision_primitives
-from planner.robots.hand_model import HandModel
 
 R = 0.05  # a 10 cm sphere: object-sized, so torque is the limiting side of Q1
 

@@ -5,16 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from deploy.messages import JointTargets
-from drivers.safety import CommandError, CommandGuard, SafetyConfig
+from core.messages import JointTargets
+from core.object_set import named_object
+from core.robots.description import load_assembly
+from core.robots.limits import JointLimits
+from core.safety import CommandError, CommandGuard, SafetyConfig
 from planner.motion.grasp_execution import (
     TERMINAL, GraspExecutor, GraspPlanConfig, Phase, approach_direction, finger_of_joints, hand_target, plan_grasp,
 )
 from planner.motion.trajectory import OnlineTrajectory, TrajectoryError, plan
 from planner.motion.whole_body_ik import IKTarget, WholeBodyIK, rank_grasps
-from planner.objects import named_object
-from planner.robots.description import load_assembly
-from planner.robots.limits import JointLimits
 
 
 @pytest.fixture(scope="module")
@@ -224,9 +224,9 @@ def run_in_twin(assembly, ik, xy, object_xy=None, scripted=False, until=30.0, ea
 def test_a_path_the_guards_would_refuse_is_found_before_execution(assembly, ik):
     """The drivers refuse a palm outside the workspace box, and the table is solid: a plan whose straight legs
     go there is found before execution, and a blocked approach goes via the raised pre-grasp instead."""
-    from drivers.safety import palm_workspace_check
+    from core.robots.workcell import Workspace
+    from core.safety import palm_workspace_check
     from planner.motion.grasp_execution import blocked_leg, with_clear_path
-    from planner.robots.workcell import Workspace
 
     plan_ = plan_grasp(ik, side_grasp(ik, (0.5, 0.0)), ik.home, GraspPlanConfig(lift_height=0.10))
     box = palm_workspace_check(assembly, Workspace())

@@ -1,9 +1,10 @@
 import numpy as np
 import pytest
 
-from planner.grasp_data.object_generator import FAMILIES, build_object, random_recipe, resting_pose
-from planner.grasp_data.object_set import SPLITS, load_object_set, make_object_set
-from planner.objects import ObjectError, named_object, triangle_mesh
+from core.object_generator import FAMILIES, build_object, random_recipe, resting_pose
+from core.object_set import SPLITS, load_object_set, make_object_set
+from core.object_set import named_object
+from core.objects import ObjectError, triangle_mesh
 
 
 @pytest.fixture(autouse=True)
@@ -38,7 +39,7 @@ def test_recipes_are_deterministic():
 
 def test_resting_pose_lays_a_long_box_flat():
     # a 12 x 2 x 2 cm bar standing on its end falls onto a long face
-    from planner.objects import ObjectShape
+    from core.objects import ObjectShape
 
     v, t = triangle_mesh(ObjectShape("bar", "box", (0.02, 0.02, 0.12)))
     rested, _ = resting_pose(v, t)

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
+from core.objects import MeshTopologyError, load_mesh_object, triangle_mesh
 from deploy.cli import main
-from planner.objects import MeshTopologyError, load_mesh_object, triangle_mesh
 
 
 @pytest.fixture

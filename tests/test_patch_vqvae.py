@@ -66,7 +66,7 @@ def test_pretraining_lowers_the_chamfer_and_resumes(tmp_path):
 
 
 def test_grasp_model_on_frozen_tokens_trains_the_denoiser_only_and_round_trips(tmp_path):
-    from planner.grasp_models.train import build_model, load_checkpoint, save_checkpoint
+    from planner.grasp_models.weights import build_model, load_checkpoint, save_checkpoint
     from tests.test_tro import _grasps
 
     torch.manual_seed(0)

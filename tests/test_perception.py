@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from deploy.messages import CameraInfo, DepthImage, JointState, ObjectTrack, Transform, Transforms
+from core.messages import CameraInfo, DepthImage, JointState, ObjectTrack, Transform, Transforms
 from perception.cloud import (
     SegmentationConfig, Workspace, crop, depth_to_points, farthest_point_sample, segment_object, voxel_downsample,
 )
@@ -219,11 +219,11 @@ def test_touching_objects_are_flagged_and_tracking_holds():
 def test_hand_occluding_the_object_in_the_twin():
     """The hand in front of the box (camera side): without the self-filter the hand is the target; with it,
     the box is found from what stays visible and the track holds."""
+    from core.object_set import named_object
+    from core.robots.description import load_assembly
     from perception.self_filter import RobotSelfFilter
     from planner.motion.grasp_execution import hand_target
     from planner.motion.whole_body_ik import WholeBodyIK
-    from planner.objects import named_object
-    from planner.robots.description import load_assembly
     from sim_twin.camera import TwinCamera, TwinCameraConfig
     from sim_twin.scene import TwinScene
 
@@ -265,7 +265,9 @@ def test_a_known_mesh_is_registered_to_one_view_and_tracked(name, yaw):
     track hands the generator the whole surface."""
     from scipy.spatial import cKDTree
 
-    from planner.objects import named_object, surface_points, triangle_mesh
+    from core.objects import surface_points, triangle_mesh
+
+    from core.object_set import named_object
 
     shape = named_object(name)
     pose = box_at((0.5, -0.04, shape.half_height()), yaw)
@@ -284,7 +286,8 @@ def test_a_known_mesh_is_registered_to_one_view_and_tracked(name, yaw):
 
 
 def test_a_known_mesh_that_explains_nothing_is_no_detection():
-    from planner.objects import named_object, surface_points
+    from core.object_set import named_object
+    from core.objects import surface_points
 
     pose = box_at((0.5, 0.0, 0.05))
     depth = render([(box_mesh((0.2, 0.2, 0.1)), pose)])  # a big box in view, a small sphere's mesh known

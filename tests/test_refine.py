@@ -6,11 +6,12 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
 
+from core.object_set import named_object
+from core.objects import surface_points
+from core.robots.description import load_assembly
+from core.robots.hand_model import HandModel
 from planner.grasp_models.refine import ABTTA, ABTTAConfig
 from planner.metrics import max_penetration
-from planner.objects import named_object, surface_points
-from planner.robots.description import load_assembly
-from planner.robots.hand_model import HandModel
 from sim_twin.harness import Grasp, GraspHarness
 
 

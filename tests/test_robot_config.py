@@ -3,9 +3,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from planner.config_loader import ConfigError
-from planner.robots.config import UnknownRobotError, configs_dir, load_robot_config
-from planner.robots.description import load_description
+from core.config_loader import ConfigError
+from core.robots.config import UnknownRobotError, configs_dir, load_robot_config
+from core.robots.description import load_description
 
 XARM = configs_dir() / "robots" / "xarm7.yaml"
 
@@ -94,7 +94,7 @@ def test_config_and_description_layer_imports_no_heavy_libraries():
     import subprocess
     import sys
 
-    code = "import sys, planner.robots.description, deploy.cli; print(sorted(m for m in ('torch', 'pinocchio', 'open3d', 'sapien') if m in sys.modules))"
+    code = "import sys, core.robots.description, deploy.cli; print(sorted(m for m in ('torch', 'pinocchio', 'open3d', 'sapien') if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
 

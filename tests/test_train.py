@@ -5,13 +5,14 @@ import pytest
 import torch
 import yaml
 
+from core.object_set import load_object_set
+from core.robots.description import load_assembly
+from core.robots.hand_model import HandModel
+from core.robots.kinematics import pose_matrix
 from deploy.cli import main
 from planner.grasp_data.dataset import ObjectGrasps
-from planner.grasp_data.object_set import load_object_set
-from planner.grasp_models.train import TrainConfig, Trainer, load_checkpoint
-from planner.robots.description import load_assembly
-from planner.robots.hand_model import HandModel
-from planner.robots.kinematics import pose_matrix
+from planner.grasp_models.train import TrainConfig, Trainer
+from planner.grasp_models.weights import load_checkpoint
 
 
 @pytest.fixture(scope="module")

@@ -4,6 +4,9 @@ import numpy as np
 import pytest
 import torch
 
+from core.robots.description import load_assembly
+from core.robots.hand_model import HandModel
+from core.robots.kinematics import pose_matrix
 from planner.grasp_models.schedulers import DDIMScheduler, DDPMScheduler
 from planner.grasp_models.se3 import pose_to_vector, relative_vector, so3_exp, so3_log, vector_to_pose
 from planner.grasp_models.tro_denoiser import DenoiserConfig
@@ -11,9 +14,6 @@ from planner.grasp_models.tro_graph import (
     HandGraphSpec, denormalise_poses, link_link_edges, normalise_poses, object_link_edges, object_nodes,
 )
 from planner.grasp_models.tro_model import TROConfig, TROGraspModel
-from planner.robots.description import load_assembly
-from planner.robots.hand_model import HandModel
-from planner.robots.kinematics import pose_matrix
 
 
 def _poses(n, seed, scale=0.1):
@@ -166,8 +166,8 @@ def test_sampling_shapes_and_palm_guidance(leap_model):
 def test_grasp_model_node_closes_the_loop(tmp_path):
     """Wiring: a (tiny, untrained) checkpoint behind the node; object points in, ranked candidates out,
     each update conditioned on the previous best; bad input is a status event, not a crash."""
-    from deploy.messages import ObjectTrack
-    from planner.grasp_models.train import build_model, save_checkpoint
+    from core.messages import ObjectTrack
+    from planner.grasp_models.weights import build_model, save_checkpoint
     from planner.nodes import GraspModelNode, GraspModelParams
     from tests.test_perception import Collector
 
@@ -196,10 +196,10 @@ def test_grasp_model_node_first_update_asks_for_the_approach(tmp_path):
     object frame is turned: the condition's palm, mapped back to the base, sits where the bringup grasp says."""
     from scipy.spatial.transform import Rotation
 
-    from deploy.messages import ObjectTrack
-    from planner.grasp_models.train import build_model, save_checkpoint
+    from core.messages import ObjectTrack
+    from core.robots.config import load_robot_config
+    from planner.grasp_models.weights import build_model, save_checkpoint
     from planner.nodes import Approach, GraspModelNode, GraspModelParams
-    from planner.robots.config import load_robot_config
     from tests.test_perception import Collector
 
     model, hands = build_model("tiny", ["leap"])
@@ -233,7 +233,7 @@ def test_grasp_model_node_maps_the_table_into_the_object_frame():
     """Every point is as high above the table in the object frame as in the base frame."""
     from scipy.spatial.transform import Rotation
 
-    from deploy.messages import ObjectTrack
+    from core.messages import ObjectTrack
     from planner.nodes import GraspModelNode
 
     pose = np.eye(4)
@@ -252,7 +252,7 @@ def test_grasp_model_node_maps_the_table_into_the_object_frame():
 def test_sampler_reproduces_an_overfit_grasp():
     """The sampler, not only the loss: a tiny model trained on one grasp samples it back (~4 mm mean link
     error after 1,500 steps, ~4 min on one core). Tells under-training apart from a broken sampler."""
-    from planner.robots.hand_ik import HandIK
+    from core.robots.hand_ik import HandIK
 
     hand = HandModel(load_assembly("leap"))
     spec = HandGraphSpec.from_hand_model("leap", hand, 25)
@@ -279,8 +279,8 @@ def test_sampler_reproduces_an_overfit_grasp():
 def test_shipped_checkpoint_generates_grasps_for_a_procedural_object(tmp_path, capsys):
     import json
 
+    from core.object_set import load_object_set
     from deploy.cli import main as deploy
-    from planner.grasp_data.object_set import load_object_set
     from planner.grasp_models import DEFAULT_CHECKPOINT
 
     assert DEFAULT_CHECKPOINT.is_file() and DEFAULT_CHECKPOINT.stat().st_size <= 50e6

@@ -2,9 +2,9 @@ import cv2
 import numpy as np
 import pytest
 
+from core.object_set import named_object
+from core.robots.description import load_assembly
 from deploy.cli import main
-from planner.objects import named_object
-from planner.robots.description import load_assembly
 from sim_twin.camera import TwinCamera, TwinCameraConfig
 from sim_twin.depth_camera import DepthNoise
 from sim_twin.scene import TwinScene

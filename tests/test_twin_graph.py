@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from deploy.cli import TWIN_GRAPH, main as deploy
+from deploy.episodes import run_episode
 from deploy.graph import load_graph
 from deploy.mcap_log import read_log, status_events, summarise
-from sim_twin.episodes import run_episode
 
 
 def test_twin_graph_grasps_and_lifts_the_same_way_every_time(tmp_path):

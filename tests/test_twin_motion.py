@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from planner.objects import named_object
-from planner.robots.description import load_assembly
+from core.object_set import named_object
+from core.robots.description import load_assembly
 from sim_twin.clock import LockstepClock, RealTimeClock
 from sim_twin.object_motion import ConstantVelocity, RandomPerturbation
 from sim_twin.scene import TwinScene

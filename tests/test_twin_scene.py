@@ -1,11 +1,11 @@
 import numpy as np
 import pytest
 
-from deploy.messages import JointTargets
+from core.messages import JointTargets
+from core.robots.description import load_assembly
+from core.robots.limits import JointLimits
+from core.safety import CommandError
 from planner.motion.trajectory import plan
-from planner.robots.limits import JointLimits
-from drivers.safety import CommandError
-from planner.robots.description import load_assembly
 from sim_twin.drivers import SimJointDriver
 from sim_twin.scene import TwinScene
 
@@ -113,8 +113,8 @@ def test_same_inputs_give_identical_trajectories(assembly):
 def test_a_mesh_is_decomposed_once_and_kept_on_disk(tmp_path, monkeypatch):
     """The convex parts of a mesh object are written under the cache folder by the mesh's hash; a fresh
     process (the per-process cache cleared) reads them back instead of decomposing again."""
-    from planner.grasp_data.object_set import load_object_set
-    from planner.objects import cache_dir
+    from core.object_set import load_object_set
+    from core.objects import cache_dir
     from sim_twin.objects import convex_decomposition
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))

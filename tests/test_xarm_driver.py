@@ -7,12 +7,12 @@ import time
 import numpy as np
 import pytest
 
-from deploy.messages import JointTargets
+from core.messages import JointTargets
+from core.robots.config import load_robot_config
+from core.robots.description import load_assembly
+from core.safety import CommandError
 from drivers.fake_xarm import FakeXArmAPI
-from drivers.safety import CommandError
 from drivers.xarm7 import XArm7Driver, XArmDriverConfig
-from planner.robots.config import load_robot_config
-from planner.robots.description import load_assembly
 
 
 @pytest.fixture()

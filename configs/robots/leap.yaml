@@ -1,5 +1,5 @@
 # LEAP Hand, right. Description authored by this project
-# (planner/robots/descriptions/build_leap_urdf.py): real kinematics, limits and
+# (core/robots/descriptions/build_leap_urdf.py): real kinematics, limits and
 # masses, upstream link/joint names, box + sphere collision.
 # Joints 1/5/9 MCP flexion, 0/4/8 MCP side-to-side, 2/6/10 PIP, 3/7/11 DIP;
 # 12-15 thumb. Effort 0.95 N m is the URDF's (it decides grasp verdicts in

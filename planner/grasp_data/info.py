@@ -62,7 +62,7 @@ def _objects(shards: list[ObjectGrasps]) -> int:
 
 
 def _joint_limits(hand: str) -> np.ndarray:
-    from planner.robots.config import load_robot_config
+    from core.robots.config import load_robot_config
 
     cfg = load_robot_config(hand, "hand")
     return np.array([[j.lower, j.upper] for j in cfg.joints])

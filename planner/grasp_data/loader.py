@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
+from core.object_set import ObjectSet, load_object_set
+from core.objects import surface_points
 from planner.grasp_data.dataset import ObjectGrasps, load_split
-from planner.grasp_data.object_set import ObjectSet, load_object_set
-from planner.objects import surface_points
 
 DENSE_POINTS = 4096
 VIEWS_PER_OBJECT = 32

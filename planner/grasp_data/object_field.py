@@ -9,8 +9,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from planner.objects import ObjectSDF, ObjectShape, triangle_mesh
-from planner.robots.geometry import box_sdf, cylinder_sdf, sphere_sdf
+from core.objects import ObjectSDF, ObjectShape, triangle_mesh
+from core.robots.geometry import box_sdf, cylinder_sdf, sphere_sdf
 
 
 class ObjectField:

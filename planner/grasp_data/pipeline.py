@@ -7,7 +7,6 @@ resumable (finished objects are skipped)."""
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -15,29 +14,14 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from core.object_set import ObjectSet
+from core.objects import surface_points
+from core.robots.hand_model import HandModel
+from core.validation import Validator
 from planner.grasp_data.dataset import DIRECTIONS, ObjectGrasps, shard_path
 from planner.grasp_data.object_field import ObjectField
-from planner.grasp_data.object_set import ObjectSet
 from planner.grasp_data.synthesis import GraspSynthesizer, SynthesisConfig
 from planner.metrics import evaluate_quality
-from planner.objects import surface_points
-from planner.robots.hand_model import HandModel
-
-
-@dataclass(frozen=True)
-class Verdict:
-    """What a validator returns for one candidate (after its own refinement)."""
-
-    success: bool
-    wrist_pose: np.ndarray
-    joints: np.ndarray  # config order
-    penetration: float
-    squeeze_drift: float
-    displacement: dict[str, float]
-
-
-Validator = Callable[[str, np.ndarray, np.ndarray], Verdict]
-"""(object_id, wrist_pose (4, 4), joints (n,)) -> Verdict."""
 
 
 @dataclass(frozen=True)

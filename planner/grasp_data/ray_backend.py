@@ -16,10 +16,11 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from core.object_set import load_object_set
+from core.validation import Validator
 from planner.grasp_data.dataset import ObjectGrasps
-from planner.grasp_data.object_set import load_object_set
 from planner.grasp_data.pipeline import (
-    ObjectReport, Validator, failed, finished, generate_object, is_done, object_config,
+    ObjectReport, failed, finished, generate_object, is_done, object_config,
 )
 from planner.grasp_data.synthesis import SynthesisConfig
 
@@ -28,8 +29,8 @@ def _object_task(hand_name: str, object_id: str, make_validator: Callable[[str],
                  config: SynthesisConfig, threads: int) -> ObjectGrasps:
     import torch
 
-    from planner.robots.description import load_assembly
-    from planner.robots.hand_model import HandModel
+    from core.robots.description import load_assembly
+    from core.robots.hand_model import HandModel
 
     torch.set_num_threads(threads)
     hand = HandModel(load_assembly(hand_name))

@@ -32,10 +32,10 @@ from pytorch_kinematics.transforms import matrix_to_rotation_6d, rotation_6d_to_
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
+from core.objects import ObjectShape, surface_points, triangle_mesh
+from core.pointcloud import gather_points
+from core.robots.hand_model import HandModel, SelfPenetration
 from planner.grasp_data.object_field import ObjectField
-from planner.objects import ObjectShape, surface_points, triangle_mesh
-from planner.pointcloud import gather_points
-from planner.robots.hand_model import HandModel, SelfPenetration
 
 REFERENCE_ITERATIONS = 6000  # DexGraspNet's schedule, which decay periods are relative to
 

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from core.robots.hand_ik import HandIK, HandIKConfig
 from planner.grasp_models import DEFAULT_CHECKPOINT
 from planner.grasp_models.refine import ABTTA, ABTTAConfig
-from planner.grasp_models.train import load_checkpoint
-from planner.robots.hand_ik import HandIK, HandIKConfig
+from planner.grasp_models.weights import load_checkpoint
 
 
 @dataclass(frozen=True)

@@ -19,9 +19,9 @@ import torch
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from core.pointcloud import farthest_points, gather_points
 from planner.grasp_models.tro_denoiser import mlp
 from planner.grasp_models.tro_graph import ObjectNodes
-from planner.pointcloud import farthest_points, gather_points
 
 
 @dataclass(frozen=True)

@@ -15,8 +15,8 @@ import torch
 from safetensors.torch import load_file
 from tqdm import tqdm
 
+from core.object_set import load_object_set
 from planner.grasp_data.loader import ObjectClouds
-from planner.grasp_data.object_set import load_object_set
 from planner.grasp_models.patch_vqvae import PatchVQVAE, PatchVQVAEConfig, save_patch_vqvae
 from planner.grasp_models.tro_graph import object_nodes
 from planner.grasp_models.tro_model import TROConfig

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import torch
 
+from core.pointcloud import gather_points
+from core.robots.hand_model import HandModel, SelfPenetration
 from planner.grasp_models.se3 import so3_exp
-from planner.pointcloud import gather_points
-from planner.robots.hand_model import HandModel, SelfPenetration
 
 
 @dataclass(frozen=True)

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import torch
 
+from core.pointcloud import farthest_points, gather_points
 from planner.grasp_models.se3 import pose_to_vector, relative_vector, vector_to_pose
-from planner.pointcloud import farthest_points, gather_points
 
 
 @dataclass

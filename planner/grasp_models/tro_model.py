@@ -2,7 +2,7 @@
 denoiser, for one or several hands (paper Sec. III-B/C).
 
 Sampling returns link poses in the object frame; joints come from the batched
-hand IK (planner.robots.hand_ik).
+hand IK (core.robots.hand_ik).
 """
 
 from __future__ import annotations

@@ -29,9 +29,9 @@ from enum import Enum
 
 import numpy as np
 
+from core.robots.hand_model import flexing_joints
 from planner.motion.trajectory import OnlineTrajectory
 from planner.motion.whole_body_ik import IKResult, IKTarget, WholeBodyIK
-from planner.robots.hand_model import flexing_joints
 
 
 @dataclass(frozen=True)
@@ -147,7 +147,7 @@ def blocked_leg(plan: GraspPlan, joint_names, check, clearance=None, step: float
                 min_clearance: float = 0.0) -> str:
     """Why the plan's path would be refused or collide, or "": each straight leg (`GraspPlan.legs`) sampled at
     most `step` rad apart, every sample checked by the drivers' workspace check (`check`: joint name ->
-    position -> "" or why; drivers.safety.palm_workspace_check) and, with `clearance` (configuration -> m,
+    position -> "" or why; core.safety.palm_workspace_check) and, with `clearance` (configuration -> m,
     e.g. the whole-body IK's distance to the table and between links), kept `min_clearance` clear on the legs
     the open hand moves along (the close and the lift squeeze towards targets past the object, which stops the
     fingers first). The guards check every command, so a path through the table or out of the box is no plan."""

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from ruckig import InputParameter, OutputParameter, Result, Ruckig, Synchronization, Trajectory
 
-from planner.robots.limits import JointLimits
+from core.robots.limits import JointLimits
 
 
 class TrajectoryError(ValueError):

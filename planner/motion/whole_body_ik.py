@@ -26,9 +26,9 @@ from pathlib import Path
 import numpy as np
 import placo
 
-from planner.robots.description import Assembly
-from planner.robots.geometry import Primitive, bounding_box, collision_primitives, origin_matrix
-from planner.robots.workcell import Table
+from core.robots.description import Assembly
+from core.robots.geometry import Primitive, bounding_box, collision_primitives, origin_matrix
+from core.robots.workcell import Table
 
 TABLE_LINK = "table"
 

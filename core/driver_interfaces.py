@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
-from deploy.messages import JointState, JointTargets, RGBDFrame
+from core.messages import JointState, JointTargets, RGBDFrame
 
 
 class JointDriver(ABC):

@@ -13,7 +13,7 @@ import pytorch_kinematics as pk
 import torch
 from pytorch_kinematics.transforms import axis_angle_to_quaternion, quaternion_to_matrix
 
-from planner.robots.description import Assembly
+from core.robots.description import Assembly
 
 
 class Kinematics:

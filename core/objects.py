@@ -16,7 +16,7 @@ from typing import Literal
 
 import numpy as np
 
-from planner.pointcloud import sample_mesh_surface
+from core.pointcloud import sample_mesh_surface
 
 MAX_EXTENT = 0.5  # m; a larger "object" is almost always a mesh in millimetres
 REPAIR_VOXEL = 0.002
@@ -70,22 +70,6 @@ NAMED_OBJECTS = {
     "sphere": ObjectShape("sphere", "sphere", (0.035,)),
     "capsule": ObjectShape("capsule", "capsule", (0.025, 0.07)),
 }
-
-
-def named_object(name: str) -> ObjectShape:
-    """A named primitive, a path to an OBJ/STL/GLB mesh file, or an id of the object set."""
-    if name in NAMED_OBJECTS:
-        return NAMED_OBJECTS[name]
-    if Path(name).suffix.lower() in (".obj", ".stl", ".glb", ".gltf", ".ply"):
-        return load_mesh_object(name)
-    from planner.grasp_data.object_set import load_object_set  # the project's generated objects, by id
-
-    try:
-        return load_object_set().shape(name)
-    except KeyError:
-        raise ObjectError(
-            f"unknown object {name!r}; known: {', '.join(NAMED_OBJECTS)}, an object-set id, or a mesh file path"
-        ) from None
 
 
 def load_mesh_object(path: str | Path, name: str | None = None, repair: bool = True) -> ObjectShape:
@@ -221,3 +205,11 @@ class ObjectSDF:
 
         query = o3d.core.Tensor(np.ascontiguousarray(points, dtype=np.float32))
         return self._scene.compute_signed_distance(query).numpy().astype(np.float64)
+
+
+def write_obj(path: Path, vertices: np.ndarray, triangles: np.ndarray) -> Path:
+    """A triangle mesh as a Wavefront OBJ file (vertices (V, 3), triangles (F, 3) 0-based)."""
+    lines = [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in vertices]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in triangles]
+    path.write_text("\n".join(lines) + "\n")
+    return path

@@ -10,7 +10,11 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol
 
-from planner.config_loader import from_dict
+from core.config_loader import from_dict
+
+END_OF_INPUT = "end_of_input"
+"""Status event of a node whose run is over (a replay out of messages, a verdict reached): the supervisor
+stops the graph."""
 
 
 @dataclass(frozen=True)
@@ -34,7 +38,7 @@ class NodeIO(Protocol):
         ...
 
     def report(self, level: int, event: str, message: str) -> None:
-        """A status event on /status (see deploy.messages.Status)."""
+        """A status event on /status (see core.messages.Status)."""
         ...
 
 

@@ -17,9 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from planner.pointcloud import farthest_point_indices
-from planner.robots.hand_model import HandModel
-from planner.robots.kinematics import Kinematics
+from core.pointcloud import farthest_point_indices
+from core.robots.hand_model import HandModel
+from core.robots.kinematics import Kinematics
 
 
 @dataclass(frozen=True)

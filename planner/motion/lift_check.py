@@ -1,10 +1,10 @@
-"""The lift check: what execution does with a grasp, in the twin, beside the
-gravity-off harness (sim_twin/harness.py).
+"""The lift check: what execution does with a grasp, in a grasp world (core.grasp_world; the twin's is
+sim_twin.grasp_world.TwinGraspWorlds), beside the gravity-off harness (sim_twin/harness.py).
 
 The object rests on the table in front of the arm (gravity on); the grasp,
 given in the object frame, is planned with the whole-body IK (pre-grasp,
 grasp, lift, retreat) and run by the pipeline's own executor
-(planner/motion/grasp_execution.py) through the twin's arm and hand drivers,
+(planner/motion/grasp_execution.py) through the world's arm and hand drivers,
 cycle by cycle: approach, contact-seeking close against the drives' effort
 caps, slow 10 cm lift, 2 s hold. A grasp is lift-valid when the executor
 calls it held and the object is up by more than `min_rise`. A harness-valid
@@ -19,19 +19,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from deploy.messages import JointTargets
-from drivers.safety import CommandError, SafetyConfig, palm_workspace_check
+from core.grasp_world import GraspWorlds
+from core.objects import ObjectShape, write_obj
+from core.robots.limits import JointLimits
+from core.safety import CommandError, SafetyConfig, palm_workspace_check
 from planner.motion.grasp_execution import (
-    TERMINAL, ExecutionConfig, GraspExecutor, GraspPlan, GraspPlanConfig, Phase, PlanningError, finger_of_joints, hand_target,
-    plan_grasp, with_clear_path,
+    TERMINAL, ExecutionConfig, GraspExecutor, GraspPlan, GraspPlanConfig, Phase, PlanningError, finger_of_joints,
+    hand_target, plan_grasp, with_clear_path,
 )
 from planner.motion.trajectory import OnlineTrajectory
 from planner.motion.whole_body_ik import WholeBodyIK
-from planner.objects import ObjectShape
-from planner.robots.limits import JointLimits
-from sim_twin.drivers import SimJointDriver
-from sim_twin.objects import ObjectPhysics
-from sim_twin.scene import TwinConfig, TwinScene
 
 
 @dataclass(frozen=True)
@@ -47,11 +44,6 @@ class LiftCheckConfig:
     """m the object must be up at the end."""
     timeout_s: float = 30.0
     """Simulated seconds for the whole attempt."""
-    settle_steps: int = 60
-    """Physics steps for the object to come to rest on the table before the attempt."""
-    friction: float = 1.0
-    """Static and dynamic friction of the hand and the object (the twin's: 1): lower, a prediction passes only
-    grasps with a margin."""
 
 
 @dataclass(frozen=True)
@@ -75,10 +67,10 @@ class LiftResult:
 
 
 class LiftCheck:
-    """One arm + hand assembly; `__call__` runs a grasp on an object in a fresh scene."""
+    """One arm + hand assembly; `__call__` runs a grasp on an object in a fresh world from `worlds`."""
 
-    def __init__(self, assembly, config: LiftCheckConfig = LiftCheckConfig()):
-        self.assembly, self.config = assembly, config
+    def __init__(self, assembly, worlds: GraspWorlds, config: LiftCheckConfig = LiftCheckConfig()):
+        self.assembly, self.worlds, self.config = assembly, worlds, config
         self.ik = WholeBodyIK(assembly)
         self.fingers = finger_of_joints(self.ik)
         self.limits = JointLimits.from_joints(assembly.joints)
@@ -104,18 +96,14 @@ class LiftCheck:
         c = self.config
         why = []
         for yaw in c.yaws if yaws is None else yaws:
-            scene = TwinScene(self.assembly, TwinConfig(robot_friction=c.friction))
-            if plan is not None:
-                scene.reset(plan.start)
-            scene.add_object(shape, c.place_xy if place_xy is None else place_xy, yaw,
-                             ObjectPhysics(static_friction=c.friction, dynamic_friction=c.friction))
-            scene.step(c.settle_steps)
-            start = scene.object_pose(shape.name)
+            world = self.worlds(shape, c.place_xy if place_xy is None else place_xy, yaw,
+                                None if plan is None else plan.start)
+            start = world.object_pose()
             if plan is not None:
                 break
             try:
                 plan = plan_grasp(self.ik, self.palm_target(start, np.asarray(wrist_pose, float), joints),
-                                  scene.qpos(), GraspPlanConfig(lift_height=c.lift_height))
+                                  world.qpos(), GraspPlanConfig(lift_height=c.lift_height))
             except PlanningError as exc:
                 why.append(f"yaw {yaw:+.2f}: {exc}")
                 continue
@@ -126,30 +114,25 @@ class LiftCheck:
             plan = None
         else:
             return LiftResult(False, "unplannable", "; ".join(why), 0.0)
-        arm, hand = SimJointDriver(scene, self.assembly.arm.config), SimJointDriver(scene, self.assembly.hand.config)
-        arm.connect()
-        hand.connect()
         dt = 1.0 / c.control_hz
-        executor = GraspExecutor(plan, OnlineTrajectory(self.limits, dt, scene.qpos()), len(arm.joint_names),
-                                 self.fingers, c.lift_height, ExecutionConfig(),
-                                 tuple(self.assembly.hand.config.fingertip_links), self.assembly.hand.config.thumb_tip)
-        steps, t = max(1, round(dt / scene.config.timestep)), 0.0
+        hand = self.assembly.hand.config
+        executor = GraspExecutor(plan, OnlineTrajectory(self.limits, dt, world.qpos()), len(self.assembly.arm.config.joint_names),
+                                 self.fingers, c.lift_height, ExecutionConfig(), tuple(hand.fingertip_links), hand.thumb_tip)
+        t = 0.0
         executor.start(0.0)
-        n = len(arm.joint_names)
         pushed = None
         while executor.phase not in TERMINAL and t < c.timeout_s:
             if pushed is None and executor.phase == Phase.LIFT:
-                pushed = float(np.linalg.norm(scene.object_pose(shape.name)[:2, 3] - start[:2, 3]))
-            q = executor.update(t, scene.qpos())
+                pushed = float(np.linalg.norm(world.object_pose()[:2, 3] - start[:2, 3]))
+            q = executor.update(t, world.qpos())
             try:  # the drivers' guards, as on the robot: a refused command is a fault that ends the attempt
-                arm.command(JointTargets(scene.clock.now_ns(), "base", arm.joint_names, q[:n]))
-                hand.command(JointTargets(scene.clock.now_ns(), "base", hand.joint_names, q[n:]))
+                world.command(q)
             except CommandError as exc:
-                executor.update(t, scene.qpos(), fault=f"command rejected: {exc}")
+                executor.update(t, world.qpos(), fault=f"command rejected: {exc}")
                 break
-            scene.step(steps)
+            world.step(dt)
             t += dt
-        end = scene.object_pose(shape.name)
+        end = world.object_pose()
         rise = float(end[2, 3] - start[2, 3])
         pushed = float(np.linalg.norm(end[:2, 3] - start[:2, 3])) if pushed is None else pushed
         found = dict(phases=tuple(tr.target.value for tr in executor.transitions), lifted_with=executor.lifted_with,
@@ -166,13 +149,13 @@ class LiftPrediction:
     """The lift check as the planner's look-ahead: the grasp simulated on the solid perception completed from
     one view (perception.shape_completion.view_hull), before the arm moves. On the pipeline's candidates
     (bench/candidate_lifts.py) it predicted the lift on the true object with an ROC AUC of 0.86; 88 % of the
-    candidates it passed lifted. It simulates with the twin's physics: on the twin that is the world's own
-    engine, on a robot it is a model of it."""
+    candidates it passed lifted. It simulates in the worlds it is given (the twin's physics: on the twin that
+    is the world's own engine, on a robot it is a model of it)."""
 
-    def __init__(self, assembly, config: LiftCheckConfig = LiftCheckConfig()):
+    def __init__(self, assembly, worlds: GraspWorlds, config: LiftCheckConfig = LiftCheckConfig()):
         import tempfile
 
-        self.check = LiftCheck(assembly, config)
+        self.check = LiftCheck(assembly, worlds, config)
         self._folder = tempfile.TemporaryDirectory(prefix="tro_view_hull_")
         self.shape: ObjectShape | None = None
         self.centre = np.zeros(3)
@@ -182,13 +165,11 @@ class LiftPrediction:
         import hashlib
         from pathlib import Path
 
-        from sim_twin.objects import write_obj
-
         vertices = np.asarray(vertices, dtype=float)
         digest = hashlib.sha256(vertices.tobytes() + np.asarray(triangles).tobytes()).hexdigest()[:16]
         path = write_obj(Path(self._folder.name) / f"hull_{digest}.obj", vertices, triangles)
         self.shape = ObjectShape("perceived", "mesh", mesh_path=str(path))
-        self.centre = vertices.mean(0)  # the mesh object's frame: its vertices' mean, base axes (planner.objects)
+        self.centre = vertices.mean(0)  # the mesh object's frame: its vertices' mean, base axes (core.objects)
 
     def set_sphere(self, centre: np.ndarray, radius: float) -> None:
         """A ball (base frame, resting on the table) for the next predictions: it rolls when pushed."""

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 import numpy as np
 import placo
 
-from planner.robots.description import Assembly
+from core.robots.description import Assembly
 
 
 class WholeBodyModel:

@@ -19,7 +19,7 @@ import numpy as np
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
-from planner.objects import ObjectShape, cache_dir
+from core.objects import ObjectShape, cache_dir
 
 FAMILIES = ("box", "cylinder", "sphere", "capsule", "ellipsoid", "superquadric", "bottle", "mug", "composite")
 BUILDER_VERSION = 4  # bump when a mesh builder changes: cached meshes are keyed by it

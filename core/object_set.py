@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.grasp_data.object_generator import FAMILIES, ObjectRecipe, build_object, random_recipe
-from planner.objects import ObjectShape
+from core.object_generator import FAMILIES, ObjectRecipe, build_object, random_recipe
+from core.objects import NAMED_OBJECTS, ObjectError, ObjectShape, load_mesh_object
 
 MANIFEST = Path(__file__).with_name("object_set.json")
 SPLITS = ("train", "val", "test")
@@ -73,7 +73,7 @@ def make_object_set(seed: int = 0, train: int = 150, val: int = 20, test: int = 
 @lru_cache(maxsize=4)
 def load_object_set(path: Path = MANIFEST) -> ObjectSet:
     if not path.is_file():
-        raise FileNotFoundError(f"object set manifest not found: {path} (python -m planner.grasp_data.object_set)")
+        raise FileNotFoundError(f"object set manifest not found: {path} (python -m core.object_set)")
     data = json.loads(path.read_text())
     if data.get("version") != FORMAT_VERSION:
         raise ValueError(f"{path}: object set format version {data.get('version')}, expected {FORMAT_VERSION}")
@@ -83,3 +83,17 @@ def load_object_set(path: Path = MANIFEST) -> ObjectSet:
 
 if __name__ == "__main__":
     print(f"wrote {make_object_set().save()}")
+
+
+def named_object(name: str) -> ObjectShape:
+    """A named primitive, a path to an OBJ/STL/GLB mesh file, or an id of the object set."""
+    if name in NAMED_OBJECTS:
+        return NAMED_OBJECTS[name]
+    if Path(name).suffix.lower() in (".obj", ".stl", ".glb", ".gltf", ".ply"):
+        return load_mesh_object(name)
+    try:
+        return load_object_set().shape(name)
+    except KeyError:
+        raise ObjectError(
+            f"unknown object {name!r}; known: {', '.join(NAMED_OBJECTS)}, an object-set id, or a mesh file path"
+        ) from None

@@ -12,8 +12,8 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
 
-from planner.pointcloud import sample_mesh_surface
-from planner.robots.description import Assembly
+from core.pointcloud import sample_mesh_surface
+from core.robots.description import Assembly
 
 
 @dataclass(frozen=True)

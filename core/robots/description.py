@@ -15,8 +15,8 @@ from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 
-from planner.config_loader import ConfigError
-from planner.robots.config import DescriptionSource, MountConfig, RobotConfig, load_robot_config
+from core.config_loader import ConfigError
+from core.robots.config import DescriptionSource, MountConfig, RobotConfig, load_robot_config
 
 MOVABLE = ("revolute", "continuous", "prismatic")
 LIMIT_SLACK = 1e-6  # configs round URDF limits to 6 decimals

@@ -18,10 +18,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from deploy.messages import JointTargets
-from planner.robots.description import Assembly
-from planner.robots.limits import JointLimits
-from planner.robots.workcell import Workspace
+from core.messages import JointTargets
+from core.robots.description import Assembly
+from core.robots.limits import JointLimits
+from core.robots.workcell import Workspace
 
 
 class CommandError(ValueError):
@@ -54,7 +54,7 @@ PalmCheck = Callable[[dict[str, float]], str]
 
 def palm_workspace_check(assembly: Assembly, box: Workspace) -> PalmCheck:
     """Forward kinematics of the palm (joints not in the command at their home values) against `box`."""
-    from planner.robots.placo_model import WholeBodyModel
+    from core.robots.placo_model import WholeBodyModel
 
     model = WholeBodyModel(assembly)
     home = dict(zip(assembly.joint_names, assembly.home()))

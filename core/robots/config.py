@@ -13,7 +13,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Literal
 
-from planner.config_loader import ConfigError, from_dict, load_yaml
+from core.config_loader import ConfigError, from_dict, load_yaml
 
 
 @dataclass(frozen=True)

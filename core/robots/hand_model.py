@@ -10,10 +10,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from planner.pointcloud import basis_points, bps_encode, farthest_point_indices, normalize_to_unit_ball
-from planner.robots.description import Assembly
-from planner.robots.geometry import Primitive, box_sdf, collision_primitives, cylinder_sdf, sample_link_surface, sphere_sdf
-from planner.robots.kinematics import Kinematics
+from core.pointcloud import basis_points, bps_encode, farthest_point_indices, normalize_to_unit_ball
+from core.robots.description import Assembly
+from core.robots.geometry import Primitive, box_sdf, collision_primitives, cylinder_sdf, sample_link_surface, sphere_sdf
+from core.robots.kinematics import Kinematics
 
 
 def flexing_joints(lower, upper, home):
@@ -153,6 +153,14 @@ class HandModel:
             d = d.amin(1)
             best = d if best is None else torch.minimum(best, d)
         return best
+
+    @torch.no_grad()
+    def penetration_depth(self, q: torch.Tensor, wrist: torch.Tensor, points) -> np.ndarray:
+        """(B,) the deepest of the points (N, 3; e.g. an object's surface) inside each hand (m, >= 0), from the
+        hand's analytic signed distance, for joint vectors q (B, dof) and wrist poses (B, 4, 4)."""
+        poses = self.link_poses(q, wrist)
+        pts = torch.as_tensor(np.asarray(points, dtype=float).reshape(-1, 3), dtype=self.dtype, device=self.device)
+        return (-self.signed_distance(pts.expand(len(q), -1, -1), poses)).clamp(min=0).amax(1).cpu().numpy()
 
 
 class SelfPenetration:

@@ -1,0 +1,71 @@
+"""A T(R,O) model for a set of hands, and its weights on disk: safetensors (the denoiser, and the frozen
+patch VQ-VAE when the model uses one, so the file is complete on its own) with the model config, hands and
+dataset version as metadata. Training writes them, inference reads them."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+from pathlib import Path
+
+import torch
+from safetensors.torch import load_file, save_file
+
+from core.robots.description import load_assembly
+from core.robots.hand_model import HandModel
+from planner.grasp_models.patch_vqvae import PatchVQVAE, PatchVQVAEConfig
+from planner.grasp_models.tro_denoiser import DenoiserConfig
+from planner.grasp_models.tro_graph import HandGraphSpec
+from planner.grasp_models.tro_model import TROConfig, TROGraspModel
+
+
+def build_model(preset: str, hands: list[str], patch_vqvae: PatchVQVAE | None = None
+                ) -> tuple[TROGraspModel, dict[str, HandModel]]:
+    config = TROConfig(denoiser=DenoiserConfig.preset(preset))
+    models = {h: HandModel(load_assembly(h)) for h in hands}
+    specs = {h: HandGraphSpec.from_hand_model(h, m, config.max_links) for h, m in models.items()}
+    palms = {h: m.link_names.index(m.kinematics.assembly.palm_link) for h, m in models.items()}
+    return TROGraspModel(config, specs, palms, patch_vqvae), models
+
+
+VQVAE_PREFIX = "patch_vqvae."
+"""Key prefix of the frozen patch VQ-VAE's weights inside a grasp checkpoint that uses one: the
+checkpoint is then complete on its own."""
+
+
+def save_checkpoint(denoiser: torch.nn.Module, path: Path, metadata: dict, patch_vqvae: PatchVQVAE | None = None) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tensors = dict(denoiser.state_dict())
+    if patch_vqvae is not None:
+        tensors.update({VQVAE_PREFIX + k: v for k, v in patch_vqvae.state_dict().items()})
+        metadata = {**metadata, "patch_vqvae": asdict(patch_vqvae.config)}
+    meta = {k: json.dumps(v) for k, v in metadata.items()}
+    tmp = path.with_suffix(".tmp")
+    save_file({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, str(tmp), metadata=meta)
+    tmp.replace(path)
+    return path
+
+
+def denoiser_tensors(tensors: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """The denoiser's weights of a checkpoint's tensors (the patch VQ-VAE's left out)."""
+    return {k: v for k, v in tensors.items() if not k.startswith(VQVAE_PREFIX)}
+
+
+def load_checkpoint(path: Path) -> tuple[TROGraspModel, dict[str, HandModel], dict]:
+    from safetensors import safe_open
+
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    with safe_open(str(path), framework="pt") as f:
+        meta = {k: json.loads(v) for k, v in (f.metadata() or {}).items()}
+    if "preset" not in meta or "hands" not in meta:
+        raise ValueError(f"{path}: not a T(R,O) checkpoint (metadata lacks preset/hands)")
+    tensors = load_file(str(path))
+    vqvae = None
+    if "patch_vqvae" in meta:
+        vqvae = PatchVQVAE(PatchVQVAEConfig.from_dict(meta["patch_vqvae"]))
+        vqvae.load_state_dict({k[len(VQVAE_PREFIX):]: v for k, v in tensors.items() if k.startswith(VQVAE_PREFIX)})
+    model, hands = build_model(meta["preset"], meta["hands"], vqvae)
+    model.denoiser.load_state_dict(denoiser_tensors(tensors))
+    model.eval()
+    return model, hands, meta
