@@ -20,6 +20,7 @@ import numpy as np
 from core.messages import GraspCandidates, JointState, JointTargets, Level, ObjectTrack, PointCloud, Transforms
 from core.node import END_OF_INPUT, Node
 from core.poses import pose_from_xyz_rpy
+from planner.motion.config import ExecutionConfig, GraspPlanConfig
 
 
 def _hand_status(hand, palm_pose: np.ndarray, joints: dict[str, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -89,10 +90,10 @@ class MotionParams:
     """The arm state's rate: one control cycle (trajectory step, targets out) per arm state received."""
     object_frame: str = "object"
     """child frame of the object's pose in the object_pose Transforms (the tracker's, or the twin's truth)."""
-    backoff: float = 0.08
-    open_fraction: float = 0.8
-    squeeze: float = 0.5
-    lift_height: float = 0.10
+    plan: GraspPlanConfig = GraspPlanConfig()
+    """How each grasp is planned: pre-grasp back-off, pre-shape, squeeze, lift height."""
+    execution: ExecutionConfig = ExecutionConfig()
+    """How it is executed: the contact-seeking close, the lift, the hold, slip detection."""
     attempts: int = 1
     """Grasps to execute before giving up."""
     replans: int = 4
@@ -170,7 +171,7 @@ class MotionNode(Node):
             from sim_twin.grasp_world import TwinGraspWorlds
 
             self.predictor = LiftPrediction(self.assembly, TwinGraspWorlds(self.assembly),
-                                            LiftCheckConfig(lift_height=p.lift_height))
+                                            LiftCheckConfig(control_hz=p.control_hz, plan=p.plan, execution=p.execution))
         self.verdict: str | None = None
         self.waiting_since: float | None = None
         """Control-clock time since the node has been waiting to plan (None while an attempt runs)."""
@@ -232,7 +233,7 @@ class MotionNode(Node):
         """Rank the newest candidates and start executing the best plannable one."""
         from collections import Counter
 
-        from planner.motion.grasp_execution import GraspExecutor, GraspPlanConfig
+        from planner.motion.grasp_execution import GraspExecutor
         from planner.motion.trajectory import OnlineTrajectory
         from planner.motion.whole_body_ik import rank_grasps
 
@@ -241,10 +242,8 @@ class MotionNode(Node):
         ranked = rank_grasps(self.ik, targets, q)
         for r in ranked:
             self.io.report(Level.INFO, "grasp_ranking", f"candidate {r.index}: score {r.score:.3f}: {r.why}")
-        config = GraspPlanConfig(backoff=p.backoff, open_fraction=p.open_fraction, squeeze=p.squeeze,
-                                 lift_height=p.lift_height)
         why = Counter(r.why.split(":")[1].strip() if r.why.startswith("infeasible") else "" for r in ranked)
-        chosen = self._choose(self._plannable(ranked, targets, q, config, why), grasps)
+        chosen = self._choose(self._plannable(ranked, targets, q, p.plan, why), grasps)
         if chosen == "wait":
             return
         if chosen is not None:
@@ -252,7 +251,7 @@ class MotionNode(Node):
             self.attempts += 1
             self.unplannable = 0
             trajectory = OnlineTrajectory(self.limits, 1.0 / p.control_hz, q)
-            self.executor = GraspExecutor(plan, trajectory, len(self.arm_names), self.fingers, p.lift_height,
+            self.executor = GraspExecutor(plan, trajectory, len(self.arm_names), self.fingers, p.execution,
                                           finger_names=tuple(self.assembly.hand.config.fingertip_links),
                                           thumb=self.assembly.hand.config.thumb_tip)
             self.reported = 0  # a retry's executor starts its own transition list: report its approach too

@@ -59,3 +59,27 @@ def test_a_key_given_twice_is_an_error_not_a_silent_override(tmp_path):
 def test_yaml_1_2_numbers_are_numbers():
     data = parse_yaml("effort: 1.0e9\nsmall: 5e-3\nneg: -2E+2\nplain: 1.5\nint: 7\nword: e9\n")
     assert data == {"effort": 1.0e9, "small": 0.005, "neg": -200.0, "plain": 1.5, "int": 7, "word": "e9"}
+
+
+def test_the_motion_node_nests_the_motion_domains_own_settings(tmp_path):
+    """One default per setting: the motion node's params hold planner.motion.config's dataclasses; a graph
+    sets a field of them by nesting, and the old flat copy of a field is an unknown key."""
+    import yaml
+
+    from planner.nodes import MotionNode
+
+    from pathlib import Path
+
+    graph = yaml.safe_load((Path(__file__).resolve().parents[1] / "configs/graphs/twin_tro_grasp.yaml").read_text())
+    graph["nodes"]["motion"]["params"]["plan"] = {"squeeze": 0.4}
+    graph["nodes"]["motion"]["params"]["execution"] = {"hold_seconds": 1.5}
+    path = tmp_path / "nested.yaml"
+    path.write_text(yaml.safe_dump(graph))
+    spec = load_graph(path).nodes["motion"]
+    params = MotionNode.make_params(spec.params, path, "motion.params")
+    assert params.plan.squeeze == 0.4 and params.plan.lift_height == 0.10 and params.execution.hold_seconds == 1.5
+    graph["nodes"]["motion"]["params"].pop("plan")
+    graph["nodes"]["motion"]["params"]["squeeze"] = 0.4
+    path.write_text(yaml.safe_dump(graph))
+    with pytest.raises(ConfigError, match="squeeze: unknown key"):
+        load_graph(path)

@@ -106,7 +106,8 @@ def test_a_lift_predicted_on_the_view_hull_follows_the_grasp(check):
     held = predictor(on_table @ wrist, joints)
     assert held.success and held.outcome == "lifted", held
     # the plan the arm would run, handed over as it is: run from its own start (here a raised arm)
-    from planner.motion.grasp_execution import GraspPlanConfig, plan_grasp
+    from planner.motion.config import GraspPlanConfig
+    from planner.motion.grasp_execution import plan_grasp
 
     start = check.ik.home.copy()
     start[1] -= 0.3

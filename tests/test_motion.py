@@ -10,8 +10,9 @@ from core.object_set import named_object
 from core.robots.description import load_assembly
 from core.robots.limits import JointLimits
 from core.safety import CommandError, CommandGuard, SafetyConfig
+from planner.motion.config import GraspPlanConfig
 from planner.motion.grasp_execution import (
-    TERMINAL, GraspExecutor, GraspPlanConfig, Phase, approach_direction, finger_of_joints, hand_target, plan_grasp,
+    TERMINAL, GraspExecutor, Phase, approach_direction, finger_of_joints, hand_target, plan_grasp,
 )
 from planner.motion.trajectory import OnlineTrajectory, TrajectoryError, plan
 from planner.motion.whole_body_ik import IKTarget, WholeBodyIK, rank_grasps
@@ -204,7 +205,7 @@ def run_in_twin(assembly, ik, xy, object_xy=None, scripted=False, until=30.0, ea
     steps = round(control_dt / scene.config.timestep)
     tips = assembly.hand.config
     executor = GraspExecutor(plan_, OnlineTrajectory(JointLimits.from_joints(assembly.joints), control_dt, scene.qpos()),
-                             7, finger_of_joints(ik), lift_height=0.10, finger_names=tuple(tips.fingertip_links),
+                             7, finger_of_joints(ik), finger_names=tuple(tips.fingertip_links),
                              thumb=tips.thumb_tip)
     z0 = scene.object_pose("cylinder")[2, 3]
     executor.start(0.0, z0)

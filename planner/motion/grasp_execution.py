@@ -30,20 +30,9 @@ from enum import Enum
 import numpy as np
 
 from core.robots.hand_model import flexing_joints
+from planner.motion.config import ExecutionConfig, GraspPlanConfig
 from planner.motion.trajectory import OnlineTrajectory
 from planner.motion.whole_body_ik import IKResult, IKTarget, WholeBodyIK
-
-
-@dataclass(frozen=True)
-class GraspPlanConfig:
-    backoff: float = 0.08
-    """m: the pre-grasp palm, backed off against the approach direction."""
-    open_fraction: float = 0.8
-    """Pre-shape: the grasp's hand joints opened this fraction of the way to the hand's home (open) pose;
-    a fully open hand at the grasp pose would sweep through the object."""
-    squeeze: float = 0.5
-    """rad beyond the grasp joints, flexing the fingers further (the finger-flexion joints only)."""
-    lift_height: float = 0.10
 
 
 @dataclass(frozen=True)
@@ -62,6 +51,8 @@ class GraspPlan:
     retreat: np.ndarray
     """Palm backed off and raised by the lift height, hand in the pre-shape: clear of a dropped object."""
     solves: dict[str, IKResult]
+    lift_height: float
+    """m the lift raises the palm (the plan's config)."""
     approach_via: np.ndarray | None = None
     """Passed on the way to the pre-grasp when the straight path there is not clear (the retreat pose: the
     pre-grasp raised by the lift height); None: straight to the pre-grasp."""
@@ -140,7 +131,8 @@ def plan_grasp(ik: WholeBodyIK, grasp: IKTarget, current: np.ndarray, config: Gr
     pregrasp[hand_idx] = preshape
     reach = solves["grasp"].joints.copy()
     reach[hand_idx] = preshape
-    return GraspPlan(np.asarray(current, dtype=float).copy(), pregrasp, reach, closed, lift, retreat, solves)
+    return GraspPlan(np.asarray(current, dtype=float).copy(), pregrasp, reach, closed, lift, retreat, solves,
+                     config.lift_height)
 
 
 def blocked_leg(plan: GraspPlan, joint_names, check, clearance=None, step: float = 0.05,
@@ -215,43 +207,12 @@ class Transition:
     reason: str
 
 
-@dataclass(frozen=True)
-class ExecutionConfig:
-    arm_tolerance: float = 0.02
-    """rad: a motion phase ends when the trajectory is done and the arm is this close."""
-    settle_seconds: float = 0.3
-    """After each closing step, time for the fingers to stop against the object."""
-    close_step: float = 0.25
-    """rad: a closing step moves the flexing joints of fingers without contact this much further."""
-    max_close_steps: int = 3
-    blocked_error: float = 0.12
-    """rad: a flexing joint this far short of its target is blocked (the twin's drive saturates its effort
-    0.095 rad short; a finger squeezing an object is 0.3-0.5 rad short)."""
-    min_fingers: int = 2
-    """Fingers with a blocked joint that make a grasp at the close, the thumb among them (the twin's cylinder
-    held by two fingers without the thumb slipped as the lift began, with it it held); when the closing steps
-    run out without the thumb, the lift is tried anyway (backing off knocked the object over)."""
-    hold_fingers: int = 1
-    """Fingers that must stay blocked through the lift and the hold (with the palm, one finger can hold)."""
-    lift_speed: float = 0.25
-    """Fraction of the joints' velocity limits during the lift: a slow lift does not shake the object loose."""
-    hold_seconds: float = 2.0
-    """Held this long after the lift, the fingers still blocked: the grasp is done."""
-    slip_seconds: float = 0.25
-    """Fewer than hold_fingers blocked for this long, during the lift or the hold: the object slipped."""
-    blocked_reach_seconds: float = 2.0
-    """The reach (pre-grasp to grasp, 8 cm) takes about half a second; a palm still short of the grasp pose
-    this long after the motion ended is blocked (by the object pinned against the table, or the table): the
-    arm stops where it is and the hand closes there - a guarded move - instead of pushing on."""
-    phase_timeout: float = 15.0
-
-
 class GraspExecutor:
     """One grasp. Call `update` once per control cycle with the measured state; it
     returns the joint targets to send."""
 
     def __init__(self, plan: GraspPlan, trajectory: OnlineTrajectory, arm_joints: int, fingers: np.ndarray,
-                 lift_height: float, config: ExecutionConfig = ExecutionConfig(), finger_names: tuple[str, ...] = (),
+                 config: ExecutionConfig = ExecutionConfig(), finger_names: tuple[str, ...] = (),
                  thumb: str = ""):
         """Joints in whole-body order, the arm's first; fingers: `finger_of_joints` (which joints tell contact),
         finger_names: their fingertip links, for the reasons it gives; thumb: the opposing finger's fingertip
@@ -261,7 +222,6 @@ class GraspExecutor:
         self.fingers = np.asarray(fingers)
         self.finger_names = finger_names
         self.thumb = finger_names.index(thumb) if thumb else None
-        self.lift_height = lift_height
         self.phase = Phase.IDLE
         self.transitions: list[Transition] = []
         self.failure = ""
@@ -359,7 +319,7 @@ class GraspExecutor:
             else:
                 self._slipping_since = None
             if self.phase == Phase.LIFT and self._arrived(measured):
-                self._go(now, Phase.HOLD, f"lifted {100 * self.lift_height:.0f} cm: holding")
+                self._go(now, Phase.HOLD, f"lifted {100 * self.plan.lift_height:.0f} cm: holding")
             elif self.phase == Phase.HOLD and elapsed >= c.hold_seconds:
                 self.held_with = self._names(blocked)
                 self._go(now, Phase.DONE, f"held {elapsed:.1f} s, {self._named(blocked)}{self._rise(object_height)}")

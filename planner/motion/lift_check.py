@@ -24,9 +24,10 @@ from core.objects import ObjectShape, write_obj
 from core.robots.limits import JointLimits
 from core.safety import CommandError, SafetyConfig, palm_workspace_check
 from planner.motion.grasp_execution import (
-    TERMINAL, ExecutionConfig, GraspExecutor, GraspPlan, GraspPlanConfig, Phase, PlanningError, finger_of_joints,
-    hand_target, plan_grasp, with_clear_path,
+    TERMINAL, GraspExecutor, GraspPlan, Phase, PlanningError, finger_of_joints, hand_target, plan_grasp,
+    with_clear_path,
 )
+from planner.motion.config import ExecutionConfig, GraspPlanConfig
 from planner.motion.trajectory import OnlineTrajectory
 from planner.motion.whole_body_ik import WholeBodyIK
 
@@ -39,7 +40,10 @@ class LiftCheckConfig:
     """The object's turns about z tried in order until the arm can plan the grasp (a grasp in the object frame
     comes from any side; the arm reaches only some): the grasp is judged where it can be executed."""
     control_hz: float = 120.0
-    lift_height: float = 0.10
+    plan: GraspPlanConfig = GraspPlanConfig()
+    """How the grasp is planned when no plan is given (the motion node's)."""
+    execution: ExecutionConfig = ExecutionConfig()
+    """How the executor runs it (the motion node's)."""
     min_rise: float = 0.05
     """m the object must be up at the end."""
     timeout_s: float = 30.0
@@ -103,7 +107,7 @@ class LiftCheck:
                 break
             try:
                 plan = plan_grasp(self.ik, self.palm_target(start, np.asarray(wrist_pose, float), joints),
-                                  world.qpos(), GraspPlanConfig(lift_height=c.lift_height))
+                                  world.qpos(), c.plan)
             except PlanningError as exc:
                 why.append(f"yaw {yaw:+.2f}: {exc}")
                 continue
@@ -117,7 +121,7 @@ class LiftCheck:
         dt = 1.0 / c.control_hz
         hand = self.assembly.hand.config
         executor = GraspExecutor(plan, OnlineTrajectory(self.limits, dt, world.qpos()), len(self.assembly.arm.config.joint_names),
-                                 self.fingers, c.lift_height, ExecutionConfig(), tuple(hand.fingertip_links), hand.thumb_tip)
+                                 self.fingers, c.execution, tuple(hand.fingertip_links), hand.thumb_tip)
         t = 0.0
         executor.start(0.0)
         pushed = None

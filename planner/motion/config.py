@@ -1,0 +1,50 @@
+"""The motion domain's settings, light to import (graph nodes nest them in their params): how a grasp is
+planned (pre-grasp, squeeze, lift) and how it is executed (the contact-seeking close, the lift, the hold)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class GraspPlanConfig:
+    backoff: float = 0.08
+    """m: the pre-grasp palm, backed off against the approach direction."""
+    open_fraction: float = 0.8
+    """Pre-shape: the grasp's hand joints opened this fraction of the way to the hand's home (open) pose;
+    a fully open hand at the grasp pose would sweep through the object."""
+    squeeze: float = 0.5
+    """rad beyond the grasp joints, flexing the fingers further (the finger-flexion joints only)."""
+    lift_height: float = 0.10
+
+
+
+@dataclass(frozen=True)
+class ExecutionConfig:
+    arm_tolerance: float = 0.02
+    """rad: a motion phase ends when the trajectory is done and the arm is this close."""
+    settle_seconds: float = 0.3
+    """After each closing step, time for the fingers to stop against the object."""
+    close_step: float = 0.25
+    """rad: a closing step moves the flexing joints of fingers without contact this much further."""
+    max_close_steps: int = 3
+    blocked_error: float = 0.12
+    """rad: a flexing joint this far short of its target is blocked (the twin's drive saturates its effort
+    0.095 rad short; a finger squeezing an object is 0.3-0.5 rad short)."""
+    min_fingers: int = 2
+    """Fingers with a blocked joint that make a grasp at the close, the thumb among them (the twin's cylinder
+    held by two fingers without the thumb slipped as the lift began, with it it held); when the closing steps
+    run out without the thumb, the lift is tried anyway (backing off knocked the object over)."""
+    hold_fingers: int = 1
+    """Fingers that must stay blocked through the lift and the hold (with the palm, one finger can hold)."""
+    lift_speed: float = 0.25
+    """Fraction of the joints' velocity limits during the lift: a slow lift does not shake the object loose."""
+    hold_seconds: float = 2.0
+    """Held this long after the lift, the fingers still blocked: the grasp is done."""
+    slip_seconds: float = 0.25
+    """Fewer than hold_fingers blocked for this long, during the lift or the hold: the object slipped."""
+    blocked_reach_seconds: float = 2.0
+    """The reach (pre-grasp to grasp, 8 cm) takes about half a second; a palm still short of the grasp pose
+    this long after the motion ended is blocked (by the object pinned against the table, or the table): the
+    arm stops where it is and the hand closes there - a guarded move - instead of pushing on."""
+    phase_timeout: float = 15.0
