@@ -283,26 +283,12 @@ GRAPHS = Path(__file__).resolve().parents[1] / "configs" / "graphs"
 TWIN_GRAPH = GRAPHS / "twin_scripted_grasp.yaml"
 
 
-def _with_robot(graph, robot: str | None, hand: str | None):
-    """--robot/--hand override the `robot`/`hand` params of every node that has them."""
-    from dataclasses import replace
-
-    nodes = {}
-    for name, spec in graph.nodes.items():
-        params = dict(spec.params)
-        for key, value in (("robot", robot), ("hand", hand)):
-            if value is not None and key in params:
-                params[key] = value
-        nodes[name] = replace(spec, params=params)
-    return replace(graph, nodes=nodes)
-
-
 def cmd_run(args) -> int:
     import logging
     import tempfile
     from dataclasses import replace
 
-    from deploy.graph import DRY_RUN_PREFIX, dry_run, load_graph, validate
+    from deploy.graph import DRY_RUN_PREFIX, dry_run, load_graph, node_class, validate
     from deploy.launcher import ProcessLauncher
     from deploy.live_view import live_view_spec
     from deploy.preflight import format_checks, graph_checks, needs_hardware
@@ -320,7 +306,8 @@ def cmd_run(args) -> int:
     with tempfile.TemporaryDirectory(prefix="tro-run-") as tmp:
         try:
             source = args.graph or TWIN_GRAPH
-            graph = _with_robot(load_graph(source), args.robot, args.hand)
+            graph = load_graph(source)
+            graph = replace(graph, robot=args.robot or graph.robot, hand=args.hand or graph.hand)
             if args.dry_run:
                 graph = dry_run(graph)
                 print(f"dry run: joint commands go to {DRY_RUN_PREFIX}/..., no driver receives them")
@@ -334,7 +321,11 @@ def cmd_run(args) -> int:
                           "`deploy doctor` re-runs the checks alone)", file=sys.stderr)
                     return 2
             attachments = {}
-            robots = {(s.params.get("robot"), s.params.get("hand")) for s in graph.nodes.values() if "hand" in s.params}
+            robots = set()
+            for name, spec in graph.nodes.items():
+                params = graph.node_params(name, node_class(spec.cls))
+                if "hand" in params:
+                    robots.add((params.get("robot"), params["hand"]))
             for robot, hand in sorted(robots, key=str):
                 urdf = load_assembly(hand, robot).export(Path(tmp) / f"{f'{robot}_' if robot else ''}{hand}.urdf")
                 attachments[urdf.name] = str(urdf)
@@ -729,8 +720,8 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="launch a node graph (one OS process per node group), recorded to MCAP")
     run.add_argument("--graph", type=Path, help="graph YAML (configs/graphs/); default with --twin: the twin graph")
     run.add_argument("--twin", action="store_true", help="the SAPIEN digital twin instead of the hardware")
-    run.add_argument("--robot", default=None, help="override the arm of every node (default: the graph's)")
-    run.add_argument("--hand", default=None, help="override the hand of every node (default: the graph's)")
+    run.add_argument("--robot", default=None, help="the graph's arm, for every node (default: the graph's own)")
+    run.add_argument("--hand", default=None, help="the graph's hand, for every node (default: the graph's own)")
     run.add_argument("--log", type=Path, help="MCAP path (default: runs/logs/run_<time>.mcap)")
     run.add_argument("--no-log", action="store_true", help="do not record")
     run.add_argument("--no-preflight", action="store_true", help="start a hardware graph without checking its devices")

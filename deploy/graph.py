@@ -86,6 +86,11 @@ class ClockSpec:
 class GraphConfig:
     name: str
     nodes: dict[str, NodeSpec]
+    robot: str = ""
+    """The arm (configs/robots/<robot>.yaml), set once for the graph: every node whose params have a `robot`
+    field gets it (empty: each node's own). `deploy run --robot` sets this."""
+    hand: str = ""
+    """The hand, likewise (`--hand`)."""
     hosts: dict[str, HostSpec] = field(default_factory=lambda: {"local": HostSpec()})
     heartbeat_period_s: float = 0.1
     heartbeat_timeout_s: float = 2.0
@@ -102,6 +107,16 @@ class GraphConfig:
     @property
     def lockstep(self) -> bool:
         return self.clock.mode == "lockstep"
+
+    def node_params(self, node: str, cls: type) -> dict[str, Any]:
+        """The params `node` (of node class `cls`) is built with: its own, plus the graph's robot and hand
+        where its Params have those fields."""
+        params = dict(self.nodes[node].params)
+        names = {f.name for f in dataclasses.fields(cls.Params)} if dataclasses.is_dataclass(cls.Params) else set()
+        for key in ("robot", "hand"):
+            if getattr(self, key) and key in names:
+                params[key] = getattr(self, key)
+        return params
 
     def heartbeat_timeout(self, node: str) -> float:
         return self.nodes[node].heartbeat_timeout_s or self.heartbeat_timeout_s
@@ -262,7 +277,11 @@ def validate(graph: GraphConfig, source: str | Path) -> None:
                 raise ConfigError(source, f"{where}.subscribes.{port}", f"{spec.cls} has no input {port!r} (inputs: {sorted(cls.inputs)})")
             if sub.depth < 1:
                 raise ConfigError(source, f"{where}.subscribes.{port}.depth", "must be >= 1")
-        cls.make_params(spec.params, source, f"{where}.params")
+        for key in ("robot", "hand"):
+            if getattr(graph, key) and key in spec.params:
+                raise ConfigError(source, f"{where}.params.{key}", f"the graph sets {key}: {getattr(graph, key)} once "
+                                  f"for every node; drop it here")
+        cls.make_params(graph.node_params(name, cls), source, f"{where}.params")
     env_of: dict[str, dict[str, tuple[str, str]]] = {}  # process -> variable -> (value, node)
     for name, spec in graph.nodes.items():
         for key, value in spec.env.items():

@@ -189,7 +189,8 @@ def graph_checks(graph, rs=None, xarm_api_factory: Callable | None = None, xarm_
     for name, spec in graph.nodes.items():
         if spec.cls not in DEVICE_NODES:
             continue
-        p = node_class(spec.cls).make_params(spec.params, graph.name, f"nodes.{name}.params")  # the node's defaults
+        cls = node_class(spec.cls)
+        p = cls.make_params(graph.node_params(name, cls), graph.name, f"nodes.{name}.params")  # the node's defaults
         if spec.cls == "drivers.nodes.XArmNode":
             checks += check_xarm(name, p.ip, p.robot, xarm_port, xarm_api_factory)
         elif spec.cls == "drivers.nodes.LeapHandNode":

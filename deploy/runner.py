@@ -41,7 +41,7 @@ class NodeRunner:
         self.name, self.graph, self.bus, self.host = name, graph, bus, host
         self.spec = graph.nodes[name]
         self.cls: type[Node] = node_class(self.spec.cls)
-        self.node: Node = self.cls(self.cls.make_params(self.spec.params, f"node {name}"), self)
+        self.node: Node = self.cls(self.cls.make_params(graph.node_params(name, self.cls), f"node {name}"), self)
         self._publishers = {port: (bus.publisher(topic), codec_for(self.cls.outputs[port]))
                             for port, topic in self.spec.publishes.items()}
         self._raw_publishers = {topic: bus.publisher(topic) for topic in self.node.raw_outputs()}

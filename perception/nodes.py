@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
@@ -19,16 +18,20 @@ from core.messages import (
 )
 from core.node import Node
 from core.poses import pose_from_xyz_rpy
+from perception.cloud import SegmentationConfig
+from perception.tracking import TrackerConfig
 
 
 @dataclass(frozen=True)
 class PerceptionParams:
     robot: str = "xarm7"
     hand: str = "leap"
-    backend: Literal["open3d", "kiss"] = "open3d"
+    segmentation: SegmentationConfig = SegmentationConfig()
+    """Depth -> the object's points: workspace box, depth range, table plane, clustering, pixel stride."""
+    tracker: TrackerConfig = TrackerConfig()
+    """The object's pose from frame to frame: backend (open3d GICP or kiss-icp), thresholds, model fusion."""
     points: int = 512
     """Object points published (farthest-point sampled): the grasp model's input size."""
-    pixel_stride: int = 2
     camera_timeout_s: float = 1.0
     """No depth frame for this long: the camera is reported silent."""
     object_model: str = ""
@@ -46,9 +49,8 @@ class PerceptionNode(Node):
 
     def start(self) -> None:
         from core.robots.description import load_assembly
-        from perception.cloud import SegmentationConfig
         from perception.self_filter import RobotSelfFilter
-        from perception.tracking import ObjectTracker, TrackerConfig
+        from perception.tracking import ObjectTracker
 
         p = self.params
         self.assembly = load_assembly(p.hand, p.robot)
@@ -59,8 +61,7 @@ class PerceptionNode(Node):
             from core.objects import surface_points
 
             known = surface_points(named_object(p.object_model), 3000)[0]
-        self.tracker = ObjectTracker(TrackerConfig(backend=p.backend), known)
-        self.segmentation = SegmentationConfig(pixel_stride=p.pixel_stride)
+        self.tracker = ObjectTracker(p.tracker, known)
         self.info: CameraInfo | None = None
         self.extrinsics: dict[str, np.ndarray] = {}
         self.joints: dict[str, np.ndarray] = {}
@@ -111,7 +112,7 @@ class PerceptionNode(Node):
                 q = np.concatenate([self.joints["arm_state"], self.joints["hand_state"]])
                 not_robot = lambda pts: self.robot_filter.keep(pts, q)  # noqa: E731
             seg = segment_object(frame.depth_mm, self.info.intrinsics, self.extrinsics[frame.frame_id],
-                                 self.segmentation, not_robot=not_robot)
+                                 self.params.segmentation, not_robot=not_robot)
             self.table = seg.table if seg.table is not None else self.table
             result = self.tracker.update(seg.points, self.table)
         except ValueError as exc:  # a frame that does not fit its intrinsics, a degenerate cloud

@@ -13,7 +13,7 @@ from core.safety import CommandError
 from drivers import allegro_protocol as ap
 from drivers.allegro_hand import AllegroDriverConfig, AllegroHandDriver
 from drivers.fake_allegro import FakeAllegro
-from tests.test_graph_runtime import wait_for
+from tests.helpers import wait_for
 
 
 @pytest.fixture()

@@ -61,11 +61,13 @@ def test_yaml_1_2_numbers_are_numbers():
     assert data == {"effort": 1.0e9, "small": 0.005, "neg": -200.0, "plain": 1.5, "int": 7, "word": "e9"}
 
 
-def test_the_motion_node_nests_the_motion_domains_own_settings(tmp_path):
-    """One default per setting: the motion node's params hold planner.motion.config's dataclasses; a graph
-    sets a field of them by nesting, and the old flat copy of a field is an unknown key."""
+def test_node_params_nest_their_domains_own_settings(tmp_path):
+    """One default per setting: the motion node's params hold planner.motion.config's dataclasses, the
+    perception node's the segmentation and tracker configs; a graph sets a field of them by nesting, and the
+    old flat copy of a field is an unknown key."""
     import yaml
 
+    from perception.nodes import PerceptionNode
     from planner.nodes import MotionNode
 
     from pathlib import Path
@@ -73,11 +75,14 @@ def test_the_motion_node_nests_the_motion_domains_own_settings(tmp_path):
     graph = yaml.safe_load((Path(__file__).resolve().parents[1] / "configs/graphs/twin_tro_grasp.yaml").read_text())
     graph["nodes"]["motion"]["params"]["plan"] = {"squeeze": 0.4}
     graph["nodes"]["motion"]["params"]["execution"] = {"hold_seconds": 1.5}
+    graph["nodes"]["perception"].setdefault("params", {})["tracker"] = {"backend": "kiss"}
     path = tmp_path / "nested.yaml"
     path.write_text(yaml.safe_dump(graph))
-    spec = load_graph(path).nodes["motion"]
-    params = MotionNode.make_params(spec.params, path, "motion.params")
+    nodes = load_graph(path).nodes
+    params = MotionNode.make_params(nodes["motion"].params, path, "motion.params")
     assert params.plan.squeeze == 0.4 and params.plan.lift_height == 0.10 and params.execution.hold_seconds == 1.5
+    seen = PerceptionNode.make_params(nodes["perception"].params, path, "perception.params")
+    assert seen.tracker.backend == "kiss" and seen.tracker.estimation == "generalized" and seen.segmentation.pixel_stride == 2
     graph["nodes"]["motion"]["params"].pop("plan")
     graph["nodes"]["motion"]["params"]["squeeze"] = 0.4
     path.write_text(yaml.safe_dump(graph))

@@ -7,15 +7,15 @@ from core.robots.description import load_assembly
 from deploy.cli import main
 from sim_twin.evaluate import GraspFileError, evaluate_grasps, load_grasps, save_grasps
 from sim_twin.harness import Grasp, GraspHarness
-from tests.test_harness import FINGERS, _facing_cylinder
+from tests.helpers import bringup, facing_cylinder, FINGERS
 
 
 @pytest.fixture(scope="module")
 def grasp_file(tmp_path_factory):
     harness = GraspHarness(load_assembly("leap"))
     open_hand = {n: 0.0 for n in harness.joint_names}
-    power = harness.close_on_object(Grasp("cylinder", _facing_cylinder(gap=0.002), open_hand), FINGERS)
-    far = Grasp("cylinder", _facing_cylinder(gap=0.10), open_hand)
+    power = harness.close_on_object(Grasp("cylinder", facing_cylinder(gap=0.002), open_hand), FINGERS)
+    far = Grasp("cylinder", facing_cylinder(gap=0.10), open_hand)
     path = tmp_path_factory.mktemp("grasps") / "grasps.json"
     return save_grasps(path, [power, far, power])
 
@@ -86,7 +86,6 @@ def test_link_pose_grasps_go_through_hand_ik(grasp_file, tmp_path):
 def test_cli_lift_check_beside_the_harness(tmp_path, capsys):
     """--lift: each grasp also run by the executor on the arm, object on the table under gravity; the LEAP
     bring-up grasp lifts the cylinder, the same hand 20 cm to the side finds nothing to hold."""
-    from tests.test_lift_check import bringup
 
     grasps = [Grasp("cylinder", *bringup()), Grasp("cylinder", *bringup((0.0, -0.20, 0.0)))]
     path = save_grasps(tmp_path / "grasps.json", grasps)

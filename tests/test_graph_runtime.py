@@ -19,31 +19,9 @@ from core.config_loader import ConfigError
 from deploy.graph import graph_from_dict
 from deploy.inbox import Inbox
 from deploy.launcher import ProcessLauncher, ThreadLauncher, start_order
+from tests.helpers import chain, values, wait_for
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def chain(sink: Path, count: int = 50, rate: float = 100.0, **source) -> dict:
-    return {"name": f"t{os.getpid()}", "nodes": {
-        "src": {"class": "tests.graph_nodes.CountingSource", "params": {"count": count, **source},
-                "rate_hz": rate, "publishes": {"out": "/a"}},
-        "dbl": {"class": "tests.graph_nodes.Doubler", "publishes": {"out": "/b"},
-                "subscribes": {"in": {"topic": "/a", "queue": "fifo"}}},
-        "sink": {"class": "tests.graph_nodes.FileSink", "params": {"path": str(sink)},
-                 "subscribes": {"in": {"topic": "/b", "queue": "fifo"}}}}}
-
-
-def values(path: Path) -> list[str]:
-    return path.read_text().split("\n")[:-1] if path.exists() else []
-
-
-def wait_for(predicate, timeout: float) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return predicate()
 
 
 def test_config_errors_name_the_field(tmp_path):

@@ -6,20 +6,7 @@ import pytest
 from core.object_set import named_object
 from core.robots.description import load_assembly
 from sim_twin.harness import DIRECTIONS, Grasp, GraspHarness, HarnessConfig
-
-FINGERS = ["1", "2", "3", "5", "6", "7", "9", "10", "11"]  # LEAP flexion joints
-PALM_FRONT = 0.0347  # LEAP palmar face, along the `base` x axis (m)
-
-
-def _facing_cylinder(gap: float, height: float = 0.10) -> np.ndarray:
-    """Wrist pose whose palm faces the 6 cm cylinder's axis from +X, fingers
-    curling around it (base y = cylinder axis, base x = -X, base z = +Y)."""
-    rot = np.stack([[-1, 0, 0], [0, 0, 1], [0, 1, 0]], axis=1).astype(float)
-    pose = np.eye(4)
-    pose[:3, :3] = rot
-    pose[:3, 3] = -rot @ np.array([PALM_FRONT + 0.03 + gap, 0.0, height])
-    return pose
-
+from tests.helpers import facing_cylinder, FINGERS
 
 @pytest.fixture(scope="module")
 def harness():
@@ -33,18 +20,18 @@ def open_hand(harness):
 
 @pytest.fixture(scope="module")
 def power_grasp(harness, open_hand):
-    return harness.close_on_object(Grasp("cylinder", _facing_cylinder(gap=0.002), open_hand), FINGERS)
+    return harness.close_on_object(Grasp("cylinder", facing_cylinder(gap=0.002), open_hand), FINGERS)
 
 
 def test_hand_10cm_away_fails(harness, open_hand):
-    result = harness.evaluate(Grasp("cylinder", _facing_cylinder(gap=0.10), open_hand))
+    result = harness.evaluate(Grasp("cylinder", facing_cylinder(gap=0.10), open_hand))
     assert not result.success and not result.protocol_success
     assert result.penetration == 0.0
     assert max(result.displacement.values()) > 0.02
 
 
 def test_open_hand_palm_a_few_mm_away_fails(harness, open_hand):
-    result = harness.evaluate(Grasp("cylinder", _facing_cylinder(gap=0.003), open_hand))
+    result = harness.evaluate(Grasp("cylinder", facing_cylinder(gap=0.003), open_hand))
     assert not result.success and not result.protocol_success
 
 
@@ -71,11 +58,11 @@ def test_verdicts_are_deterministic(harness, power_grasp):
 
 
 def test_closing_directions_follow_the_geometry(harness, open_hand):
-    closing = harness.closing_directions(Grasp("cylinder", _facing_cylinder(gap=0.01), open_hand), named_object("cylinder"))
+    closing = harness.closing_directions(Grasp("cylinder", facing_cylinder(gap=0.01), open_hand), named_object("cylinder"))
     for name in FINGERS:
         assert closing[harness.joint_names.index(name)] == 1.0, name  # LEAP flexion is positive
     # the same fingers with the object behind the hand: opening brings them closer
-    behind = _facing_cylinder(gap=0.01)
+    behind = facing_cylinder(gap=0.01)
     behind[:3, 3] += behind[:3, 0] * 0.12  # palm moved past the cylinder: the object is behind it
     closing = harness.closing_directions(Grasp("cylinder", behind, open_hand), named_object("cylinder"))
     assert closing[harness.joint_names.index("3")] == -1.0
@@ -91,7 +78,7 @@ def test_bad_grasps_are_refused(harness, open_hand):
 
 def test_drives_are_capped_at_the_effort_limits(harness, open_hand):
     """Trap (1): SAPIEN ignores the URDF's effort; uncapped LEAP drives squeeze with ~180 N m."""
-    grasp = Grasp("cylinder", _facing_cylinder(gap=0.002), open_hand)
+    grasp = Grasp("cylinder", facing_cylinder(gap=0.002), open_hand)
     scene, _, joints, *_ = harness._build_scene(grasp, named_object("cylinder"))  # keep the scene alive
     assert [j.force_limit for j in joints] == pytest.approx([0.95] * 16)
     uncapped = GraspHarness(load_assembly("leap"), HarnessConfig(cap_at_effort_limit=False))
@@ -120,5 +107,5 @@ def test_the_robust_verdict_perturbs_within_bounds_and_reproducibly(harness, pow
     for kind in (dict(wrist_mm=3.0), dict(wrist_deg=3.0), dict(joints_rad=0.05), dict(friction=(0.6, 1.2), mass_scale=(0.5, 2))):
         alone = RobustHarness(load_assembly("leap"), config=RobustConfig(trials=2, **{**still, **kind}))
         assert alone.evaluate(power_grasp, 0).robust, kind
-    open_near = Grasp("cylinder", _facing_cylinder(gap=0.003), {n: 0.0 for n in harness.joint_names})
+    open_near = Grasp("cylinder", facing_cylinder(gap=0.003), {n: 0.0 for n in harness.joint_names})
     assert robust.evaluate(open_near, 1) == RobustResult(False, 0, 4)

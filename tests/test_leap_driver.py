@@ -14,6 +14,7 @@ from core.safety import CommandError
 from drivers import dynamixel_protocol as dx
 from drivers.fake_dynamixel import FakeDynamixelBus
 from drivers.leap_hand import LeapDriverConfig, LeapHandDriver, latency_timer_ms
+from tests.helpers import Collector
 
 
 @pytest.fixture()
@@ -138,7 +139,6 @@ def test_drivers_check_cli_moves_nothing(capsys):
 
 def test_hand_node_publishes_reports_and_safe_stops():
     from drivers.nodes import LeapHandNode, LeapNodeParams
-    from tests.test_perception import Collector
 
     with FakeDynamixelBus() as bus:
         io = Collector()
@@ -187,7 +187,6 @@ def test_the_hand_node_holds_when_targets_stop():
     """Targets flowed, then stopped for longer than the watchdog: the node holds the hand where it is (the goal
     written back to the motors' present position) and says so once."""
     from drivers.nodes import LeapHandNode, LeapNodeParams
-    from tests.test_perception import Collector
 
     with FakeDynamixelBus() as bus:
         io = Collector()

@@ -6,27 +6,16 @@ import numpy as np
 import pytest
 
 from core.object_set import named_object
-from core.poses import pose_from_xyz_rpy
 from core.robots.description import load_assembly
-from core.robots.hand_model import HandModel
 from planner.motion.lift_check import LiftCheck
-from planner.nodes import _hand_status
 from sim_twin.grasp_world import TwinGraspWorlds
+from tests.helpers import bringup
 
 
 @pytest.fixture(scope="module")
 def check():
     assembly = load_assembly("leap", "xarm7")
     return LiftCheck(assembly, TwinGraspWorlds(assembly))
-
-
-def bringup(offset=(0.0, 0.0, 0.0)):
-    """The LEAP config's side grasp of the cylinder (palm in the object frame), as a wrist pose and joints."""
-    hand = HandModel(load_assembly("leap"))
-    grasp = hand.kinematics.assembly.hand.config.bringup_grasp
-    palm = pose_from_xyz_rpy(np.add(grasp.palm_xyz, offset), grasp.palm_rpy)
-    q, wrist, _ = _hand_status(hand, palm, grasp.joints)
-    return wrist, dict(zip(hand.joint_names, map(float, q)))  # every joint, as grasp files give them
 
 
 def test_the_bringup_grasp_lifts_the_cylinder(check):

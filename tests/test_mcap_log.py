@@ -20,7 +20,7 @@ from deploy.launcher import ProcessLauncher
 from deploy.mcap_log import LogError, read_log, summarise
 from deploy.recorder import Recorder, RecorderParams, recorder_spec
 from deploy.replay import compare, replay_graph
-from tests.test_graph_runtime import chain, values, wait_for
+from tests.helpers import chain, values, wait_for
 
 SAMPLE = Path(__file__).parent / "data" / "sample_run.mcap"
 

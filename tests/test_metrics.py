@@ -19,6 +19,7 @@ from planner.metrics import (
     summarize_quality,
 )
 
+
 R = 0.05  # a 10 cm sphere: object-sized, so torque is the limiting side of Q1
 
 

@@ -9,6 +9,7 @@ import yaml
 from deploy.cli import main
 from planner.grasp_models.patch_vqvae import PatchVQVAE, PatchVQVAEConfig, load_patch_vqvae, save_patch_vqvae
 from planner.grasp_models.tro_graph import object_nodes
+from tests.helpers import random_grasps
 
 SMALL = PatchVQVAEConfig(levels=(64, 32), neighbours=8, codebook_size=32, dead_after=2)
 
@@ -67,14 +68,13 @@ def test_pretraining_lowers_the_chamfer_and_resumes(tmp_path):
 
 def test_grasp_model_on_frozen_tokens_trains_the_denoiser_only_and_round_trips(tmp_path):
     from planner.grasp_models.weights import build_model, load_checkpoint, save_checkpoint
-    from tests.test_tro import _grasps
 
     torch.manual_seed(0)
     vqvae = load_patch_vqvae(save_patch_vqvae(PatchVQVAE(PatchVQVAEConfig(levels=(64, 32), neighbours=8)),
                                               tmp_path / "vq.safetensors", {}))
     model, hands = build_model("tiny", ["leap"], vqvae)
     assert model.denoiser.patch_encoder is None
-    cloud, poses = _grasps(hands["leap"], 2, 0)
+    cloud, poses = random_grasps(hands["leap"], 2, 0)
     model.train()
     assert not model.patch_vqvae.training  # frozen, whatever mode the grasp model is in
     nodes = model.object_nodes(cloud)

@@ -12,37 +12,8 @@ from perception.cloud import (
     SegmentationConfig, Workspace, crop, depth_to_points, farthest_point_sample, segment_object, voxel_downsample,
 )
 from perception.tracking import ObjectTracker, TrackerConfig
-from sim_twin.depth_camera import D435_640x480, RaycastDepthRenderer, TriangleMesh, look_at, to_millimetres
-
-CAMERA = look_at((0.95, 0.0, 0.65), (0.45, 0.0, 0.05))
-
-
-def box_mesh(size) -> TriangleMesh:
-    import open3d as o3d
-
-    mesh = o3d.geometry.TriangleMesh.create_box(*size)
-    mesh.translate(-np.asarray(size) / 2)
-    return TriangleMesh(np.asarray(mesh.vertices), np.asarray(mesh.triangles))
-
-
-TABLE = box_mesh((1.0, 1.2, 0.05))
-TABLE_POSE = np.eye(4)
-TABLE_POSE[:3, 3] = [0.45, 0.0, -0.025]
-
-
-def render(objects: list[tuple[TriangleMesh, np.ndarray]], intrinsics=D435_640x480) -> np.ndarray:
-    meshes = [TABLE] + [m for m, _ in objects]
-    poses = [TABLE_POSE] + [p for _, p in objects]
-    return to_millimetres(RaycastDepthRenderer(intrinsics).render(meshes, poses, CAMERA))
-
-
-def box_at(xyz, yaw=0.0) -> np.ndarray:
-    pose = np.eye(4)
-    c, s = np.cos(yaw), np.sin(yaw)
-    pose[:2, :2] = [[c, -s], [s, c]]
-    pose[:3, 3] = xyz
-    return pose
-
+from sim_twin.depth_camera import D435_640x480, TriangleMesh
+from tests.helpers import box_at, box_mesh, CAMERA, Collector, render
 
 def test_box_of_known_size_and_pose():
     size = (0.06, 0.08, 0.10)
@@ -142,28 +113,6 @@ def test_a_track_lost_for_long_starts_again_from_the_view():
     states = [tracker.update(flat.points).state for _ in range(5)]
     assert states[:3] == ["lost"] * 3 and states[3] == "initialised" and states[4] == "tracking", states
     assert np.linalg.norm(tracker.pose[:3, 3] - flat.points.mean(axis=0)) < 1e-6  # the new frame: its centroid
-
-
-class Collector:
-    """The node's io: keeps what it publishes."""
-
-    name = "perception"
-
-    def __init__(self):
-        self.out: list[tuple[str, object]] = []
-        self.events: list[tuple[int, str, str]] = []
-
-    def publish(self, port, message):
-        self.out.append((port, message))
-
-    def publish_raw(self, topic, payload):
-        raise AssertionError("perception publishes typed messages only")
-
-    def now_ns(self):
-        return time.time_ns()
-
-    def report(self, level, event, message):
-        self.events.append((level, event, message))
 
 
 def test_perception_node_states():

@@ -10,7 +10,7 @@ import pytest
 from perception.fake_realsense import FakeRealSense
 from perception.realsense import CameraError, RealSenseCamera, RealSenseConfig
 from sim_twin.depth_camera import D435_640x480
-from tests.test_perception import Collector, box_at, box_mesh, render
+from tests.helpers import box_at, box_mesh, Collector, render
 
 
 def scene_depth_m():

@@ -14,6 +14,7 @@ from planner.grasp_models.tro_graph import (
     HandGraphSpec, denormalise_poses, link_link_edges, normalise_poses, object_link_edges, object_nodes,
 )
 from planner.grasp_models.tro_model import TROConfig, TROGraspModel
+from tests.helpers import Collector, random_grasps
 
 
 def _poses(n, seed, scale=0.1):
@@ -91,19 +92,11 @@ def leap_model():
     return hand, model
 
 
-def _grasps(hand, n, seed):
-    g = torch.Generator().manual_seed(seed)
-    q = hand.kinematics.random_joints(n, g)
-    wrist = pose_matrix(torch.randn(n, 3, generator=g) * 0.02 + torch.tensor([0.0, 0.0, 0.1]), torch.randn(n, 3, generator=g))
-    cloud = torch.randn(n, 256, 3, generator=g) * 0.03
-    return cloud, hand.link_poses(q, wrist)
-
-
 def test_padding_is_masked(leap_model):
     """Links padded to max_links with a mask: junk in the padded slots changes nothing, and the model's
     trimmed forward pass over the real links alone gives the same noise predictions."""
     hand, model = leap_model
-    cloud, poses = _grasps(hand, 2, 3)
+    cloud, poses = random_grasps(hand, 2, 3)
     spec = model.hands["leap"]
     n = len(spec.link_names)
     nodes = model.object_nodes(cloud)
@@ -129,7 +122,7 @@ def test_padding_is_masked(leap_model):
 
 def test_a_tiny_model_overfits_a_handful_of_grasps(leap_model):
     hand, model = leap_model
-    cloud, poses = _grasps(hand, 4, 4)
+    cloud, poses = random_grasps(hand, 4, 4)
     nodes = model.object_nodes(cloud)
     optimiser = torch.optim.Adam(model.parameters(), lr=3e-3)
     g = torch.Generator().manual_seed(0)
@@ -148,7 +141,7 @@ def test_a_tiny_model_overfits_a_handful_of_grasps(leap_model):
 
 def test_sampling_shapes_and_palm_guidance(leap_model):
     hand, model = leap_model
-    cloud, poses = _grasps(hand, 3, 5)
+    cloud, poses = random_grasps(hand, 3, 5)
     palm = model.palm_links["leap"]
     nodes = model.object_nodes(cloud)
     free = model.sample(nodes, "leap", torch.Generator().manual_seed(0))
@@ -169,7 +162,6 @@ def test_grasp_model_node_closes_the_loop(tmp_path):
     from core.messages import ObjectTrack
     from planner.grasp_models.weights import build_model, save_checkpoint
     from planner.nodes import GraspModelNode, GraspModelParams
-    from tests.test_perception import Collector
 
     model, _ = build_model("tiny", ["leap"])
     path = save_checkpoint(model.denoiser, tmp_path / "tiny.safetensors", {"preset": "tiny", "hands": ["leap"]})
@@ -200,7 +192,6 @@ def test_grasp_model_node_first_update_asks_for_the_approach(tmp_path):
     from core.robots.config import load_robot_config
     from planner.grasp_models.weights import build_model, save_checkpoint
     from planner.nodes import Approach, GraspModelNode, GraspModelParams
-    from tests.test_perception import Collector
 
     model, hands = build_model("tiny", ["leap"])
     path = save_checkpoint(model.denoiser, tmp_path / "tiny.safetensors", {"preset": "tiny", "hands": ["leap"]})
@@ -259,7 +250,7 @@ def test_sampler_reproduces_an_overfit_grasp():
     torch.manual_seed(0)
     model = TROGraspModel(TROConfig(denoiser=DenoiserConfig.preset("tiny"), patches=8, neighbours=16),
                           {"leap": spec}, {"leap": hand.link_names.index("palm_lower")})
-    cloud, poses = _grasps(hand, 1, 4)
+    cloud, poses = random_grasps(hand, 1, 4)
     nodes = model.object_nodes(cloud.expand(16, -1, -1))
     optimiser = torch.optim.Adam(model.parameters(), lr=2e-3)
     g = torch.Generator().manual_seed(0)

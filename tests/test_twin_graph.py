@@ -3,9 +3,12 @@ ranked, planned, executed and verified; the run log holds the whole story."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
+from core.config_loader import ConfigError
 from deploy.cli import TWIN_GRAPH, main as deploy
 from deploy.episodes import run_episode
 from deploy.graph import load_graph
@@ -72,7 +75,7 @@ def test_twin_pipeline_with_the_grasp_model_runs_to_a_verdict(tmp_path):
     assert any(t.state == "tracking" for t in tracks)
 
 
-def test_hardware_graph_is_wired(capsys):
+def test_hardware_graph_is_wired(capsys, tmp_path):
     from deploy.cli import GRAPHS
 
     tro = load_graph(GRAPHS / "twin_tro_grasp.yaml")  # the full twin pipeline, waiting for a shipped model
@@ -83,7 +86,17 @@ def test_hardware_graph_is_wired(capsys):
         "drivers.nodes.XArmNode", "drivers.nodes.LeapHandNode", "perception.nodes.RealSenseNode"}
     allegro = load_graph(GRAPHS / "grasp_xarm7_allegro.yaml")
     assert allegro.nodes["hand"].cls == "drivers.nodes.AllegroHandNode"
-    assert {s.params["hand"] for s in allegro.nodes.values() if "hand" in s.params} == {"allegro"}
+    from deploy.graph import node_class
+
+    hands = {allegro.node_params(n, node_class(s.cls)).get("hand") for n, s in allegro.nodes.items()}
+    assert allegro.hand == "allegro" and hands == {"allegro", None}  # set once, every node with a hand has it
+    moved = replace(graph, hand="allegro")  # what --hand does
+    assert moved.node_params("motion", node_class(graph.nodes["motion"].cls))["hand"] == "allegro"
+    twice = tmp_path / "twice.yaml"  # a node that sets the hand again, beside the graph's
+    twice.write_text((GRAPHS / "grasp_xarm7_leap.yaml").read_text().replace("params: {control_hz: 100,",
+                                                                             "params: {hand: allegro, control_hz: 100,"))
+    with pytest.raises(ConfigError, match="the graph sets hand: leap once"):
+        load_graph(twice)
     assert allegro.hosts["local"].listen == graph.hosts["local"].listen  # `deploy estop` finds either
     assert deploy(["run", "--hand", "shadow", "--no-log"]) == 2
     assert "no hardware graph for xarm7 + shadow" in capsys.readouterr().err

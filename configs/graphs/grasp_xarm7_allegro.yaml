@@ -5,6 +5,8 @@
 # Bring-up grasp: the Allegro config's bringup_grasp in the tracked object's frame (ScriptedGraspNode);
 # the T(R,O) node replaces `grasps` once a model is trained for this hand.
 name: grasp_xarm7_allegro
+robot: xarm7   # set once: every node with a robot or hand param gets these
+hand: allegro
 heartbeat_timeout_s: 2.0
 hosts:
   local: {listen: [private:fixed]}   # a private socket named by the graph: `deploy estop` finds it
@@ -12,13 +14,13 @@ nodes:
   arm:
     class: drivers.nodes.XArmNode
     rate_hz: 100
-    params: {robot: xarm7, hand: allegro, ip: 192.168.1.208, collision_sensitivity: 3}
+    params: {ip: 192.168.1.208, collision_sensitivity: 3}
     subscribes: {targets: /arm/targets}
     publishes: {state: /arm/state}
   hand:
     class: drivers.nodes.AllegroHandNode   # its PD loop runs at 333 Hz in the driver; the node relays at 100 Hz
     rate_hz: 100
-    params: {hand: allegro, interface: socketcan, channel: can0}
+    params: {interface: socketcan, channel: can0}
     subscribes: {targets: /hand/targets}
     publishes: {state: /hand/state}
   camera:
@@ -31,7 +33,6 @@ nodes:
     class: perception.nodes.PerceptionNode
     env: {OMP_NUM_THREADS: "1"}   # open3d on a few hundred points: one thread 26 ms/frame, two 49 (bench/perception.py)
     rate_hz: 2
-    params: {robot: xarm7, hand: allegro}
     subscribes:
       depth: /camera/depth
       camera_info: /camera/camera_info
@@ -42,12 +43,11 @@ nodes:
   grasps:
     class: planner.nodes.ScriptedGraspNode
     rate_hz: 1
-    params: {hand: allegro}
     publishes: {grasps: /grasp/candidates}
   motion:
     class: planner.nodes.MotionNode
     heartbeat_timeout_s: 10.0
-    params: {robot: xarm7, hand: allegro, control_hz: 100, object_frame: object}
+    params: {control_hz: 100, object_frame: object}
     subscribes:
       arm_state: {topic: /arm/state, queue: fifo, depth: 10}
       hand_state: /hand/state

@@ -6,6 +6,8 @@
 # the full pipeline runs; the T(R,O) node replaces `grasps` once trained.
 #   deploy run --graph configs/graphs/twin_scripted_grasp.yaml --duration 20
 name: twin_scripted_grasp
+robot: xarm7   # set once: every node with a robot or hand param gets these
+hand: leap
 heartbeat_timeout_s: 3.0
 # simulated time, in lockstep (deploy/lockstep.py): the same episode on any machine, however loaded
 clock: {mode: lockstep, step_hz: 120}
@@ -13,7 +15,7 @@ nodes:
   twin:
     class: sim_twin.nodes.TwinNode
     rate_hz: 120
-    params: {robot: xarm7, hand: leap, tick_hz: 120, camera_hz: 5,
+    params: {tick_hz: 120, camera_hz: 5,
              objects: [{name: cylinder, x: 0.5, y: 0.0}]}
     subscribes: {arm_targets: /arm/targets, hand_targets: /hand/targets}
     publishes: {arm_state: /arm/state, hand_state: /hand/state, depth: /camera/depth,
@@ -22,7 +24,6 @@ nodes:
     class: perception.nodes.PerceptionNode
     env: {OMP_NUM_THREADS: "1"}   # open3d on a few hundred points: one thread 26 ms/frame, two 49 (bench/perception.py)
     rate_hz: 2   # only watches for a silent camera; frames are processed as they arrive
-    params: {robot: xarm7, hand: leap}
     subscribes:
       depth: /camera/depth
       camera_info: /camera/camera_info
@@ -33,12 +34,11 @@ nodes:
   grasps:
     class: planner.nodes.ScriptedGraspNode
     rate_hz: 1
-    params: {hand: leap}
     publishes: {grasps: /grasp/candidates}
   motion:
     class: planner.nodes.MotionNode   # clocked by /arm/state (120 Hz from the twin)
     heartbeat_timeout_s: 10.0   # ranking solves IK for every candidate in one callback
-    params: {robot: xarm7, hand: leap, control_hz: 120, object_frame: cylinder_truth,
+    params: {control_hz: 120, object_frame: cylinder_truth,
              end_run: true}   # the run ends at the verdict
     subscribes:   # in lockstep a step's messages are dispatched in this order: the clock (arm state) last
       hand_state: /hand/state

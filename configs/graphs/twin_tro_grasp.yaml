@@ -5,6 +5,8 @@
 #   deploy run --graph configs/graphs/twin_tro_grasp.yaml --duration 40
 #   deploy run --graph configs/graphs/twin_scripted_grasp.yaml --duration 20
 name: twin_tro_grasp
+robot: xarm7   # set once: every node with a robot or hand param gets these
+hand: leap
 heartbeat_timeout_s: 3.0
 startup_timeout_s: 90.0   # a scanned mesh's convex decomposition, the first time (then cached on disk)
 # simulated time, in lockstep (deploy/lockstep.py): the same episode on any machine, however loaded
@@ -13,7 +15,7 @@ nodes:
   twin:
     class: sim_twin.nodes.TwinNode
     rate_hz: 120
-    params: {robot: xarm7, hand: leap, tick_hz: 120, camera_hz: 5,
+    params: {tick_hz: 120, camera_hz: 5,
              objects: [{name: cylinder, x: 0.5, y: 0.0}]}
     subscribes: {arm_targets: /arm/targets, hand_targets: /hand/targets}
     publishes: {arm_state: /arm/state, hand_state: /hand/state, depth: /camera/depth,
@@ -23,7 +25,6 @@ nodes:
     env: {OMP_NUM_THREADS: "1"}   # open3d on a few hundred points: one thread 26 ms/frame, two 49 (bench/perception.py)
     rate_hz: 2   # only watches for a silent camera; frames are processed as they arrive
     heartbeat_timeout_s: 15.0   # with object_model, the first registration of the mesh takes seconds
-    params: {robot: xarm7, hand: leap}
     subscribes:
       depth: /camera/depth
       camera_info: /camera/camera_info
@@ -39,7 +40,7 @@ nodes:
     # composites) executable grasps - and on the previous best grasp (the closed loop), the batch split between
     # them. With the motion node's lift prediction filtering the steep approach's bad grasps, two approaches
     # lift more than one (docs/benchmarks.md)
-    params: {hand: leap, count: 16, closed_loop: true, approach: true, period_s: 1.0,
+    params: {count: 16, closed_loop: true, approach: true, period_s: 1.0,
              approaches: [{palm_xyz: [-0.065, 0.0, 0.05], palm_rpy: [1.0472, 0.0, -1.5708]},
                           {palm_xyz: [-0.03, 0.0, 0.08], palm_rpy: [0.35, 0.0, -1.5708]}]}
     subscribes: {track: /object/track}
@@ -49,7 +50,7 @@ nodes:
     heartbeat_timeout_s: 30.0   # ranking solves IK for every candidate, and predicting lifts simulates some
     # predict_lift: a candidate is executed only if its lift, simulated on the solid completed from the cloud,
     # holds (docs/motion.md)
-    params: {robot: xarm7, hand: leap, control_hz: 120, object_frame: object, attempts: 3, predict_lift: true, predict_sets: 3,
+    params: {control_hz: 120, object_frame: object, attempts: 3, predict_lift: true, predict_sets: 3,
              end_run: true}   # the run ends at the verdict
     subscribes:   # in lockstep a step's messages are dispatched in this order: the clock (arm state) last
       hand_state: /hand/state

@@ -23,11 +23,11 @@ from core.grasp_world import GraspWorlds
 from core.objects import ObjectShape, write_obj
 from core.robots.limits import JointLimits
 from core.safety import CommandError, SafetyConfig, palm_workspace_check
+from planner.motion.config import ExecutionConfig, GraspPlanConfig
 from planner.motion.grasp_execution import (
     TERMINAL, GraspExecutor, GraspPlan, Phase, PlanningError, finger_of_joints, hand_target, plan_grasp,
     with_clear_path,
 )
-from planner.motion.config import ExecutionConfig, GraspPlanConfig
 from planner.motion.trajectory import OnlineTrajectory
 from planner.motion.whole_body_ik import WholeBodyIK
 
