@@ -632,6 +632,9 @@ def cmd_drivers_check(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from drivers.allegro_hand import AllegroDriverConfig
+    from drivers.leap_hand import LeapDriverConfig
+
     parser = argparse.ArgumentParser(prog="deploy", description="Dexterous grasping deployment stack (xArm7 + LEAP/Allegro).")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -780,9 +783,9 @@ def build_parser() -> argparse.ArgumentParser:
     drivers_sub = drivers.add_subparsers(dest="drivers_command", required=True)
     check = drivers_sub.add_parser("check", help="connect, print the device state, move nothing")
     check.add_argument("--hand", default="leap")
-    check.add_argument("--port", default="/dev/ttyUSB0", help="the LEAP hand's USB serial port")
-    check.add_argument("--interface", default="socketcan", help="the Allegro hand's python-can interface")
-    check.add_argument("--channel", default="can0", help="the Allegro hand's CAN channel")
+    check.add_argument("--port", default=LeapDriverConfig.port, help="the LEAP hand's USB serial port")
+    check.add_argument("--interface", default=AllegroDriverConfig.interface, help="the Allegro hand's python-can interface")
+    check.add_argument("--channel", default=AllegroDriverConfig.channel, help="the Allegro hand's CAN channel")
     check.add_argument("--arm", default=None, help="check the arm instead (xarm7)")
     check.add_argument("--ip", default=None, help="the arm controller's address")
     check.set_defaults(func=cmd_drivers_check)

@@ -192,11 +192,11 @@ def graph_checks(graph, rs=None, xarm_api_factory: Callable | None = None, xarm_
         cls = node_class(spec.cls)
         p = cls.make_params(graph.node_params(name, cls), graph.name, f"nodes.{name}.params")  # the node's defaults
         if spec.cls == "drivers.nodes.XArmNode":
-            checks += check_xarm(name, p.ip, p.robot, xarm_port, xarm_api_factory)
+            checks += check_xarm(name, p.driver.ip, p.robot, xarm_port, xarm_api_factory)
         elif spec.cls == "drivers.nodes.LeapHandNode":
-            checks += check_leap(name, p.port, p.hand)
+            checks += check_leap(name, p.driver.port, p.hand)
         elif spec.cls == "drivers.nodes.AllegroHandNode":
-            checks += check_allegro(name, p.interface, p.channel, p.hand)
+            checks += check_allegro(name, p.driver.interface, p.driver.channel, p.hand)
         else:
             checks += check_realsense(name, p.serial, rs)
     return checks

@@ -14,6 +14,9 @@ from dataclasses import dataclass
 
 from core.messages import JointState, JointTargets, Level
 from core.node import Node
+from drivers.allegro_hand import AllegroDriverConfig
+from drivers.leap_hand import LeapDriverConfig
+from drivers.xarm7 import XArmDriverConfig
 
 
 class JointDriverNode(Node):
@@ -64,8 +67,8 @@ class XArmNodeParams:
     robot: str = "xarm7"
     hand: str = "leap"
     """The mounted hand: its palm is what the workspace box bounds."""
-    ip: str = "192.168.1.208"
-    collision_sensitivity: int = 3
+    driver: XArmDriverConfig = XArmDriverConfig()
+    """The controller's address, mode, collision sensitivity, fences and safety limits (drivers/xarm7.py)."""
 
 
 class XArmNode(JointDriverNode):
@@ -74,20 +77,18 @@ class XArmNode(JointDriverNode):
     def make_driver(self):
         from core.robots.config import load_robot_config
         from core.robots.description import load_assembly
-        from drivers.xarm7 import XArm7Driver, XArmDriverConfig
+        from drivers.xarm7 import XArm7Driver
 
         p = self.params
         self.robot = p.robot
-        return XArm7Driver(load_robot_config(p.robot, "arm"),
-                           XArmDriverConfig(ip=p.ip, collision_sensitivity=p.collision_sensitivity),
-                           assembly=load_assembly(p.hand, p.robot))
+        return XArm7Driver(load_robot_config(p.robot, "arm"), p.driver, assembly=load_assembly(p.hand, p.robot))
 
 
 @dataclass(frozen=True)
 class LeapNodeParams:
     hand: str = "leap"
-    port: str = "/dev/ttyUSB0"
-    goal_current_ma: float = 350.0
+    driver: LeapDriverConfig = LeapDriverConfig()
+    """The U2D2's serial port, baud rate, gains, current limit (drivers/leap_hand.py)."""
 
 
 class LeapHandNode(JointDriverNode):
@@ -95,18 +96,17 @@ class LeapHandNode(JointDriverNode):
 
     def make_driver(self):
         from core.robots.config import load_robot_config
-        from drivers.leap_hand import LeapDriverConfig, LeapHandDriver
+        from drivers.leap_hand import LeapHandDriver
 
         self.robot = self.params.hand
-        return LeapHandDriver(load_robot_config(self.params.hand, "hand"),
-                              LeapDriverConfig(port=self.params.port, goal_current_ma=self.params.goal_current_ma))
+        return LeapHandDriver(load_robot_config(self.params.hand, "hand"), self.params.driver)
 
 
 @dataclass(frozen=True)
 class AllegroNodeParams:
     hand: str = "allegro"
-    interface: str = "socketcan"
-    channel: str = "can0"
+    driver: AllegroDriverConfig = AllegroDriverConfig()
+    """The CAN interface and channel, loop rate, gains, torque limit (drivers/allegro_hand.py)."""
 
 
 class AllegroHandNode(JointDriverNode):
@@ -114,8 +114,7 @@ class AllegroHandNode(JointDriverNode):
 
     def make_driver(self):
         from core.robots.config import load_robot_config
-        from drivers.allegro_hand import AllegroDriverConfig, AllegroHandDriver
+        from drivers.allegro_hand import AllegroHandDriver
 
         self.robot = self.params.hand
-        return AllegroHandDriver(load_robot_config(self.params.hand, "hand"),
-                                 AllegroDriverConfig(interface=self.params.interface, channel=self.params.channel))
+        return AllegroHandDriver(load_robot_config(self.params.hand, "hand"), self.params.driver)

@@ -142,7 +142,7 @@ def test_hand_node_publishes_reports_and_safe_stops():
 
     with FakeDynamixelBus() as bus:
         io = Collector()
-        node = LeapHandNode(LeapNodeParams(port=bus.port), io)
+        node = LeapHandNode(LeapNodeParams(driver=LeapDriverConfig(port=bus.port)), io)
         node.start()
         node.tick(time.time_ns())
         assert io.out[-1][0] == "state" and io.out[-1][1].names == node.driver.joint_names
@@ -190,7 +190,7 @@ def test_the_hand_node_holds_when_targets_stop():
 
     with FakeDynamixelBus() as bus:
         io = Collector()
-        node = LeapHandNode(LeapNodeParams(port=bus.port), io)
+        node = LeapHandNode(LeapNodeParams(driver=LeapDriverConfig(port=bus.port)), io)
         node.start()
         start = node.driver.read_state().position.copy()
         for k in range(1, 31):  # joint "1" moving towards 0.3 rad, a command per cycle

@@ -65,9 +65,9 @@ def test_a_good_setup_passes_every_check(controller_socket, tmp_path):
     import yaml
 
     spec = yaml.safe_load(GRAPH.read_text())
-    spec["nodes"]["arm"]["params"]["ip"] = "127.0.0.1"
+    spec["nodes"]["arm"]["params"]["driver"]["ip"] = "127.0.0.1"
     with FakeDynamixelBus() as bus:
-        spec["nodes"]["hand"]["params"]["port"] = bus.port
+        spec["nodes"]["hand"]["params"]["driver"]["port"] = bus.port
         path = tmp_path / "lab.yaml"
         path.write_text(yaml.safe_dump(spec))
         rs = FakeRealSense(np.full((480, 640), 0.8), D435_640x480)

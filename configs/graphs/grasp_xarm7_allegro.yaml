@@ -14,13 +14,13 @@ nodes:
   arm:
     class: drivers.nodes.XArmNode
     rate_hz: 100
-    params: {ip: 192.168.1.208, collision_sensitivity: 3}
+    params: {driver: {ip: 192.168.1.208, collision_sensitivity: 3}}
     subscribes: {targets: /arm/targets}
     publishes: {state: /arm/state}
   hand:
     class: drivers.nodes.AllegroHandNode   # its PD loop runs at 333 Hz in the driver; the node relays at 100 Hz
     rate_hz: 100
-    params: {interface: socketcan, channel: can0}
+    params: {driver: {interface: socketcan, channel: can0}}
     subscribes: {targets: /hand/targets}
     publishes: {state: /hand/state}
   camera:

@@ -13,13 +13,13 @@ nodes:
   arm:
     class: drivers.nodes.XArmNode
     rate_hz: 100
-    params: {ip: 192.168.1.208, collision_sensitivity: 3}
+    params: {driver: {ip: 192.168.1.208, collision_sensitivity: 3}}
     subscribes: {targets: /arm/targets}
     publishes: {state: /arm/state}
   hand:
     class: drivers.nodes.LeapHandNode
     rate_hz: 100
-    params: {port: /dev/ttyUSB0, goal_current_ma: 350}
+    params: {driver: {port: /dev/ttyUSB0, goal_current_ma: 350}}
     subscribes: {targets: /hand/targets}
     publishes: {state: /hand/state}
   camera:
