@@ -114,6 +114,10 @@ class MotionParams:
     one of the last set that came closest in its simulation is executed anyway."""
     predict_limit: int = 6
     """Candidates of one set simulated at most (about a second each on one core)."""
+    predict_max_push: float = 0.05
+    """m: a predicted hold for which the close shoved the solid further across the table than this does not
+    count (held by luck: the twin's capsule, held on its solid after an 8 cm shove, fell and rolled away; a
+    good side grasp of the cylinder pushes it 2-3 cm)."""
     predict_sets: int = 2
     """Candidate sets in a row without a predicted hold before executing the closest anyway (each set is a new
     sampling; an attempt predicted to fail knocks the object over as often as not)."""
@@ -121,8 +125,9 @@ class MotionParams:
     """The camera's frame in the tf input: the completion mirrors the cloud across its line of sight."""
 
 
-PREDICTED_NEARNESS = {"dropped": 3, "slipped": 2, "timeout": 1}
-"""How near a failed lift prediction came to a hold (a missing outcome: not at all), then the less pushed."""
+PREDICTED_NEARNESS = {"lifted": 4, "dropped": 3, "slipped": 2, "timeout": 1}
+"""How near a prediction not counted came to a hold (a hold after a shove first; a missing outcome: not at
+all), then the less pushed."""
 
 
 class MotionNode(Node):
@@ -318,7 +323,11 @@ class MotionNode(Node):
             result = self.predictor(wrist, dict(zip(grasps.joint_names, map(float, grasps.joints[k]))), plan)
             self.io.report(Level.INFO, "lift_prediction", f"candidate {k}: {result.outcome} on the completed solid "
                                                           f"({result.reason}; object pushed {1e3 * result.pushed:.0f} mm)")
-            if result.success:
+            shoved = result.success and result.pushed > self.params.predict_max_push
+            if shoved:
+                self.io.report(Level.INFO, "lift_prediction", f"candidate {k}: held only after shoving the object "
+                                                              f"{1e3 * result.pushed:.0f} mm: not counted")
+            elif result.success:
                 self.unpredicted = 0
                 self.io.report(Level.INFO, "lift_predicted", f"candidate {k}: held on the completed solid, "
                                                              f"{tried} simulated in {time.perf_counter() - start:.1f} s")
