@@ -49,6 +49,9 @@ class ObjectShape:
     """box: full extents (x, y, z); sphere: (radius,); cylinder: (radius, height);
     capsule: (radius, height of the straight part). Axes along z."""
     mesh_path: str = ""
+    convex_parts: bool = False
+    """mesh: each connected piece of the file is convex and is simulated as it is (a solid completed from a
+    view, perception.shape_completion.view_parts), not decomposed again."""
 
     def half_height(self) -> float:
         """Height of the object's origin above the table in its resting pose."""
@@ -209,7 +212,40 @@ class ObjectSDF:
 
 def write_obj(path: Path, vertices: np.ndarray, triangles: np.ndarray) -> Path:
     """A triangle mesh as a Wavefront OBJ file (vertices (V, 3), triangles (F, 3) 0-based)."""
-    lines = [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in vertices]
-    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in triangles]
+    return write_obj_pieces(path, [(vertices, triangles)])
+
+
+def mesh_pieces(vertices: np.ndarray, triangles: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The connected pieces of a triangle mesh (pieces share no vertex), each re-indexed."""
+    parent = np.arange(len(vertices))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for a, b, c in triangles:
+        ra, rb, rc = root(a), root(b), root(c)
+        parent[rb] = ra
+        parent[root(rc)] = ra
+    roots = np.array([root(i) for i in range(len(vertices))])
+    pieces = []
+    for r in np.unique(roots[np.unique(triangles)]):
+        keep = np.flatnonzero(roots == r)
+        index = np.full(len(vertices), -1)
+        index[keep] = np.arange(len(keep))
+        faces = triangles[roots[triangles[:, 0]] == r]
+        pieces.append((vertices[keep], index[faces]))
+    return pieces
+
+
+def write_obj_pieces(path: Path, pieces: list[tuple[np.ndarray, np.ndarray]]) -> Path:
+    """Several triangle meshes as one Wavefront OBJ file (their vertices numbered on)."""
+    lines, offset = [], 0
+    for vertices, triangles in pieces:
+        lines += [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in vertices]
+        lines += [f"f {a + 1 + offset} {b + 1 + offset} {c + 1 + offset}" for a, b, c in triangles]
+        offset += len(vertices)
     path.write_text("\n".join(lines) + "\n")
     return path

@@ -109,9 +109,10 @@ class MotionParams:
     """Declare the run over after the verdict (the supervisor stops the graph): a twin episode ends by itself."""
     predict_lift: bool = False
     """Before executing a candidate, simulate its lift on the solid completed from the object's cloud
-    (perception.shape_completion.view_hull; planner.motion.lift_check.LiftPrediction in the twin) and skip it when it drops
-    there; needs the object_cloud and tf inputs. When no candidate of predict_sets sets in a row passes, the
-    one of the last set that came closest in its simulation is executed anyway."""
+    (perception.shape_completion.view_parts, or resting_sphere for a ball; planner.motion.lift_check
+    .LiftPrediction in the twin) and skip it when it drops there; needs the object_cloud and tf inputs. When
+    no candidate of predict_sets sets in a row passes, the one of the last set that came closest in its
+    simulation is executed anyway."""
     predict_limit: int = 6
     """Candidates of one set simulated at most (about a second each on one core)."""
     predict_max_push: float = 0.05
@@ -306,13 +307,13 @@ class MotionNode(Node):
         if self.cloud is None or self.camera is None:
             self.io.report(Level.WARNING, "lift_prediction", "no object cloud or camera pose yet: not predicting")
             return next(plannable, None)
-        from perception.shape_completion import resting_sphere, view_hull
+        from perception.shape_completion import resting_sphere, view_parts
 
         ball = resting_sphere(self.cloud)
         if ball is not None:
             self.predictor.set_sphere(*ball)
         else:
-            self.predictor.set_object(*view_hull(self.cloud, self.camera))
+            self.predictor.set_parts(view_parts(self.cloud, self.camera))
         closest, tried, start = None, 0, time.perf_counter()
         for r, plan in plannable:
             if tried >= self.params.predict_limit:

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import sapien
 
-from core.objects import ObjectShape, cache_dir, triangle_mesh, write_obj
+from core.objects import ObjectShape, cache_dir, mesh_pieces, triangle_mesh, write_obj
 
 # SAPIEN's (PhysX's) cylinders and capsules run along x; ours run along z.
 _Z_TO_X = sapien.Pose(q=[np.sqrt(0.5), 0.0, np.sqrt(0.5), 0.0])
@@ -48,7 +48,8 @@ def build_object(
         return builder.build(name=f"object:{shape.name}")
     # SAPIEN reads convex pieces from files at build time.
     with tempfile.TemporaryDirectory(prefix="tro_obj_") as tmp:
-        for i, (vertices, triangles) in enumerate(convex_decomposition(shape.mesh_path)):
+        pieces = mesh_pieces(*triangle_mesh(shape)) if shape.convex_parts else convex_decomposition(shape.mesh_path)
+        for i, (vertices, triangles) in enumerate(pieces):
             path = write_obj(Path(tmp) / f"part{i}.obj", vertices, triangles)
             builder.add_convex_collision_from_file(str(path), **kw)
         return builder.build(name=f"object:{shape.name}")

@@ -63,6 +63,36 @@ def test_the_view_hull_completes_a_cylinder_seen_from_one_side():
         view_hull(points, np.array([0.5, 0.0, 1.0]) + [points.mean(0)[0] - 0.5, points.mean(0)[1], 0])
 
 
+def test_an_h_lying_down_is_completed_as_two_convex_parts_and_a_cylinder_as_one(tmp_path):
+    """The one hull of an H lying on the table (two 10 cm arms, a thin crossbar) fills the notches between
+    its arms; the two parts leave most of them out, and the twin builds the object from exactly those
+    parts. (The H is mirror-symmetric across the line of sight, as the completion assumes.)"""
+    import sapien
+    from scipy.spatial import ConvexHull
+
+    from core.objects import ObjectShape, mesh_pieces, triangle_mesh, write_obj_pieces
+    from perception.shape_completion import view_hull, view_parts
+    from sim_twin.objects import build_object
+
+    camera = np.array([0.95, 0.0, 0.65])
+    rng = np.random.default_rng(0)
+    arms = [rng.uniform([0.45, y0, 0.0], [0.55, y0 + 0.03, 0.03], size=(500, 3)) for y0 in (0.04, -0.07)]
+    bar = rng.uniform([0.49, -0.04, 0.0], [0.51, 0.04, 0.03], size=(150, 3))
+    points = np.concatenate([*arms, bar])
+    parts = view_parts(points, camera)
+    assert len(parts) == 2
+    volume = sum(ConvexHull(v).volume for v, _ in parts)
+    assert volume < 0.85 * ConvexHull(view_hull(points, camera)[0]).volume  # the notches are left out
+    assert len(view_parts(visible_cylinder_points((0.5, 0.0), camera), camera)) == 1
+    path = write_obj_pieces(tmp_path / "parts.obj", parts)
+    pieces = mesh_pieces(*triangle_mesh(ObjectShape("l", "mesh", mesh_path=str(path))))
+    assert len(pieces) == 2 and sum(len(v) for v, _ in pieces) == sum(len(v) for v, _ in parts)
+    scene = sapien.Scene([sapien.physx.PhysxCpuSystem()])
+    body = build_object(scene, ObjectShape("l", "mesh", mesh_path=str(path), convex_parts=True), sapien.Pose())
+    shapes = body.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent).get_collision_shapes()
+    assert len(shapes) == 2
+
+
 def test_a_ball_is_recognised_from_its_visible_cap_and_a_cylinder_is_not():
     from core.objects import ObjectShape, surface_points
     from perception.shape_completion import resting_sphere

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.grasp_world import GraspWorlds
-from core.objects import ObjectShape, write_obj
+from core.objects import ObjectShape, write_obj_pieces
 from core.robots.limits import JointLimits
 from core.safety import CommandError, SafetyConfig, palm_workspace_check
 from planner.motion.config import ExecutionConfig, GraspPlanConfig
@@ -166,14 +166,20 @@ class LiftPrediction:
 
     def set_object(self, vertices: np.ndarray, triangles: np.ndarray) -> None:
         """The solid (base frame, resting on the table) the next predictions grasp."""
+        self.set_parts([(vertices, triangles)])
+
+    def set_parts(self, parts: list[tuple[np.ndarray, np.ndarray]]) -> None:
+        """A solid of convex parts (base frame, resting on the table: perception.shape_completion.view_parts)
+        for the next predictions."""
         import hashlib
         from pathlib import Path
 
-        vertices = np.asarray(vertices, dtype=float)
-        digest = hashlib.sha256(vertices.tobytes() + np.asarray(triangles).tobytes()).hexdigest()[:16]
-        path = write_obj(Path(self._folder.name) / f"hull_{digest}.obj", vertices, triangles)
-        self.shape = ObjectShape("perceived", "mesh", mesh_path=str(path))
-        self.centre = vertices.mean(0)  # the mesh object's frame: its vertices' mean, base axes (core.objects)
+        parts = [(np.asarray(v, dtype=float), np.asarray(f)) for v, f in parts]
+        digest = hashlib.sha256(b"".join(v.tobytes() + f.tobytes() for v, f in parts)).hexdigest()[:16]
+        path = write_obj_pieces(Path(self._folder.name) / f"hull_{digest}.obj", parts)
+        self.shape = ObjectShape("perceived", "mesh", mesh_path=str(path), convex_parts=True)
+        # the mesh object's frame: its vertices' mean, base axes (core.objects.triangle_mesh)
+        self.centre = np.concatenate([v for v, _ in parts]).mean(0)
 
     def set_sphere(self, centre: np.ndarray, radius: float) -> None:
         """A ball (base frame, resting on the table) for the next predictions: it rolls when pushed."""
