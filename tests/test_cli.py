@@ -41,7 +41,8 @@ def test_run_exit_status_is_the_verdict(capsys):
     """`deploy run` on a graph with a motion node exits 0 only when the object was lifted and held, and says
     so in one line; a graph without one exits on how the graph ran."""
     from core.messages import Status
-    from deploy.cli import GRAPHS, TWIN_GRAPH, _verdict
+    from deploy.cli.common import GRAPHS, TWIN_GRAPH
+    from deploy.cli.run import _verdict
     from deploy.graph import load_graph
     from deploy.launcher import GraphResult
 

@@ -15,7 +15,7 @@ def test_wheel_ships_configs_and_descriptions(tmp_path):
     (wheel,) = tmp_path.glob("tro_deploy-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
     for required in ("configs/robots/xarm7.yaml", "configs/robots/leap.yaml", "configs/robots/allegro.yaml",
-                     "core/robots/descriptions/leap_hand_right.urdf", "deploy/cli.py"):
+                     "core/robots/descriptions/leap_hand_right.urdf", "deploy/cli/__init__.py"):
         assert required in names, required
     entry_points = next(n for n in names if n.endswith("entry_points.txt"))
     assert "deploy = deploy.cli:main" in zipfile.ZipFile(wheel).read(entry_points).decode()

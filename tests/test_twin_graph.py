@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from core.config_loader import ConfigError
-from deploy.cli import TWIN_GRAPH, main as deploy
+from deploy.cli import main as deploy
+from deploy.cli.common import TWIN_GRAPH
 from deploy.episodes import run_episode
 from deploy.graph import load_graph
 from deploy.mcap_log import read_log, status_events, summarise
@@ -60,7 +61,7 @@ def test_twin_pipeline_with_the_grasp_model_runs_to_a_verdict(tmp_path):
     (first update conditioned on the approach) -> whole-body IK ranking -> execution, to the motion node's
     verdict. The chain is what is asserted; whether the grasp holds is measured by bench/pipeline.py
     (docs/benchmarks.md). ~30 s on 2 cores."""
-    from deploy.cli import GRAPHS
+    from deploy.cli.common import GRAPHS
 
     path = tmp_path / "run.mcap"
     episode = run_episode(load_graph(GRAPHS / "twin_tro_grasp.yaml"), path)
@@ -76,7 +77,7 @@ def test_twin_pipeline_with_the_grasp_model_runs_to_a_verdict(tmp_path):
 
 
 def test_hardware_graph_is_wired(capsys, tmp_path):
-    from deploy.cli import GRAPHS
+    from deploy.cli.common import GRAPHS
 
     tro = load_graph(GRAPHS / "twin_tro_grasp.yaml")  # the full twin pipeline, waiting for a shipped model
     assert tro.nodes["grasps"].cls == "planner.nodes.GraspModelNode"
@@ -126,7 +127,7 @@ def test_a_dry_run_plans_and_logs_commands_that_no_driver_receives(tmp_path):
 def test_the_model_pipeline_gives_the_same_episode_twice(tmp_path):
     """The whole pipeline (perception, T(R,O), lift prediction, execution) in lockstep: every message of the
     two runs identical (status texts aside: they quote compute times), so the object's trajectory too."""
-    from deploy.cli import GRAPHS
+    from deploy.cli.common import GRAPHS
 
     graph = load_graph(GRAPHS / "twin_tro_grasp.yaml")
     logs = []
