@@ -119,16 +119,16 @@ class BusyModel(Node):
     def start(self) -> None:
         import torch
 
+        from planner.grasp_models.sampling import TROSampler
         from planner.grasp_models.weights import build_model
 
         torch.set_num_threads(1)
-        self.model, _ = build_model(self.params.preset, ["leap"])
-        self.model.eval()
-        self.clouds = torch.randn(self.params.batch, 512, 3) * 0.05
-        self.nodes = self.model.object_nodes(self.clouds)
+        model, _ = build_model(self.params.preset, ["leap"])
+        model.eval()
+        self.sampler = TROSampler(model)
+        self.nodes = model.object_nodes(torch.randn(self.params.batch, 512, 3) * 0.05)
 
     def tick(self, now_ns: int) -> None:
         import torch
 
-        with torch.no_grad():
-            self.model.sample(self.nodes, "leap", torch.Generator().manual_seed(0))
+        self.sampler(self.nodes, "leap", torch.Generator().manual_seed(0))

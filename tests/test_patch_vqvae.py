@@ -8,6 +8,7 @@ import yaml
 
 from deploy.cli import main
 from planner.grasp_models.patch_vqvae import PatchVQVAE, PatchVQVAEConfig, load_patch_vqvae, save_patch_vqvae
+from planner.grasp_models.sampling import TROSampler
 from planner.grasp_models.tro_graph import object_nodes
 from tests.helpers import random_grasps
 
@@ -87,5 +88,5 @@ def test_grasp_model_on_frozen_tokens_trains_the_denoiser_only_and_round_trips(t
     loaded, _, meta = load_checkpoint(path)
     assert meta["patch_vqvae"]["levels"] == [64, 32]
     model.eval()
-    same = [m.sample(m.object_nodes(cloud), "leap", torch.Generator().manual_seed(3)) for m in (model, loaded)]
+    same = [TROSampler(m)(m.object_nodes(cloud), "leap", torch.Generator().manual_seed(3)) for m in (model, loaded)]
     assert torch.allclose(same[0], same[1], atol=1e-5)

@@ -11,6 +11,7 @@ from core.robots.hand_model import HandModel
 from core.robots.kinematics import pose_matrix
 from deploy.cli import main
 from planner.grasp_data.dataset import ObjectGrasps
+from planner.grasp_models.sampling import TROSampler
 from planner.grasp_models.train import TrainConfig, Trainer
 from planner.grasp_models.weights import load_checkpoint
 
@@ -57,7 +58,7 @@ def test_trains_checkpoints_resumes_and_samples(synthetic_dataset, tmp_path):
     model, hands, meta = load_checkpoint(path)
     assert meta["hands"] == ["leap"] and meta["epoch"] == 3 and meta["dataset_version"] == 1
     cloud = torch.randn(2, 128, 3) * 0.03
-    poses = model.sample(model.object_nodes(cloud), "leap", torch.Generator().manual_seed(0))
+    poses = TROSampler(model)(model.object_nodes(cloud), "leap", torch.Generator().manual_seed(0))
     assert poses.shape == (2, 17, 4, 4) and torch.isfinite(poses).all()
 
 

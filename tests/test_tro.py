@@ -7,6 +7,7 @@ import torch
 from core.robots.description import load_assembly
 from core.robots.hand_model import HandModel
 from core.robots.kinematics import pose_matrix
+from planner.grasp_models.sampling import SamplingConfig, TROSampler
 from planner.grasp_models.schedulers import DDIMScheduler, DDPMScheduler
 from planner.grasp_models.se3 import pose_to_vector, relative_vector, so3_exp, so3_log, vector_to_pose
 from planner.grasp_models.tro_denoiser import DenoiserConfig
@@ -86,7 +87,7 @@ def test_ddim_is_deterministic_without_noise_and_stochastic_with():
 def leap_model():
     hand = HandModel(load_assembly("leap"))
     spec = HandGraphSpec.from_hand_model("leap", hand, 25)
-    cfg = TROConfig(denoiser=DenoiserConfig.preset("tiny"), patches=8, neighbours=16, sampling_steps=10)
+    cfg = TROConfig(denoiser=DenoiserConfig.preset("tiny"), patches=8, neighbours=16)
     torch.manual_seed(0)
     model = TROGraspModel(cfg, {"leap": spec}, {"leap": hand.link_names.index("palm_lower")})
     return hand, model
@@ -113,7 +114,7 @@ def test_padding_is_masked(leap_model):
         junk = spec.pad(psi)
         junk[:, n:] = torch.randn_like(junk[:, n:]) * 5
         eps_junk = padded_forward(junk)
-        trimmed = model._predict(psi, t, nodes, spec)
+        trimmed = model.predict_noise(psi, t, nodes, spec)
     assert spec.mask.sum() == n < len(spec.mask)
     assert torch.allclose(eps, eps_junk, atol=1e-5)  # padded slots change nothing
     assert (eps[:, n:] == 0).all()
@@ -144,8 +145,9 @@ def test_sampling_shapes_and_palm_guidance(leap_model):
     cloud, poses = random_grasps(hand, 3, 5)
     palm = model.palm_links["leap"]
     nodes = model.object_nodes(cloud)
-    free = model.sample(nodes, "leap", torch.Generator().manual_seed(0))
-    guided = model.sample(nodes, "leap", torch.Generator().manual_seed(0), condition=poses)
+    sample = TROSampler(model, SamplingConfig(steps=10))
+    free = sample(nodes, "leap", torch.Generator().manual_seed(0))
+    guided = sample(nodes, "leap", torch.Generator().manual_seed(0), condition=poses)
     assert free.shape == guided.shape == (3, len(hand.link_names), 4, 4)
     assert torch.isfinite(guided).all()
 
@@ -260,8 +262,7 @@ def test_sampler_reproduces_an_overfit_grasp():
         loss.backward()
         optimiser.step()
     model.eval()
-    with torch.no_grad():
-        out = model.sample(model.object_nodes(cloud.expand(4, -1, -1)), "leap", torch.Generator().manual_seed(1))
+    out = TROSampler(model)(model.object_nodes(cloud.expand(4, -1, -1)), "leap", torch.Generator().manual_seed(1))
     error = (out[..., :3, 3] - poses[..., :3, 3]).norm(dim=-1)
     assert error.mean() < 0.01 and error.max() < 0.03
     assert HandIK(hand).solve(out).position_error.max() < 0.03

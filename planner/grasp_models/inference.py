@@ -14,6 +14,7 @@ import torch
 from core.robots.hand_ik import HandIK, HandIKConfig
 from planner.grasp_models import DEFAULT_CHECKPOINT
 from planner.grasp_models.refine import ABTTA, ABTTAConfig
+from planner.grasp_models.sampling import SamplingConfig, TROSampler
 from planner.grasp_models.weights import load_checkpoint
 
 
@@ -42,8 +43,10 @@ class GraspGenerator:
     """T(R,O) sampling -> hand IK -> AB-TTA refinement against the object cloud (`refine=None`: the model's
     grasps as they are, e.g. to measure the model alone)."""
 
-    def __init__(self, model, hands: dict, refine: ABTTAConfig | None = ABTTAConfig()):
+    def __init__(self, model, hands: dict, refine: ABTTAConfig | None = ABTTAConfig(),
+                 sampling: SamplingConfig = SamplingConfig()):
         self.model, self.hands = model, hands
+        self.sampler = TROSampler(model, sampling)
         # no restarts or Adam polish: they chase < 1 mm fits of FK-consistent targets, which sampled link
         # poses never are; for them they cost 20x the plain least squares and fit no better
         self.ik = {h: HandIK(m, HandIKConfig(restart_above=math.inf)) for h, m in hands.items()}
@@ -79,7 +82,7 @@ class GraspGenerator:
         if cond is not None and cond.shape[0] != count:
             raise ValueError(f"{cond.shape[0]} conditions for {count} grasps")
         generator = torch.Generator().manual_seed(seed)
-        poses = self.model.sample(self.model.object_nodes(clouds), hand, generator, cond)
+        poses = self.sampler(self.model.object_nodes(clouds), hand, generator, cond)
         if not torch.isfinite(poses).all():
             raise RuntimeError("the grasp model produced NaN or inf link poses")
         solved = self.ik[hand].solve(poses)

@@ -1,24 +1,20 @@
-"""T(R,O) Grasp: training loss and (conditioned) sampling over the graph
-denoiser, for one or several hands (paper Sec. III-B/C).
-
-Sampling returns link poses in the object frame; joints come from the batched
-hand IK (core.robots.hand_ik).
-"""
+"""T(R,O) Grasp: the graph denoiser over link poses for one or several hands, and its training loss (paper
+Sec. III-B/C). Sampling - the DDIM loop with palm-conditioned guidance - is the pipeline in
+planner/grasp_models/sampling.py, apart from the network it drives (as diffusers keeps its schedulers and
+pipelines apart from the models)."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 
 import torch
 from torch import nn
 
 from planner.grasp_models.patch_vqvae import PatchVQVAE
-from planner.grasp_models.schedulers import DDIMScheduler, DDPMScheduler, DiffusionSchedule
-from planner.grasp_models.se3 import so3_exp
+from planner.grasp_models.schedulers import DDPMScheduler, DiffusionSchedule
 from planner.grasp_models.tro_denoiser import DenoiserConfig, TRODenoiser
 from planner.grasp_models.tro_graph import (
-    HandGraphSpec, ObjectNodes, denormalise_poses, link_link_edges, normalise_poses, object_link_edges, object_nodes,
+    HandGraphSpec, ObjectNodes, link_link_edges, normalise_poses, object_link_edges, object_nodes,
 )
 
 
@@ -30,12 +26,8 @@ class TROConfig:
     points: int = 512
     max_links: int = 25
     diffusion: DiffusionSchedule = field(default_factory=DiffusionSchedule)
-    sampling_steps: int = 20  # M
-    noise_scale: float = 0.2  # lambda
     gamma_p: float = 1.0
     gamma_r: float = 1.0
-    guidance_strength: float = 0.5  # g_s
-    condition_t: int = 583  # t*: noise matching a ~90 deg rotation error
 
 
 class TROGraspModel(nn.Module):
@@ -66,7 +58,7 @@ class TROGraspModel(nn.Module):
         with torch.no_grad():
             return replace(nodes, features=self.patch_vqvae.tokens(nodes, clouds))
 
-    def _predict(self, psi_t: torch.Tensor, t: torch.Tensor, nodes: ObjectNodes, spec: HandGraphSpec) -> torch.Tensor:
+    def predict_noise(self, psi_t: torch.Tensor, t: torch.Tensor, nodes: ObjectNodes, spec: HandGraphSpec) -> torch.Tensor:
         """Noise on the hand's real links, psi_t (B, L_hand, 6). The graph pads links to `max_links` with a
         mask, but a masked slot is only ever a masked attention source or a target nobody reads, so running
         the denoiser on the real links alone gives the same outputs for a fraction of the edge tensors
@@ -84,46 +76,5 @@ class TROGraspModel(nn.Module):
         x0 = normalise_poses(link_poses, nodes)
         t = self.train_scheduler.sample_timesteps(len(x0), generator).to(x0.device)
         noise = torch.randn(x0.shape, generator=generator).to(x0)
-        err = (self._predict(self.train_scheduler.add_noise(x0, noise, t), t, nodes, spec) - noise).square()
+        err = (self.predict_noise(self.train_scheduler.add_noise(x0, noise, t), t, nodes, spec) - noise).square()
         return (self.config.gamma_p * err[..., :3].mean() + self.config.gamma_r * err[..., 3:].mean())
-
-    @torch.no_grad()
-    def sample(self, nodes: ObjectNodes, hand: str, generator: torch.Generator | None = None,
-               condition: torch.Tensor | None = None) -> torch.Tensor:
-        """Link poses (B, L_hand, 4, 4) in the object frame.
-
-        `condition` (B, L_hand, 4, 4): an initial hand status (e.g. the previous
-        grasp in closed loop): sampling starts from it noised to t* and the palm
-        orientation is guided towards it (Eq. 16-19)."""
-        cfg, spec = self.config, self.hands[hand]
-        ddim = DDIMScheduler(cfg.diffusion, cfg.sampling_steps, cfg.noise_scale)
-        shape = (nodes.centres.shape[0], len(spec.link_names), 6)
-        start, palm_target = 0, None
-        if condition is None:
-            x = torch.randn(shape, generator=generator).to(nodes.centres)
-        else:
-            start = ddim.start_index(cfg.condition_t)
-            x0_init = normalise_poses(condition.to(nodes.centres), nodes)
-            x = ddim.noise_to(x0_init, int(ddim.timesteps[start]), generator)
-            palm_target = condition[:, self.palm_links[hand], :3, :3].to(nodes.centres)
-        for i in range(start, len(ddim.timesteps)):
-            t = int(ddim.timesteps[i])
-            eps = self._predict(x, torch.full((shape[0],), t, device=x.device), nodes, spec)
-            x0 = None
-            if palm_target is not None:
-                strength = cfg.guidance_strength * math.sin(0.5 * math.pi * (i + 1) / len(ddim.timesteps))
-                x0 = self._guide(ddim.predict_x0(x, eps, t), palm_target, self.palm_links[hand], strength)
-                eps = ddim.eps_from_x0(x, x0, t)
-            x = ddim.step(x, eps, i, generator, x0=x0)
-        return denormalise_poses(x, nodes)
-
-    @staticmethod
-    def _guide(x0: torch.Tensor, palm_target: torch.Tensor, palm: int, strength: float) -> torch.Tensor:
-        """Eq. 17-18: one gradient step of the SO(3) geodesic distance of the palm."""
-        with torch.enable_grad():
-            x0 = x0.detach().requires_grad_()
-            rot = so3_exp(x0[:, palm, 3:])
-            cos = ((palm_target @ rot.transpose(-1, -2)).diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2
-            geodesic = torch.acos(cos.clamp(-1 + 1e-6, 1 - 1e-6)).sum()
-            (grad,) = torch.autograd.grad(geodesic, x0)
-        return (x0 - strength * grad).detach()
