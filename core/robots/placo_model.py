@@ -16,11 +16,13 @@ class WholeBodyModel:
     """PlaCo always adds a floating base; it is pinned at the identity, so frame
     poses are in the assembly's root frame (`base` for an arm + hand)."""
 
-    def __init__(self, assembly: Assembly, collisions: bool = False):
+    def __init__(self, assembly: Assembly, collisions: bool = False, urdf: str | None = None):
+        """`urdf`: the assembly's URDF as a planner prepared it (e.g. with the table and box collisions:
+        planner.motion.whole_body_ik); default: the assembly's own, without visuals."""
         self.assembly = assembly
         self.joint_names = assembly.joint_names
         flags = 0 if collisions else placo.Flags.ignore_collisions
-        self.robot = placo.RobotWrapper("", flags, assembly.urdf(visuals=False))
+        self.robot = placo.RobotWrapper("", flags, urdf if urdf is not None else assembly.urdf(visuals=False))
         missing = set(self.joint_names) - set(self.robot.joint_names())
         if missing:
             raise ValueError(f"PlaCo model of {assembly.name} lacks joints {sorted(missing)}")

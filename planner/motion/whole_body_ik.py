@@ -28,6 +28,7 @@ import placo
 
 from core.robots.description import Assembly
 from core.robots.geometry import Primitive, bounding_box, collision_primitives, origin_matrix
+from core.robots.placo_model import WholeBodyModel
 from core.robots.workcell import Table
 
 TABLE_LINK = "table"
@@ -168,10 +169,9 @@ class WholeBodyIK:
         self.joint_names = assembly.joint_names
         self.arm_joints = assembly.arm.config.joint_names
         self.hand_joints = assembly.hand.config.joint_names
-        urdf = _planning_urdf(assembly.urdf(visuals=False), config.table, assembly.root_link)
-        flags = 0 if config.collisions else placo.Flags.ignore_collisions
-        self.robot = placo.RobotWrapper("", flags, urdf)
-        self.robot.set_T_world_fbase(np.eye(4))
+        self.model = WholeBodyModel(assembly, config.collisions,
+                                    _planning_urdf(assembly.urdf(visuals=False), config.table, assembly.root_link))
+        self.robot = self.model.robot
         self.pairs = collision_pairs(assembly) if config.collisions else []
         if self.pairs:
             with tempfile.TemporaryDirectory() as tmp:
@@ -187,26 +187,18 @@ class WholeBodyIK:
         self._shoulder = self._frame_at(self.home, _child(assembly, self.arm_joints[1]))[:3, 3]
 
     # --- kinematics helpers ---
-    def _set(self, q: np.ndarray) -> None:
-        for name, value in zip(self.joint_names, q):
-            self.robot.set_joint(name, float(value))
-        self.robot.update_kinematics()
-
-    def _q(self) -> np.ndarray:
-        return np.array([self.robot.get_joint(n) for n in self.joint_names])
-
     def _frame_at(self, q: np.ndarray, frame: str) -> np.ndarray:
-        self._set(q)
-        return np.asarray(self.robot.get_T_world_frame(frame))
+        self.model.set_joints(q)
+        return self.model.frame_pose(frame)
 
     def forward(self, q: np.ndarray, frames: list[str]) -> dict[str, np.ndarray]:
         """Frame poses (4x4, base frame) at configuration q."""
-        self._set(np.asarray(q, dtype=float))
-        return {f: np.asarray(self.robot.get_T_world_frame(f)).copy() for f in frames}
+        self.model.set_joints(np.asarray(q, dtype=float))
+        return {f: self.model.frame_pose(f).copy() for f in frames}
 
     def clearance(self, q: np.ndarray) -> float:
         """m between the closest collision pair (links, table) at configuration q."""
-        self._set(np.asarray(q, dtype=float))
+        self.model.set_joints(np.asarray(q, dtype=float))
         return self.min_clearance()
 
     def min_clearance(self) -> float:
@@ -282,7 +274,7 @@ class WholeBodyIK:
         # the posture pulls joints no task constrains: the arm to where it is, the fingers to the grasp's
         posture = self.seeds(target, current)[0][1]
         for name, seed in self.seeds(target, current):
-            self._set(seed)
+            self.model.set_joints(seed)
             solver = self._build(target, posture)
             for _ in range(self.config.iterations):
                 try:
@@ -296,14 +288,14 @@ class WholeBodyIK:
                     break
             dp, dr, tips = self.errors(target)
             score = dp + np.radians(dr) * 0.1 + sum(tips.values())
-            q = self._q()
+            q = self.model.joints()
             candidate = (score, name, q, dp, dr, tips, self.min_clearance())
             if best is None or score < best[0]:
                 best = candidate
             if self._converged(dp, dr, tips):
                 break
         score, name, q, dp, dr, tips, clearance = best
-        self._set(q)
+        self.model.set_joints(q)
         converged = self._converged(dp, dr, tips)
         reason = "" if converged else self._reason(q, dp, dr, clearance)
         return IKResult(q, converged, reason, dp, dr, tips, clearance, name, iterations, time.perf_counter() - start)
