@@ -181,7 +181,6 @@ class MotionNode(Node):
         self.verdict: str | None = None
         self.waiting_since: float | None = None
         """Control-clock time since the node has been waiting to plan (None while an attempt runs)."""
-        self.reported = 0
         self.cycles = 0
         """Control cycles since start: the node's clock (cycles / control_hz), the driver's pace rather than the
         wall's, so phase durations (closing, settling) mean the same in a slowed-down simulation."""
@@ -260,7 +259,6 @@ class MotionNode(Node):
             self.executor = GraspExecutor(plan, trajectory, len(self.arm_names), self.fingers, p.execution,
                                           finger_names=tuple(self.assembly.hand.config.fingertip_links),
                                           thumb=self.assembly.hand.config.thumb_tip)
-            self.reported = 0  # a retry's executor starts its own transition list: report its approach too
             self.executor.start(now, float(self.object_pose[2, 3]))
             self.stamp0, self.cycle = self.io.now_ns(), 0
             self.guard.reset(self.arm_names + self.hand_names, q, self.stamp0 / 1e9)
@@ -372,15 +370,14 @@ class MotionNode(Node):
         if self.executor is None:
             return
         height = float(self.object_pose[2, 3]) if self.object_pose is not None else None
-        before = self.executor.phase
+        ended = self.executor.outcome
         target = self.executor.update(now, q, height)
         self.cycle += 1
-        for tr in self.executor.transitions[self.reported:]:
+        for tr in self.executor.new_transitions():
             level = Level.ERROR if tr.target.value in ("failed", "aborted") else Level.INFO
             self.io.report(level, f"grasp_{tr.target.value}", f"{tr.source.value} -> {tr.target.value}: {tr.reason}")
-        self.reported = len(self.executor.transitions)
-        if self.executor.phase != before and self.verdict is None:
-            self._after(self.executor.phase)
+        if ended is None and self.executor.outcome is not None and self.verdict is None:
+            self._after(self.executor.outcome)
         # in a terminal phase the trajectory rests at its last target, which keeps streaming: the drivers'
         # watchdogs see a live controller, and a hand keeps squeezing what it lifted
         # stamps on the trajectory's clock: one control period apart, whatever the scheduling jitter
@@ -392,29 +389,21 @@ class MotionNode(Node):
             self.io.report(Level.ERROR, f"command_rejected:{exc.reason}", str(exc))
             self.executor.update(now, q, height, fault=f"command rejected: {exc}")
             if self.verdict is None:
-                self._after(Phase.ABORTED)
+                self._after(self.executor.outcome)
             return
         n = len(self.arm_names)
         self.io.publish("arm_targets", JointTargets(stamp, self.assembly.root_link, self.arm_names, checked.position[:n]))
         self.io.publish("hand_targets", JointTargets(stamp, self.assembly.root_link, self.hand_names, checked.position[n:]))
 
-    def _after(self, phase) -> None:
-        """The verdict once an attempt ends for good; after a failure with attempts left, wait for the object to
-        settle and be seen again."""
-        from planner.motion.grasp_execution import Phase
-
-        last = self.executor.transitions[-1].reason
-        if phase == Phase.DONE:
-            self._final("lifted", last)
-        elif phase == Phase.ABORTED:
-            self._final("fault", last)
-        elif phase == Phase.FAILED:
-            failure = self.executor.failure
-            reason = next((t.reason for t in reversed(self.executor.transitions) if t.target.value == "retreat"), last)
-            if self.attempts >= self.params.attempts:
-                self._final(failure, f"{reason} (attempt {self.attempts} of {self.params.attempts})")
-            else:
-                self.fresh_after_ns = self.io.now_ns()  # candidates from a frame taken after the attempt
+    def _after(self, outcome) -> None:
+        """The verdict once an attempt ends for good (planner.motion.grasp_execution.Outcome); after a failure
+        with attempts left, wait for the object to settle and be seen again."""
+        if outcome.verdict in ("lifted", "fault"):
+            self._final(outcome.verdict, outcome.reason)
+        elif self.attempts >= self.params.attempts:
+            self._final(outcome.verdict, f"{outcome.reason} (attempt {self.attempts} of {self.params.attempts})")
+        else:
+            self.fresh_after_ns = self.io.now_ns()  # candidates from a frame taken after the attempt
 
     def on_safe_stop(self, reason: str) -> None:
         if self.executor is not None:

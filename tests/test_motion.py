@@ -254,6 +254,9 @@ def test_twin_grasps_lifts_and_holds_a_cylinder(assembly, ik):
     assert phases == [Phase.APPROACH, Phase.GRASP, Phase.CLOSE, Phase.LIFT, Phase.HOLD, Phase.DONE], executor.transitions
     assert executor.transitions[-1].time_s - executor.transitions[-2].time_s >= 2.0  # held 2 s before done
     assert "finger(s) blocked" in executor.transitions[-1].reason and "thumb_tip_head" in executor.transitions[-3].reason
+    assert executor.outcome.verdict == "lifted" and executor.outcome.reason == executor.transitions[-1].reason
+    fresh = executor.new_transitions()
+    assert fresh == executor.transitions and executor.new_transitions() == []  # each reported once
     scene.step(240)  # held for another second: not dropped
     assert scene.object_pose("cylinder")[2, 3] - z0 > 0.09
 
@@ -266,7 +269,8 @@ def test_a_close_on_nothing_closes_further_then_gives_up_without_lifting(assembl
     phases = [tr.target for tr in executor.transitions]
     assert Phase.LIFT not in phases and phases[-3:] == [Phase.RETREAT, Phase.RETURN, Phase.FAILED], executor.transitions
     assert phases.count(Phase.CLOSE) == 1 + executor.config.max_close_steps
-    assert executor.failure == "no_contact"
+    assert executor.failure == "no_contact" and executor.outcome.verdict == "no_contact"
+    assert executor.outcome.reason.startswith("the close found 0 finger(s)")  # why it retreated, not "back at the start"
 
 
 def test_an_object_taken_out_of_the_hand_is_a_slip(assembly, ik):

@@ -200,6 +200,15 @@ TERMINAL = (Phase.DONE, Phase.FAILED, Phase.ABORTED)
 
 
 @dataclass(frozen=True)
+class Outcome:
+    """How an attempt ended: `verdict` lifted (held through the hold), no_contact, slipped, timeout or fault,
+    and `reason`, the executor's own words for it."""
+
+    verdict: str
+    reason: str
+
+
+@dataclass(frozen=True)
 class Transition:
     time_s: float
     source: Phase
@@ -235,6 +244,25 @@ class GraspExecutor:
         self._steps = 0
         self._slipping_since: float | None = None
         self._object_start: float | None = None
+        self._reported = 0
+
+    @property
+    def outcome(self) -> Outcome | None:
+        """How the attempt ended; None while it runs (returning to the start after a failure included)."""
+        if self.phase not in TERMINAL:
+            return None
+        last = self.transitions[-1].reason
+        if self.phase == Phase.DONE:
+            return Outcome("lifted", last)
+        if self.phase == Phase.ABORTED:
+            return Outcome("fault", last)
+        return Outcome(self.failure, next((t.reason for t in reversed(self.transitions) if t.target == Phase.RETREAT), last))
+
+    def new_transitions(self) -> list[Transition]:
+        """The transitions made since the last call (for a caller that reports each once)."""
+        fresh = self.transitions[self._reported:]
+        self._reported = len(self.transitions)
+        return fresh
 
     def _go(self, now: float, phase: Phase, reason: str, target: np.ndarray | None = None, speed: float = 1.0) -> None:
         self.transitions.append(Transition(now, self.phase, phase, reason))

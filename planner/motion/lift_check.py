@@ -141,12 +141,15 @@ class LiftCheck:
         pushed = float(np.linalg.norm(end[:2, 3] - start[:2, 3])) if pushed is None else pushed
         found = dict(phases=tuple(tr.target.value for tr in executor.transitions), lifted_with=executor.lifted_with,
                      held_with=executor.held_with, pushed=pushed)
-        why = [tr.reason for tr in executor.transitions if tr.target in (Phase.RETREAT, Phase.DONE, Phase.ABORTED)]
-        reason = why[0] if why else (executor.transitions[-1].reason if executor.transitions else "")
-        if executor.phase == Phase.DONE:
+        outcome = executor.outcome
+        if outcome is None:  # still running when the check's time ran out
+            last = executor.transitions[-1].reason if executor.transitions else ""
+            why = next((t.reason for t in reversed(executor.transitions) if t.target == Phase.RETREAT), last)
+            return LiftResult(False, executor.failure or "timeout", why, rise, **found)
+        if outcome.verdict == "lifted":
             held = rise > c.min_rise
-            return LiftResult(held, "lifted" if held else "dropped", reason, rise, **found)
-        return LiftResult(False, executor.failure or "timeout", reason, rise, **found)
+            return LiftResult(held, "lifted" if held else "dropped", outcome.reason, rise, **found)
+        return LiftResult(False, outcome.verdict, outcome.reason, rise, **found)
 
 
 class LiftPrediction:
