@@ -2,8 +2,8 @@
 
 One view shows the object's near side (and, from above, its top); the rest is guessed with the symmetry
 prior of shape completion (Bohg et al., "Mind the gap", ICRA 2011): most household objects are mirror
-symmetric about a vertical plane, here the plane across the line of sight half-way between the nearest and
-the farthest visible points. The visible points, their mirror image, and both dropped onto the table they
+symmetric about a vertical plane, here a plane across the line of sight, half the object's depth behind its
+nearest visible point (the depth at least its width). The visible points, their mirror image, and both dropped onto the table they
 stand on, wrapped in their convex hull: a closed, convex, slightly generous solid. Checked on the pipeline's
 own candidates (bench/candidate_lifts.py), a lift simulated on this hull predicts the lift on the true object
 with an ROC AUC of 0.86. A concave object (a hammer lying down) is completed as two convex parts instead
@@ -47,7 +47,11 @@ def view_parts(points: np.ndarray, camera: np.ndarray, table_z: float = 0.0,
 
 
 def completed_points(points: np.ndarray, camera: np.ndarray, table_z: float = 0.0) -> np.ndarray:
-    """The visible points, their mirror image across the line of sight, and both dropped onto the table."""
+    """The visible points, their mirror image, and both dropped onto the table. The mirror plane stands across
+    the line of sight, behind the nearest visible point by half the object's depth, the depth taken as at
+    least its width across the line of sight: a round object shows only its front half (mirrored across the
+    middle of what is seen, a bottle's hidden back came out 2 cm short - the side the arm approaches from),
+    a box seen face-on shows no depth at all."""
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or points.shape[1] != 3 or len(points) < 4 or not np.isfinite(points).all():
         raise ValueError(f"a view hull needs at least 4 finite (N, 3) points, got {points.shape}")
@@ -57,7 +61,8 @@ def completed_points(points: np.ndarray, camera: np.ndarray, table_z: float = 0.
         raise ValueError("the camera is straight above the object: no line of sight to mirror across")
     sight /= np.linalg.norm(sight)
     depth = points @ sight
-    middle = 0.5 * (depth.min() + depth.max())
+    across = points[:, :2] @ np.array([-sight[1], sight[0]])
+    middle = depth.min() + 0.5 * max(np.ptp(depth), np.ptp(across))
     mirrored = points - 2.0 * (depth - middle)[:, None] * sight
     solid = np.concatenate([points, mirrored])
     dropped = solid.copy()

@@ -59,6 +59,9 @@ def test_the_view_hull_completes_a_cylinder_seen_from_one_side():
     signed = np.einsum("fi,fi->f", np.cross(vertices[triangles[:, 1]] - vertices[triangles[:, 0]],
                                            vertices[triangles[:, 2]] - vertices[triangles[:, 0]]), vertices[triangles[:, 0]])
     assert signed.sum() / 6 == pytest.approx(np.pi * 0.03**2 * 0.12, rel=0.15)  # outward winding: positive volume
+    side = points[points[:, 2] < 0.11]  # the near side alone (a camera level with the top): no depth seen
+    assert np.ptp(side[:, 0]) < 0.031
+    assert np.ptp(view_hull(side, camera)[0][:, :2], axis=0) == pytest.approx([0.06, 0.06], abs=0.008)
     with pytest.raises(ValueError, match="straight above"):
         view_hull(points, np.array([0.5, 0.0, 1.0]) + [points.mean(0)[0] - 0.5, points.mean(0)[1], 0])
 
