@@ -10,7 +10,7 @@ from the first depth frame to the lift, the wall time it cost, the feasible
 share of the first ranking and how far the object rose and stayed up; then the
 lift rate and the failure reasons (table, bar chart PNG).
 
-    python bench/pipeline.py --episodes 50 [--seed 0] [--graph configs/graphs/twin_tro_grasp.yaml]
+    python bench/pipeline.py --episodes 50 [--seed 0] [--graph configs/graphs/twin_tro_grasp.yaml] [--checkpoint F]
 """
 
 from __future__ import annotations
@@ -118,11 +118,15 @@ def main() -> None:
                         help="comma-separated episode numbers: run just these (e.g. an earlier run's failures)")
     parser.add_argument("--known-mesh", action="store_true",
                         help="perception registers each episode's object mesh (the generator sees all of it)")
+    parser.add_argument("--checkpoint", type=Path, help="the grasp node's model (default: the graph's, else the shipped one)")
     parser.add_argument("--keep-logs", type=Path, help="keep each episode's MCAP log in this folder")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "pipeline.json")
     args = parser.parse_args()
     graph = load_graph(args.graph)
     model = graph.nodes.get("grasps")
+    if args.checkpoint is not None:
+        model = replace(model, params={**model.params, "checkpoint": str(args.checkpoint)})
+        graph = replace(graph, nodes={**graph.nodes, "grasps": model})
     checkpoint = Path(model.params.get("checkpoint") or DEFAULT_CHECKPOINT) \
         if model is not None and model.cls == "planner.nodes.GraspModelNode" else None
     record = provenance(checkpoint, graph=str(args.graph), episodes=args.episodes, seed=args.seed,
