@@ -47,7 +47,9 @@ nodes:
     publishes: {grasps: /grasp/candidates}
   motion:
     class: planner.nodes.MotionNode   # clocked by /arm/state (120 Hz from the twin)
-    heartbeat_timeout_s: 30.0   # ranking solves IK for every candidate, and predicting lifts simulates some
+    # ranking solves IK for every candidate, and predicting lifts simulates up to predict_limit of them in the
+    # same callback: seconds each on a loaded core (30 s was overrun once with three benchmarks sharing 2 cores)
+    heartbeat_timeout_s: 120.0
     # predict_lift: a candidate is executed only if its lift, simulated on the solid completed from the cloud,
     # holds (docs/motion.md)
     params: {control_hz: 120, object_frame: object, attempts: 3, predict_lift: true, predict_sets: 3,
