@@ -63,13 +63,30 @@ class NodeSpec:
 
 
 @dataclass(frozen=True)
+class TLSSpec:
+    """Mutual TLS between hosts: every host has a certificate signed by the lab's own CA and accepts only
+    peers that show one (PEM files; the key readable by this user alone)."""
+
+    root_ca: str
+    """The CA certificate that signed every host's certificate."""
+    certificate: str
+    """This host's certificate (its name or address in the subject alternative names)."""
+    private_key: str
+    """This host's private key."""
+
+
+@dataclass(frozen=True)
 class HostSpec:
     listen: list[str] = field(default_factory=lambda: ["private"])
     """Zenoh endpoints this host's supervisor listens on. Default `private`: a Unix socket in a folder only
     this user may enter (deploy/transport.py); `private:fixed` names it by the graph, so `deploy estop`
-    finds it; TCP endpoints off loopback need `deploy run --insecure` (the bus has no authentication)."""
+    finds it; `tls/<address>:<port>` with `tls` set reaches other hosts and lets in only those with a
+    certificate of the lab's CA; other TCP endpoints off loopback need `deploy run --insecure` (no
+    authentication there)."""
     connect: list[str] = field(default_factory=list)
-    """Endpoints of other hosts' supervisors to join."""
+    """Endpoints of other hosts' supervisors to join (`tls/...` with `tls` set)."""
+    tls: TLSSpec | None = None
+    """Mutual TLS for this host's `tls/` endpoints."""
 
 
 @dataclass(frozen=True)
@@ -231,6 +248,11 @@ def validate(graph: GraphConfig, source: str | Path) -> None:
     if graph.heartbeat_timeout_s <= graph.heartbeat_period_s:
         raise ConfigError(source, "heartbeat_timeout_s", f"{graph.heartbeat_timeout_s} s is not longer than the "
                           f"heartbeat period {graph.heartbeat_period_s} s: every node would be lost")
+    for name, host in graph.hosts.items():
+        uses_tls = [e for e in host.listen + host.connect if e.startswith("tls/")]
+        if uses_tls and host.tls is None:
+            raise ConfigError(source, f"hosts.{name}.tls", f"endpoints {uses_tls} need the host's certificates "
+                              "(tls: {root_ca: ..., certificate: ..., private_key: ...})")
     if not (math.isfinite(graph.safe_stop_grace_s) and graph.safe_stop_grace_s >= 0):
         raise ConfigError(source, "safe_stop_grace_s", f"must be >= 0 s, got {graph.safe_stop_grace_s}")
     if graph.lockstep:

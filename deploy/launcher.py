@@ -308,19 +308,20 @@ class ProcessLauncher:
     """One OS process per process group of `host`; this process is the host's Zenoh router."""
 
     def __init__(self, graph: GraphConfig, host: str = "local", insecure: bool = False):
-        """`insecure`: listen off loopback although the bus authenticates nobody (a trusted lab network)."""
+        """`insecure`: listen off loopback on endpoints that authenticate nobody (a trusted lab network);
+        `tls/` endpoints of a host with `tls` need no such leave: mutual TLS lets in only the lab CA's hosts."""
         if host not in graph.hosts:
             raise ValueError(f"host {host!r} not in the graph's hosts {sorted(graph.hosts)}")
         self.graph, self.host = graph, host
         spec = graph.hosts[host]
-        exposed = [e for e in spec.listen if off_loopback(e)]
+        exposed = [e for e in spec.listen if off_loopback(e) and not (e.startswith("tls/") and spec.tls is not None)]
         if exposed and not insecure:
             raise BusError(f"host {host!r} would listen on {', '.join(exposed)}, reachable from other machines, and "
                            "the bus authenticates nobody there (anyone could read it or publish commands); use a "
                            "private or loopback endpoint, or pass --insecure on a trusted, isolated network")
         listen = [resolve_endpoint(e, graph.name) for e in spec.listen]
         self.endpoint = listen[0]
-        self.bus = ZenohBus(graph.name, "router", listen, spec.connect)
+        self.bus = ZenohBus(graph.name, "router", listen, spec.connect, spec.tls)
         self.supervisor = Supervisor(graph, self.bus, host)
         self.workers: list[ProcessWorker] = []
 

@@ -167,7 +167,8 @@ def free_loopback_endpoint() -> str:
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
-def zenoh_config(mode: str, listen: list[str], connect: list[str]):
+def zenoh_config(mode: str, listen: list[str], connect: list[str], tls=None):
+    """`tls` (deploy.graph.TLSSpec): mutual TLS on the `tls/` endpoints, peers checked against the CA."""
     import zenoh
 
     config = zenoh.Config()
@@ -175,7 +176,29 @@ def zenoh_config(mode: str, listen: list[str], connect: list[str]):
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("listen/endpoints", json.dumps(listen))
     config.insert_json5("connect/endpoints", json.dumps(connect))
+    if tls is not None:
+        files = tls_files(tls)
+        config.insert_json5("transport/link/tls", json.dumps({
+            "root_ca_certificate": files["root_ca"], "enable_mtls": True, "verify_name_on_connect": True,
+            "listen_certificate": files["certificate"], "listen_private_key": files["private_key"],
+            "connect_certificate": files["certificate"], "connect_private_key": files["private_key"],
+        }))
     return config
+
+
+def tls_files(tls) -> dict[str, str]:
+    """The TLS spec's files, checked: each present, the private key readable by this user alone."""
+    files = {"root_ca": tls.root_ca, "certificate": tls.certificate, "private_key": tls.private_key}
+    for what, name in files.items():
+        path = Path(name).expanduser()
+        if not path.is_file():
+            raise BusError(f"tls {what}: no file {path}")
+        files[what] = str(path.resolve())
+    mode = Path(files["private_key"]).stat().st_mode
+    if mode & (stat.S_IRWXG | stat.S_IRWXO):
+        raise BusError(f"tls private_key {files['private_key']} is readable by others (mode {stat.filemode(mode)}): "
+                       "chmod 600 it")
+    return files
 
 
 class ZenohBus:
@@ -184,13 +207,14 @@ class ZenohBus:
     different hosts connect by the endpoints in the graph's hosts section.
     Key expressions are `tro/<graph>/<topic>`."""
 
-    def __init__(self, graph: str, mode: str, listen: list[str], connect: list[str]):
+    def __init__(self, graph: str, mode: str, listen: list[str], connect: list[str], tls=None):
         import zenoh
 
         self._zenoh = zenoh
         self.prefix = f"tro/{graph}"
+        config = zenoh_config(mode, listen, connect, tls)
         try:
-            self.session = zenoh.open(zenoh_config(mode, listen, connect))
+            self.session = zenoh.open(config)
         except zenoh.ZError as exc:
             where = (f"cannot listen on {', '.join(listen)} (in use: another graph running? `deploy estop` stops it)"
                      if listen else f"nothing answers at {', '.join(connect)}")

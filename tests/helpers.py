@@ -134,3 +134,53 @@ def random_grasps(hand, n, seed):
     wrist = pose_matrix(torch.randn(n, 3, generator=g) * 0.02 + torch.tensor([0.0, 0.0, 0.1]), torch.randn(n, 3, generator=g))
     cloud = torch.randn(n, 256, 3, generator=g) * 0.03
     return cloud, hand.link_poses(q, wrist)
+
+
+# --- a lab's TLS certificates -----------------------------------------------------------------------------
+
+
+def lab_certificates(folder: Path, hosts: tuple[str, ...], ca_name: str = "lab ca") -> dict[str, dict[str, str]]:
+    """A CA and, per host, a key and a certificate it signed for localhost / 127.0.0.1 (server and client
+    use), as PEM files in `folder` (keys 0600): host -> {root_ca, certificate, private_key}."""
+    import datetime
+    import ipaddress
+
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
+    now = datetime.datetime.now(datetime.timezone.utc)
+    folder.mkdir(parents=True, exist_ok=True)
+
+    def certificate(subject: str, key, issuer: x509.Name, signer, ca: bool):
+        builder = (x509.CertificateBuilder().subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, subject)]))
+                   .issuer_name(issuer).public_key(key.public_key()).serial_number(x509.random_serial_number())
+                   .not_valid_before(now - datetime.timedelta(minutes=5)).not_valid_after(now + datetime.timedelta(days=1))
+                   .add_extension(x509.BasicConstraints(ca=ca, path_length=None), critical=True))
+        if ca:
+            builder = builder.add_extension(x509.KeyUsage(True, False, False, False, False, True, True, False, False),
+                                            critical=True)
+        else:
+            builder = builder.add_extension(x509.SubjectAlternativeName(
+                [x509.DNSName("localhost"), x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]), critical=False)
+            builder = builder.add_extension(x509.ExtendedKeyUsage(
+                [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False)
+        return builder.sign(signer, hashes.SHA256())
+
+    ca_key = ec.generate_private_key(ec.SECP256R1())
+    ca_subject = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, ca_name)])
+    ca_cert = certificate(ca_name, ca_key, ca_subject, ca_key, ca=True)
+    ca_path = folder / "ca.pem"
+    ca_path.write_bytes(ca_cert.public_bytes(serialization.Encoding.PEM))
+    out = {}
+    for host in hosts:
+        key = ec.generate_private_key(ec.SECP256R1())
+        cert = certificate(host, key, ca_subject, ca_key, ca=False)
+        key_path, cert_path = folder / f"{host}.key", folder / f"{host}.pem"
+        key_path.write_bytes(key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
+                                               serialization.NoEncryption()))
+        key_path.chmod(0o600)
+        cert_path.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
+        out[host] = dict(root_ca=str(ca_path), certificate=str(cert_path), private_key=str(key_path))
+    return out

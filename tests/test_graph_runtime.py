@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -161,6 +162,60 @@ def test_two_hosts_with_explicit_endpoints(tmp_path):
         t.join(30)
     assert done, values(sink)
     assert values(sink) == [f"{2 * i}" for i in range(1, 51)]
+
+
+def test_hosts_with_the_labs_certificates_talk_over_mutual_tls_and_a_stranger_hears_nothing(tmp_path):
+    """Two routers on loopback TLS, each with a certificate of the lab's CA: a message crosses. A router whose
+    certificate another CA signed is refused, and a key others can read is refused before anything opens."""
+    from deploy.graph import TLSSpec
+    from deploy.transport import BusError, ZenohBus, free_loopback_endpoint
+
+    from tests.helpers import lab_certificates
+
+    lab = lab_certificates(tmp_path / "lab", ("arm_pc", "gpu_pc"))
+    stranger = lab_certificates(tmp_path / "other", ("laptop",), ca_name="someone else's ca")["laptop"]
+    endpoint = "tls/" + free_loopback_endpoint().split("/", 1)[1]
+    arm = ZenohBus("g", "router", [endpoint], [], TLSSpec(**lab["arm_pc"]))
+    heard: list[bytes] = []
+    arm.subscribe("/joints", lambda env: heard.append(env.payload))
+    try:
+        for tls, expect in ((TLSSpec(**lab["gpu_pc"]), True), (TLSSpec(**{**stranger, "root_ca": lab["gpu_pc"]["root_ca"]}), False)):
+            heard.clear()
+            other = ZenohBus("g", "router", [], [endpoint], tls)
+            publisher = other.publisher("/joints")
+            wait_for(publisher.matched, 5.0)
+            for _ in range(10):
+                publisher.put(b"q")
+                time.sleep(0.05)
+            assert wait_for(lambda: len(heard) >= 5, 3.0) == expect, (tls, heard)
+            other.close()
+    finally:
+        arm.close()
+    readable = tmp_path / "lab" / "arm_pc.key"
+    readable.chmod(0o644)
+    with pytest.raises(BusError, match="chmod 600"):
+        ZenohBus("g", "router", [endpoint], [], TLSSpec(**lab["arm_pc"]))
+
+
+def test_only_an_authenticated_endpoint_may_face_the_network_unasked(tmp_path):
+    from deploy.transport import BusError
+
+    from tests.helpers import lab_certificates
+
+    tls = lab_certificates(tmp_path / "lab", ("arm_pc",))["arm_pc"]
+    data = chain(tmp_path / "sink.txt")
+    with socket.socket() as s:
+        s.bind(("0.0.0.0", 0))
+        port = s.getsockname()[1]
+    data["hosts"] = {"local": {"listen": [f"tcp/0.0.0.0:{port}"]}}
+    with pytest.raises(BusError, match="authenticates nobody|--insecure"):
+        ProcessLauncher(graph_from_dict(data), "local")
+    data["hosts"] = {"local": {"listen": [f"tls/0.0.0.0:{port}"]}}
+    with pytest.raises(ConfigError, match="certificates"):
+        graph_from_dict(data)
+    data["hosts"]["local"]["tls"] = tls
+    launcher = ProcessLauncher(graph_from_dict(data), "local")  # mutual TLS: no --insecure needed
+    launcher.bus.close()
 
 
 def test_startup_barrier_waits_for_the_nodes_of_every_host(tmp_path):

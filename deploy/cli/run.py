@@ -122,7 +122,7 @@ def cmd_estop(args) -> int:
     from deploy.codec import codec_for
     from deploy.graph import SAFE_STOP_TOPIC, STATUS_TOPIC, load_graph
     from deploy.launcher import ESTOP_ACK
-    from deploy.transport import PRIVATE, BusError, ZenohBus, resolve_endpoint
+    from deploy.transport import PRIVATE, BusError, ZenohBus, resolve_endpoint, tls_files
 
     try:
         graph = load_graph(args.graph)
@@ -136,11 +136,13 @@ def cmd_estop(args) -> int:
         return 2
     try:
         endpoints = [resolve_endpoint(e, graph.name, listening=False) for e in fixed]
+        if graph.hosts[args.host].tls is not None:
+            tls_files(graph.hosts[args.host].tls)  # a missing certificate is not "no graph running"
     except BusError as exc:
         print(f"deploy: error: {exc}", file=sys.stderr)
         return 2
     try:
-        bus = ZenohBus(graph.name, "client", [], endpoints)
+        bus = ZenohBus(graph.name, "client", [], endpoints, graph.hosts[args.host].tls)
     except BusError:
         print(f"deploy: error: no graph {graph.name} is running: nothing listens at {', '.join(endpoints)}",
               file=sys.stderr)
