@@ -1,0 +1,250 @@
+"""DGTR, the Dexterous Grasp TRansformer (second seed paper, Sec. 3.1-3.3 and 3.5): a set of N diverse grasps
+from an object cloud in one forward pass.
+
+    cloud (B, M, 3) -> PointNet++ encoder (three set-abstraction layers) -> M' points with features
+      -> transformer decoder over N learnable grasp queries (the raw points through an MLP as the
+         features' position embedding) -> three heads per query: wrist translation and joint angles through
+         a sigmoid onto their ranges, wrist rotation as a unit quaternion.
+
+Training matches the N predictions to an object's target grasps with the Hungarian algorithm on Eq. 5's
+cost (`match`); DSMT (Algorithm 1) records the matches at the end of the dynamic stage and keeps them
+(`StaticMatches`), and `matching_instability` measures how much the matches move between epochs (Fig. 5).
+Hand-agnostic: the joint count and limits come from the hand's robot description.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from core.pointcloud import farthest_points, gather_points
+
+
+@dataclass(frozen=True)
+class SetAbstraction:
+    centres: int
+    """Points kept (farthest-point sampling)."""
+    neighbours: int
+    """Points grouped around each centre (nearest neighbours; PointNet++ uses a ball of fixed radius, a
+    fixed count keeps the shapes static)."""
+    widths: tuple[int, ...]
+    """The shared MLP's layer widths; the last is the layer's feature width."""
+
+
+@dataclass(frozen=True)
+class DGTRConfig:
+    queries: int = 16
+    """N: grasps predicted per object in one pass (the paper's 16)."""
+    encoder: tuple[SetAbstraction, ...] = (
+        SetAbstraction(256, 32, (64, 64, 128)),
+        SetAbstraction(64, 32, (128, 128, 256)),
+        SetAbstraction(32, 16, (256, 256, 256)),
+    )
+    width: int = 256
+    heads: int = 8
+    decoder_layers: int = 4
+    translation_range: float = 0.25
+    """m: the wrist's position in the object frame is predicted inside this cube (each axis +-)."""
+
+    @classmethod
+    def preset(cls, name: str) -> "DGTRConfig":
+        if name == "tiny":  # unit tests
+            return cls(encoder=(SetAbstraction(32, 8, (32, 32)), SetAbstraction(16, 8, (32, 64))), width=64,
+                       heads=4, decoder_layers=2)
+        if name == "cpu":  # trains on the project's dataset on a 2-core CPU
+            return cls(width=128, heads=4, decoder_layers=3)
+        if name == "paper":
+            return cls()
+        raise ValueError(f"unknown DGTR preset {name!r} (tiny, cpu, paper)")
+
+
+@dataclass(frozen=True)
+class GraspSet:
+    """N grasps per object, in the object frame."""
+
+    translation: torch.Tensor
+    """(B, N, 3) wrist position, m."""
+    rotation: torch.Tensor
+    """(B, N, 4) wrist orientation, unit quaternions (w, x, y, z)."""
+    joints: torch.Tensor
+    """(B, N, dof) joint angles, rad, inside the hand's limits."""
+
+    def wrist_poses(self) -> torch.Tensor:
+        """(B, N, 4, 4) wrist poses."""
+        w, x, y, z = self.rotation.unbind(-1)
+        rot = torch.stack([
+            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+        ], -1).reshape(*self.rotation.shape[:-1], 3, 3)
+        pose = torch.zeros(*self.rotation.shape[:-1], 4, 4, dtype=rot.dtype, device=rot.device)
+        pose[..., :3, :3], pose[..., :3, 3], pose[..., 3, 3] = rot, self.translation, 1.0
+        return pose
+
+
+def _mlp(widths: tuple[int, ...], final_activation: bool = True) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for k, (a, b) in enumerate(zip(widths[:-1], widths[1:])):
+        layers.append(nn.Linear(a, b))
+        if final_activation or k < len(widths) - 2:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+class SetAbstractionLayer(nn.Module):
+    """PointNet++'s set abstraction: farthest-point centres, their nearest neighbours in the layer's input
+    (positions relative to the centre, with the input features), a shared MLP, a max over the group."""
+
+    def __init__(self, spec: SetAbstraction, in_features: int):
+        super().__init__()
+        self.spec = spec
+        self.mlp = _mlp((3 + in_features, *spec.widths))
+
+    def forward(self, points: torch.Tensor, features: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        centres = gather_points(points, farthest_points(points, self.spec.centres))
+        k = min(self.spec.neighbours, points.shape[1])
+        near = torch.cdist(centres, points).topk(k, dim=-1, largest=False).indices  # (B, C, k)
+        batch = torch.arange(points.shape[0], device=points.device)[:, None, None]
+        grouped = points[batch, near] - centres[:, :, None]
+        if features is not None:
+            grouped = torch.cat([grouped, features[batch, near]], -1)
+        return centres, self.mlp(grouped).amax(2)
+
+
+class DGTR(nn.Module):
+    def __init__(self, config: DGTRConfig, lower: torch.Tensor, upper: torch.Tensor):
+        """`lower`, `upper` (dof,): the hand's joint limits (its robot description), which the joint head's
+        sigmoid spans."""
+        super().__init__()
+        self.config = config
+        self.register_buffer("lower", torch.as_tensor(lower, dtype=torch.float32))
+        self.register_buffer("upper", torch.as_tensor(upper, dtype=torch.float32))
+        layers, width = [], 0
+        for spec in config.encoder:
+            layers.append(SetAbstractionLayer(spec, width))
+            width = spec.widths[-1]
+        self.encoder = nn.ModuleList(layers)
+        d = config.width
+        self.features = nn.Linear(width, d)
+        self.position = _mlp((3, d, d), final_activation=False)
+        self.queries = nn.Embedding(config.queries, d)
+        layer = nn.TransformerDecoderLayer(d, config.heads, 4 * d, dropout=0.0, batch_first=True)
+        self.decoder = nn.TransformerDecoder(layer, config.decoder_layers)
+        self.translation_head = _mlp((d, d, 3), final_activation=False)
+        self.rotation_head = _mlp((d, d, 4), final_activation=False)
+        self.joint_head = _mlp((d, d, len(self.lower)), final_activation=False)
+
+    def forward(self, clouds: torch.Tensor) -> GraspSet:
+        """clouds (B, M, 3), object frame (m) -> N grasps per cloud."""
+        points, features = clouds, None
+        for layer in self.encoder:
+            points, features = layer(points, features)
+        memory = self.features(features) + self.position(points)
+        grasp = self.decoder(self.queries.weight.expand(len(clouds), -1, -1), memory)
+        r = self.config.translation_range
+        rotation = self.rotation_head(grasp)
+        return GraspSet(
+            translation=(2.0 * torch.sigmoid(self.translation_head(grasp)) - 1.0) * r,
+            rotation=rotation / rotation.norm(dim=-1, keepdim=True).clamp(min=1e-8),
+            joints=self.lower + torch.sigmoid(self.joint_head(grasp)) * (self.upper - self.lower),
+        )
+
+
+@dataclass(frozen=True)
+class MatchingWeights:
+    """Eq. 5's cost weights omega (the paper's 2 / 1 / 2)."""
+
+    translation: float = 2.0
+    joints: float = 1.0
+    rotation: float = 2.0
+
+
+def pair_costs(pred: GraspSet, target: GraspSet, b: int, weights: MatchingWeights = MatchingWeights()) -> torch.Tensor:
+    """(N, M) cost of each prediction against each target grasp of object b: smooth-L1 translation and
+    joints (per dimension, averaged), 1 - |<q, q_hat>| rotation."""
+    t = nn.functional.smooth_l1_loss(pred.translation[b][:, None].expand(-1, len(target.translation[b]), -1),
+                                     target.translation[b][None].expand(len(pred.translation[b]), -1, -1),
+                                     reduction="none").mean(-1)
+    q = nn.functional.smooth_l1_loss(pred.joints[b][:, None].expand(-1, len(target.joints[b]), -1),
+                                     target.joints[b][None].expand(len(pred.joints[b]), -1, -1),
+                                     reduction="none").mean(-1)
+    r = 1.0 - (pred.rotation[b] @ target.rotation[b].T).abs()
+    return weights.translation * t + weights.joints * q + weights.rotation * r
+
+
+def match(pred: GraspSet, target: GraspSet, weights: MatchingWeights = MatchingWeights()) -> list[np.ndarray]:
+    """Per object, the Hungarian assignment (Eq. 6): target index per prediction, -1 for a prediction left
+    unmatched when there are fewer targets than queries."""
+    from scipy.optimize import linear_sum_assignment
+
+    out = []
+    with torch.no_grad():
+        for b in range(len(pred.translation)):
+            rows, cols = linear_sum_assignment(pair_costs(pred, target, b, weights).cpu().numpy())
+            assigned = np.full(len(pred.translation[b]), -1)
+            assigned[rows] = cols
+            out.append(assigned)
+    return out
+
+
+def matching_instability(before: list[np.ndarray], after: list[np.ndarray]) -> float:
+    """Share of matched queries whose target changed between two matchings of the same objects (DN-DETR's IS
+    measure, the paper's Fig. 5): 0 stable, 1 every query re-assigned."""
+    changed = total = 0
+    for a, b in zip(before, after):
+        both = (a >= 0) & (b >= 0)
+        changed += int((a[both] != b[both]).sum())
+        total += int(both.sum())
+    return changed / total if total else 0.0
+
+
+class StaticMatches:
+    """DSMT's static matching: the assignment of each training object recorded once (at the end of the
+    dynamic stage) and reused for the rest of training, keyed by the object's id."""
+
+    def __init__(self):
+        self._by_object: dict[str, np.ndarray] = {}
+
+    def record(self, object_ids: list[str], matches: list[np.ndarray]) -> None:
+        for key, m in zip(object_ids, matches):
+            self._by_object[key] = np.asarray(m).copy()
+
+    def get(self, object_ids: list[str]) -> list[np.ndarray]:
+        missing = [k for k in object_ids if k not in self._by_object]
+        if missing:
+            raise KeyError(f"no recorded match for objects {missing[:5]}: record them at the end of the dynamic stage")
+        return [self._by_object[k] for k in object_ids]
+
+    def __len__(self) -> int:
+        return len(self._by_object)
+
+
+@dataclass(frozen=True)
+class RegressionWeights:
+    """Eq. 4's lambda_1..3 (the paper's 10 / 10 / 10)."""
+
+    translation: float = 10.0
+    joints: float = 10.0
+    rotation: float = 10.0
+
+
+def regression_loss(pred: GraspSet, target: GraspSet, matches: list[np.ndarray],
+                    weights: RegressionWeights = RegressionWeights()) -> torch.Tensor:
+    """Eq. 4 averaged over the matched pairs of every object."""
+    terms = []
+    for b, assigned in enumerate(matches):
+        rows = np.flatnonzero(assigned >= 0)
+        if not len(rows):
+            continue
+        cols = torch.as_tensor(assigned[rows], device=pred.translation.device)
+        rows = torch.as_tensor(rows, device=pred.translation.device)
+        t = nn.functional.smooth_l1_loss(pred.translation[b][rows], target.translation[b][cols], reduction="none").mean(-1)
+        q = nn.functional.smooth_l1_loss(pred.joints[b][rows], target.joints[b][cols], reduction="none").mean(-1)
+        r = 1.0 - (pred.rotation[b][rows] * target.rotation[b][cols]).sum(-1).abs()
+        terms.append(weights.translation * t + weights.joints * q + weights.rotation * r)
+    if not terms:
+        raise ValueError("no matched pair in the batch")
+    return torch.cat(terms).mean()

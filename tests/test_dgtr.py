@@ -1,0 +1,93 @@
+"""DGTR (the second seed paper): one pass gives N grasps inside the hand's ranges; the Hungarian matching,
+DSMT's static matches, the instability measure and the regression loss do what Sec. 3.3-3.5 say."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from core.robots.description import load_assembly
+from core.robots.hand_model import HandModel
+from planner.grasp_models.dgtr import (
+    DGTR, DGTRConfig, GraspSet, StaticMatches, match, matching_instability, regression_loss,
+)
+
+
+@pytest.fixture(scope="module")
+def leap():
+    kinematics = HandModel(load_assembly("leap")).kinematics
+    torch.manual_seed(0)
+    return DGTR(DGTRConfig.preset("tiny"), kinematics.lower.float(), kinematics.upper.float()), kinematics
+
+
+def test_one_pass_gives_n_grasps_inside_the_hands_ranges(leap):
+    model, kinematics = leap
+    grasps = model(torch.randn(2, 128, 3) * 0.04)
+    n = model.config.queries
+    assert grasps.translation.shape == (2, n, 3) and grasps.rotation.shape == (2, n, 4)
+    assert grasps.joints.shape == (2, n, len(kinematics.lower))
+    assert grasps.translation.abs().max() <= model.config.translation_range
+    assert torch.allclose(grasps.rotation.norm(dim=-1), torch.ones(2, n), atol=1e-6)
+    assert (grasps.joints >= kinematics.lower.float() - 1e-6).all() and (grasps.joints <= kinematics.upper.float() + 1e-6).all()
+    assert grasps.translation[0].std(0).sum() > 0  # the queries differ from each other
+
+
+def test_wrist_poses_follow_the_quaternions():
+    quaternions = Rotation.random(5, random_state=1).as_quat()  # x, y, z, w
+    wxyz = torch.as_tensor(np.roll(quaternions, 1, axis=1))[None]
+    grasps = GraspSet(torch.ones(1, 5, 3), wxyz, torch.zeros(1, 5, 2))
+    poses = grasps.wrist_poses()[0].numpy()
+    assert np.allclose(poses[:, :3, :3], Rotation.from_quat(quaternions).as_matrix(), atol=1e-9)
+    assert np.allclose(poses[:, :3, 3], 1.0) and np.allclose(poses[:, 3], [0, 0, 0, 1])
+
+
+def targets_from(grasps: GraspSet, order) -> GraspSet:
+    index = torch.as_tensor(order)
+    return GraspSet(grasps.translation[:, index].detach(), grasps.rotation[:, index].detach(), grasps.joints[:, index].detach())
+
+
+def test_the_hungarian_matching_finds_a_shuffled_copy_and_leaves_extra_queries_unmatched(leap):
+    model, _ = leap
+    grasps = model(torch.randn(1, 128, 3) * 0.04)
+    order = np.random.default_rng(0).permutation(model.config.queries)
+    assigned = match(grasps, targets_from(grasps, order))[0]
+    assert (order[assigned] == np.arange(model.config.queries)).all()  # prediction i matched to its own copy
+    few = match(grasps, targets_from(grasps, order[:5]))[0]
+    assert (few >= 0).sum() == 5 and sorted(few[few >= 0]) == list(range(5))
+    assert regression_loss(grasps, targets_from(grasps, order), [assigned]) < 1e-6
+
+
+def test_matching_instability_and_static_matches():
+    a = [np.array([0, 1, 2, 3]), np.array([1, 0, -1, 2])]
+    assert matching_instability(a, a) == 0.0
+    assert matching_instability(a, [np.array([1, 0, 2, 3]), np.array([1, 0, 2, -1])]) == pytest.approx(2 / 6)
+    static = StaticMatches()
+    static.record(["mug", "box"], a)
+    assert [m.tolist() for m in static.get(["box", "mug"])] == [a[1].tolist(), a[0].tolist()] and len(static) == 2
+    with pytest.raises(KeyError, match="cup"):
+        static.get(["cup"])
+
+
+def test_a_few_steps_on_one_object_fit_its_grasps(leap):
+    """The loss can fall: the tiny model, one object, its 16 target grasps, static matches (DSMT's later
+    stages), 60 Adam steps."""
+    model, kinematics = leap
+    torch.manual_seed(1)
+    cloud = torch.randn(1, 128, 3) * 0.04
+    n, dof = model.config.queries, len(kinematics.lower)
+    lower, upper = kinematics.lower.float(), kinematics.upper.float()
+    target = GraspSet(torch.rand(1, n, 3) * 0.2 - 0.1, torch.nn.functional.normalize(torch.randn(1, n, 4), dim=-1),
+                      lower + torch.rand(1, n, dof) * (upper - lower))
+    optimiser = torch.optim.Adam(model.parameters(), lr=2e-3)
+    static = StaticMatches()
+    static.record(["obj"], match(model(cloud), target))
+    first = None
+    for _ in range(60):
+        loss = regression_loss(model(cloud), target, static.get(["obj"]))
+        first = float(loss.detach()) if first is None else first
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+    assert float(loss.detach()) < 0.5 * first, (first, float(loss.detach()))
