@@ -91,3 +91,29 @@ def test_a_few_steps_on_one_object_fit_its_grasps(leap):
         loss.backward()
         optimiser.step()
     assert float(loss.detach()) < 0.5 * first, (first, float(loss.detach()))
+
+
+def test_the_hand_terms_see_a_hand_inside_the_object_and_one_beside_it(leap):
+    """The same grasp as prediction and target: chamfer 0; moved into the object's points it penetrates, and
+    a contact-distance term counts only contact candidates near the object."""
+    from core.robots.hand_model import SelfPenetration
+    from planner.grasp_models.dgtr import grasp_loss, hand_losses
+
+    model, kinematics = leap
+    hand = HandModel(load_assembly("leap"))
+    spen = SelfPenetration(hand)
+    home = torch.as_tensor(load_assembly("leap").home(), dtype=torch.float32)
+    far = GraspSet(torch.tensor([[[0.2, 0.0, 0.0]]]), torch.tensor([[[1.0, 0.0, 0.0, 0.0]]]), home[None, None])
+    inside = GraspSet(torch.zeros(1, 1, 3), torch.tensor([[[1.0, 0.0, 0.0, 0.0]]]), home[None, None])
+    surface = hand.surface_points(hand.link_poses(home[None].to(hand.dtype), torch.eye(4, dtype=hand.dtype)[None]))
+    cloud = surface[:, ::7].float()  # object points on the hand's own surface at the origin
+    one = [np.array([0])]
+    apart = hand_losses(hand, spen, far, far, one, cloud)
+    overlap = hand_losses(hand, spen, inside, inside, one, cloud)
+    assert float(apart["chamfer"]) < 1e-8 and float(overlap["chamfer"]) < 1e-8  # float32 rounding only
+    assert float(apart["penetration"]) == 0.0 and float(apart["distance"]) == 0.0  # 20 cm away: nothing near
+    assert float(overlap["distance"]) > 0.0  # contact candidates within tau of the points on the hand
+    deep = 0.5 * cloud + 0.5 * surface.mean(1, keepdim=True).float()  # the same points pulled towards the hand's middle
+    assert float(hand_losses(hand, spen, inside, inside, one, deep)["penetration"]) > 0.0  # points pulled into the hand
+    total, terms = grasp_loss(far, far, one, hand, spen, cloud)
+    assert set(terms) == {"chamfer", "self_penetration", "penetration", "distance", "regression"} and float(total) >= 0

@@ -248,3 +248,64 @@ def regression_loss(pred: GraspSet, target: GraspSet, matches: list[np.ndarray],
     if not terms:
         raise ValueError("no matched pair in the batch")
     return torch.cat(terms).mean()
+
+
+@dataclass(frozen=True)
+class GraspLossWeights:
+    """Eq. 7 beside Eq. 4: lambda_4 chamfer, lambda_5 self-penetration, lambda_6 object penetration (0 until
+    DSMT's last stage, then 50), and the hand-object distance loss (0, then 10)."""
+
+    chamfer: float = 1.0
+    self_penetration: float = 10.0
+    penetration: float = 0.0
+    distance: float = 0.0
+
+
+def hand_losses(hand, self_penetration, pred: GraspSet, target: GraspSet, matches: list[np.ndarray],
+                clouds: torch.Tensor, contact_threshold: float = 0.02) -> dict[str, torch.Tensor]:
+    """The hand-shape terms over every matched prediction, each averaged: `chamfer` between the predicted
+    and the target hand's surface samples (m^2), `self_penetration` (core.robots.hand_model.SelfPenetration),
+    `penetration` (object points inside the predicted hand: squared signed distance, summed per hand) and
+    `distance` (the hand's contact candidates within `contact_threshold` (tau, m) of the object: their
+    distance, summed per hand).
+    `hand`: the HandModel whose joint order the grasps use."""
+    rows, cols, objects = [], [], []
+    for b, assigned in enumerate(matches):
+        keep = np.flatnonzero(assigned >= 0)
+        rows += [b * pred.joints.shape[1] + i for i in keep]
+        cols += [b * target.joints.shape[1] + j for j in assigned[keep]]
+        objects += [b] * len(keep)
+    if not rows:
+        raise ValueError("no matched pair in the batch")
+    dtype = hand.dtype
+
+    def poses(grasps: GraspSet, index: list[int]) -> torch.Tensor:
+        wrist = grasps.wrist_poses().flatten(0, 1)[index].to(dtype)
+        return hand.link_poses(grasps.joints.flatten(0, 1)[index].to(dtype), wrist)
+
+    predicted = poses(pred, rows)
+    with torch.no_grad():
+        wanted = poses(target, cols)
+    a, b = hand.surface_points(predicted), hand.surface_points(wanted)
+    d = torch.cdist(a, b).square()
+    cloud = clouds[torch.as_tensor(objects)].to(dtype)
+    inside = hand.signed_distance(cloud, predicted).clamp(max=0.0)
+    tips = hand.contact_candidates(predicted)
+    near = torch.cdist(tips, cloud).amin(-1)
+    return {
+        "chamfer": (d.amin(2).mean(1) + d.amin(1).mean(1)).mean(),
+        "self_penetration": self_penetration(predicted).mean(),
+        "penetration": inside.square().sum(1).mean(),
+        "distance": (near * (near < contact_threshold)).sum(1).mean(),
+    }
+
+
+def grasp_loss(pred: GraspSet, target: GraspSet, matches: list[np.ndarray], hand, self_penetration,
+               clouds: torch.Tensor, weights: GraspLossWeights = GraspLossWeights(),
+               regression: RegressionWeights = RegressionWeights()) -> tuple[torch.Tensor, dict[str, float]]:
+    """Eq. 7 (with the distance term of DSMT's last stage): the total and each term, for logging."""
+    terms = hand_losses(hand, self_penetration, pred, target, matches, clouds)
+    terms["regression"] = regression_loss(pred, target, matches, regression)
+    total = (terms["regression"] + weights.chamfer * terms["chamfer"] + weights.self_penetration * terms["self_penetration"]
+             + weights.penetration * terms["penetration"] + weights.distance * terms["distance"])
+    return total, {k: float(v.detach()) for k, v in terms.items()}
