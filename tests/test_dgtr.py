@@ -3,6 +3,8 @@ DSMT's static matches, the instability measure and the regression loss do what S
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -117,3 +119,33 @@ def test_the_hand_terms_see_a_hand_inside_the_object_and_one_beside_it(leap):
     assert float(hand_losses(hand, spen, inside, inside, one, deep)["penetration"]) > 0.0  # points pulled into the hand
     total, terms = grasp_loss(far, far, one, hand, spen, cloud)
     assert set(terms) == {"chamfer", "self_penetration", "penetration", "distance", "regression"} and float(total) >= 0
+
+
+def test_dsmt_runs_its_three_stages_records_static_matches_and_resumes(tmp_path):
+    """One epoch of each stage on three objects of the dataset: the log names the stages, every object has a
+    recorded match after DMT, the checkpoint names the model and the run picks up where it stopped."""
+    import csv
+    from pathlib import Path
+
+    from core.object_set import load_object_set
+    from planner.grasp_data.dataset import load_split
+    from planner.grasp_data.loader import ObjectClouds
+    from planner.grasp_models.dgtr_train import DSMTConfig, DSMTTrainer
+
+    repo = Path(__file__).resolve().parents[1]
+    shards = [s for s in load_split(repo / "data" / "grasps", "leap", "train")][:3]
+    config = DSMTConfig(preset="tiny", out=str(tmp_path / "run"), targets=4, objects_per_batch=2, dynamic_epochs=1,
+                        warmup_epochs=1, penetration_epochs=1, steps_per_epoch=2, lr=1e-3)
+    trainer = DSMTTrainer(config, shards, ObjectClouds(load_object_set(), points=128))
+    path = trainer.run()
+    rows = list(csv.DictReader((tmp_path / "run" / "log.csv").open()))
+    assert [r["stage"] for r in rows] == ["dmt", "smw", "smpt"]
+    assert float(rows[2]["penetration"]) >= 0 and all(np.isfinite(float(r["loss"])) for r in rows)
+    assert len(trainer.static) == len(trainer.ids) == len({s.object_id for s in shards})
+    from safetensors import safe_open
+
+    with safe_open(str(path), framework="pt") as f:
+        meta = f.metadata()
+    assert json.loads(meta["model"]) == "dgtr" and json.loads(meta["epoch"]) == 3
+    again = DSMTTrainer(config, shards, ObjectClouds(load_object_set(), points=128))
+    assert again.resume() and again.epoch == 3 and again.static.as_dict() == trainer.static.as_dict()

@@ -221,6 +221,15 @@ class StaticMatches:
     def __len__(self) -> int:
         return len(self._by_object)
 
+    def as_dict(self) -> dict[str, list[int]]:
+        return {k: m.tolist() for k, m in self._by_object.items()}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, list[int]]) -> "StaticMatches":
+        out = cls()
+        out.record(list(data), [np.asarray(m) for m in data.values()])
+        return out
+
 
 @dataclass(frozen=True)
 class RegressionWeights:

@@ -1,0 +1,210 @@
+"""Training DGTR with dynamic-static matching (DSMT, the second seed paper's Algorithm 1) on the project's
+grasp dataset.
+
+    DMT  (T0 epochs): Hungarian matching every step, regression + chamfer + self-penetration, no object
+                      penetration; the matching's instability logged per epoch (Fig. 5).
+    the matches of every training object recorded with the model at the end of DMT.
+    SMW  (T1 epochs): the same losses on the recorded (static) matches.
+    SMPT (T2 epochs): static matches, object penetration (50) and hand-object distance (10) added.
+
+Each object's targets are a fixed set of its grasps (the most spread wrist positions, farthest-point
+sampled once), so a recorded match keeps its meaning; its cloud is a fresh random 512-point subset of its
+surface (or of one camera view, `partial_fraction`) every step. Checkpoints are safetensors (weights,
+config, hand, stage, epoch as metadata) plus a trainer state, written every epoch: a run resumes.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.spatial.transform import Rotation
+
+from core.robots.description import load_assembly
+from core.robots.hand_model import HandModel, SelfPenetration
+from planner.grasp_models.dgtr import (
+    DGTR, DGTRConfig, GraspLossWeights, GraspSet, StaticMatches, grasp_loss, match, matching_instability,
+)
+
+
+@dataclass(frozen=True)
+class DSMTConfig:
+    dataset: str = "data/grasps"
+    hand: str = "leap"
+    preset: str = "cpu"
+    out: str = "runs/dgtr_leap"
+    targets: int = 16
+    """Target grasps per object (M; the queries N match them one to one when M = N)."""
+    objects_per_batch: int = 8
+    dynamic_epochs: int = 15
+    """T0 (the paper's 15 on DexGraspNet)."""
+    warmup_epochs: int = 5
+    """T1 (5)."""
+    penetration_epochs: int = 5
+    """T2 (5)."""
+    steps_per_epoch: int = 50
+    """Batches per epoch (the dataset's objects are few; an epoch is a fixed number of steps)."""
+    lr: float = 1e-4
+    partial_fraction: float = 0.0
+    """Share of clouds from one camera view instead of the whole surface."""
+    seed: int = 0
+
+    def stage(self, epoch: int) -> str:
+        if epoch < self.dynamic_epochs:
+            return "dmt"
+        return "smw" if epoch < self.dynamic_epochs + self.warmup_epochs else "smpt"
+
+    @property
+    def epochs(self) -> int:
+        return self.dynamic_epochs + self.warmup_epochs + self.penetration_epochs
+
+
+def object_targets(shards, hand: HandModel, count: int) -> dict[str, GraspSet]:
+    """Per object id, its fixed target set (1 grasp set of `count`, or all it has): wrist positions spread
+    by farthest-point sampling, rotations as unit quaternions (w, x, y, z), joints in the hand model's order."""
+    from core.pointcloud import farthest_point_indices
+
+    grouped: dict[str, list] = {}
+    for shard in shards:
+        grouped.setdefault(shard.object_id, []).append(shard)
+    out = {}
+    for object_id, parts in sorted(grouped.items()):
+        wrist = np.concatenate([p.wrist_pose for p in parts])
+        order = [parts[0].joint_names.index(n) for n in hand.joint_names]
+        joints = np.concatenate([p.joints[:, order] for p in parts])
+        pick = farthest_point_indices(wrist[:, :3, 3], min(count, len(wrist)))
+        xyzw = Rotation.from_matrix(wrist[pick, :3, :3]).as_quat()
+        out[object_id] = GraspSet(torch.as_tensor(wrist[pick, :3, 3], dtype=torch.float32),
+                                  torch.as_tensor(np.roll(xyzw, 1, axis=1), dtype=torch.float32),
+                                  torch.as_tensor(joints[pick], dtype=torch.float32))
+    return out
+
+
+def stack(sets: list[GraspSet]) -> GraspSet:
+    """One GraspSet of B objects from B of one object each (all with the same number of targets)."""
+    return GraspSet(torch.stack([s.translation for s in sets]), torch.stack([s.rotation for s in sets]),
+                    torch.stack([s.joints for s in sets]))
+
+
+class DSMTTrainer:
+    def __init__(self, config: DSMTConfig, shards, clouds):
+        """`shards`: the training split's ObjectGrasps; `clouds`: a planner.grasp_data.loader.ObjectClouds."""
+        self.config, self.clouds = config, clouds
+        self.hand = HandModel(load_assembly(config.hand))
+        self.spen = SelfPenetration(self.hand)
+        kin = self.hand.kinematics
+        torch.manual_seed(config.seed)
+        self.model = DGTR(DGTRConfig.preset(config.preset), kin.lower.float(), kin.upper.float())
+        self.optimiser = torch.optim.AdamW(self.model.parameters(), lr=config.lr)
+        targets = object_targets(shards, self.hand, config.targets)
+        self.targets = {k: v for k, v in targets.items() if len(v.translation) == config.targets}
+        if not self.targets:
+            raise ValueError(f"no object has {config.targets} grasps to train on")
+        self.ids = sorted(self.targets)
+        self.static = StaticMatches()
+        self.previous: dict[str, np.ndarray] = {}
+        self.epoch = 0
+        self.rng = np.random.default_rng(config.seed)
+        self.out = Path(config.out)
+
+    def _batch(self, ids: list[str]) -> torch.Tensor:
+        partial = [self.rng.uniform() < self.config.partial_fraction for _ in ids]
+        return torch.as_tensor(np.stack([self.clouds.sample(k, self.rng, p) for k, p in zip(ids, partial)]),
+                               dtype=torch.float32)
+
+    def _record_static(self) -> None:
+        with torch.no_grad():
+            for i in range(0, len(self.ids), self.config.objects_per_batch):
+                ids = self.ids[i:i + self.config.objects_per_batch]
+                self.static.record(ids, match(self.model(self._batch(ids)), stack([self.targets[k] for k in ids])))
+
+    def run_epoch(self) -> dict[str, float]:
+        c = self.config
+        stage = c.stage(self.epoch)
+        weights = GraspLossWeights(penetration=50.0, distance=10.0) if stage == "smpt" else GraspLossWeights()
+        log: dict[str, list[float]] = {}
+        moved = []
+        self.model.train()
+        for _ in range(c.steps_per_epoch):
+            ids = [self.ids[k] for k in self.rng.choice(len(self.ids), min(c.objects_per_batch, len(self.ids)), replace=False)]
+            clouds, target = self._batch(ids), stack([self.targets[k] for k in ids])
+            pred = self.model(clouds)
+            if stage == "dmt":
+                matches = match(pred, target)
+                known = [k for k in ids if k in self.previous]
+                if known:
+                    moved.append(matching_instability([self.previous[k] for k in known],
+                                                      [m for k, m in zip(ids, matches) if k in self.previous]))
+                self.previous.update(zip(ids, matches))
+            else:
+                matches = self.static.get(ids)
+            loss, terms = grasp_loss(pred, target, matches, self.hand, self.spen, clouds, weights)
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"epoch {self.epoch}: the DGTR loss is {float(loss)} ({terms})")
+            self.optimiser.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(self.model.parameters(), 1.0)
+            self.optimiser.step()
+            for k, v in {"loss": float(loss.detach()), **terms}.items():
+                log.setdefault(k, []).append(v)
+        self.epoch += 1
+        if stage == "dmt" and self.epoch == c.dynamic_epochs:
+            self._record_static()  # Algorithm 1: the matches of the model at the end of DMT, kept from here on
+        row = {k: float(np.mean(v)) for k, v in log.items()}
+        row.update(epoch=self.epoch, stage=stage, matching_instability=float(np.mean(moved)) if moved else 0.0)
+        return row
+
+    def checkpoint(self) -> Path:
+        from safetensors.torch import save_file
+
+        self.out.mkdir(parents=True, exist_ok=True)
+        meta = {"model": "dgtr", "preset": self.config.preset, "hand": self.config.hand, "epoch": self.epoch,
+                "train": asdict(self.config), "dgtr": asdict(self.model.config)}
+        path = self.out / "last.safetensors"
+        tmp = path.with_suffix(".tmp")
+        save_file({k: v.detach().contiguous() for k, v in self.model.state_dict().items()}, str(tmp),
+                  metadata={k: json.dumps(v) for k, v in meta.items()})
+        tmp.replace(path)
+        torch.save(dict(optimiser=self.optimiser.state_dict(), epoch=self.epoch, rng=self.rng.bit_generator.state,
+                        static=self.static.as_dict(), previous={k: m.tolist() for k, m in self.previous.items()}),
+                   self.out / "trainer_state.pt")
+        return path
+
+    def resume(self) -> bool:
+        """Continue from the checkpoint in `out`, if there is one."""
+        from safetensors.torch import load_file
+
+        state_path = self.out / "trainer_state.pt"
+        if not state_path.is_file():
+            return False
+        self.model.load_state_dict(load_file(str(self.out / "last.safetensors")))
+        state = torch.load(state_path, weights_only=False)
+        self.optimiser.load_state_dict(state["optimiser"])
+        self.epoch, self.rng.bit_generator.state = state["epoch"], state["rng"]
+        self.static = StaticMatches.from_dict(state["static"])
+        self.previous = {k: np.asarray(m) for k, m in state["previous"].items()}
+        return True
+
+    def run(self) -> Path:
+        """All of DSMT's epochs from where the checkpoint left off; a log.csv row and a checkpoint per epoch."""
+        import csv
+
+        from tqdm import tqdm
+
+        self.resume()
+        log = self.out / "log.csv"
+        self.out.mkdir(parents=True, exist_ok=True)
+        for _ in tqdm(range(self.epoch, self.config.epochs), desc="DSMT epochs", initial=self.epoch,
+                      total=self.config.epochs):
+            row = self.run_epoch()
+            new = not log.is_file()
+            with log.open("a", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=list(row))
+                if new:
+                    writer.writeheader()
+                writer.writerow(row)
+            self.checkpoint()
+        return self.out / "last.safetensors"
