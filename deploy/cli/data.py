@@ -100,6 +100,27 @@ def cmd_train_grasp(args) -> int:
     return 0
 
 
+def cmd_train_dgtr(args) -> int:
+    from core.config_loader import from_dict, load_yaml
+    from core.object_set import load_object_set
+    from planner.grasp_data.dataset import load_split
+    from planner.grasp_data.loader import ObjectClouds
+    from planner.grasp_models.dgtr_train import DSMTConfig, DSMTTrainer
+
+    try:
+        config = from_dict(DSMTConfig, load_yaml(args.config), args.config)
+        shards = load_split(Path(config.dataset), config.hand, "train")
+        if not shards:
+            raise FileNotFoundError(f"no {config.hand} training grasps under {config.dataset}")
+        trainer = DSMTTrainer(config, shards, ObjectClouds(load_object_set()))
+    except (ConfigError, FileNotFoundError, ValueError) as exc:
+        print(f"deploy: error: {exc}", file=sys.stderr)
+        return 2
+    path = trainer.run()
+    print(f"trained DGTR {trainer.epoch} epochs (DSMT); checkpoint {path}")
+    return 0
+
+
 def cmd_train_patches(args) -> int:
     from core.config_loader import from_dict, load_yaml
     from planner.grasp_models.pretrain_patches import PatchPretrainConfig, PatchPretrainer
@@ -143,6 +164,9 @@ def add_commands(sub) -> None:
     tro = train_sub.add_parser("grasp", help="train the T(R,O) grasp model (resumes from OUT if present)")
     tro.add_argument("--config", type=Path, required=True, help="YAML of TrainConfig fields (configs/models/*.yaml)")
     tro.set_defaults(func=cmd_train_grasp)
+    dgtr = train_sub.add_parser("dgtr", help="train the DGTR set-prediction model with DSMT (resumes from OUT if present)")
+    dgtr.add_argument("--config", type=Path, required=True, help="YAML of DSMTConfig fields (configs/models/dgtr_*.yaml)")
+    dgtr.set_defaults(func=cmd_train_dgtr)
     patches = train_sub.add_parser("patches", help="pretrain the patch VQ-VAE (T(R,O)'s frozen object tokens; resumes)")
     patches.add_argument("--config", type=Path, required=True, help="YAML of PatchPretrainConfig fields")
     patches.set_defaults(func=cmd_train_patches)
