@@ -160,6 +160,7 @@ def main() -> None:
                 row[f"{name}_fingers"] = len(predicted.lifted_with)
                 row[f"{name}_held_fingers"] = len(predicted.held_with)
                 row[f"{name}_pushed_mm"] = 1e3 * predicted.pushed
+                row[f"{name}_approach_pushed_mm"] = 1e3 * predicted.approach_pushed
             # the known-mesh mode's prediction: the true shape, the grasp where a registration error puts it
             on_mesh = check(shape, believed @ grasps.wrist_poses[k], joints)
             row["mesh_lift"] = float(on_mesh.success) + 0.5 * (on_mesh.outcome == "dropped")
@@ -192,7 +193,7 @@ def main() -> None:
     print(f"\n{'accept when':<56} {'passed':>6} {'lifted':>7}   (precision; plannable candidates)")
     rules = {}
     for name in predictors:
-        for pushed in (None, 20.0, 10.0):
+        for pushed in (None, 50.0, 20.0):
             for with_thumb in (False, True):
                 for held in (1, 2):
                     rule = (name + (" & thumb" if with_thumb else "") + (f" & held by {held}+" if held > 1 else "")
@@ -200,6 +201,10 @@ def main() -> None:
                     passed = [r for r in planned if r[name] == 1.0 and (r[f"{name}_thumb"] or not with_thumb)
                               and r[f"{name}_held_fingers"] >= held
                               and (pushed is None or r[f"{name}_pushed_mm"] < pushed)]
+                    clean = [r for r in passed if r[f"{name}_approach_pushed_mm"] < 10.0]
+                    rules[rule + " & approach < 10 mm"] = dict(
+                        passed=len(clean), lifted=sum(r["lifted"] for r in clean),
+                        precision=float(np.mean([r["lifted"] for r in clean])) if clean else float("nan"))
                     rules[rule] = dict(passed=len(passed), lifted=sum(r["lifted"] for r in passed),
                                        precision=float(np.mean([r["lifted"] for r in passed])) if passed else float("nan"))
                     print(f"{rule:<56} {len(passed):>6} {rules[rule]['lifted']:>7}   {rules[rule]['precision']:.0%}")

@@ -119,6 +119,9 @@ class MotionParams:
     """m: a predicted hold for which the close shoved the solid further across the table than this does not
     count (held by luck: the twin's capsule, held on its solid after an 8 cm shove, fell and rolled away; a
     good side grasp of the cylinder pushes it 2-3 cm)."""
+    predict_max_approach_push: float = float("inf")
+    """m: likewise for a hold whose approach had already moved the solid this far before the close (the hand
+    brushing a tall object on the way in); off until measured in bench/pipeline.py."""
     predict_sets: int = 2
     """Candidate sets in a row without a predicted hold before executing the closest anyway (each set is a new
     sampling; an attempt predicted to fail knocks the object over as often as not)."""
@@ -321,11 +324,14 @@ class MotionNode(Node):
             wrist = self.object_pose @ grasps.wrist_poses[k]
             result = self.predictor(wrist, dict(zip(grasps.joint_names, map(float, grasps.joints[k]))), plan)
             self.io.report(Level.INFO, "lift_prediction", f"candidate {k}: {result.outcome} on the completed solid "
-                                                          f"({result.reason}; object pushed {1e3 * result.pushed:.0f} mm)")
-            shoved = result.success and result.pushed > self.params.predict_max_push
+                                                          f"({result.reason}; object pushed {1e3 * result.pushed:.0f} mm, "
+                                                          f"{1e3 * result.approach_pushed:.0f} mm before the close)")
+            shoved = result.success and (result.pushed > self.params.predict_max_push
+                                         or result.approach_pushed > self.params.predict_max_approach_push)
             if shoved:
                 self.io.report(Level.INFO, "lift_prediction", f"candidate {k}: held only after shoving the object "
-                                                              f"{1e3 * result.pushed:.0f} mm: not counted")
+                                                              f"{1e3 * result.pushed:.0f} mm ({1e3 * result.approach_pushed:.0f} "
+                                                              "mm on the way in): not counted")
             elif result.success:
                 self.unpredicted = 0
                 self.io.report(Level.INFO, "lift_predicted", f"candidate {k}: held on the completed solid, "

@@ -24,6 +24,7 @@ def test_the_bringup_grasp_lifts_the_cylinder(check):
     assert result.success and result.outcome == "lifted" and result.rise > 0.08, result
     assert result.phases[-3:] == ("lift", "hold", "done") and "thumb_tip_head" in result.reason
     assert "thumb_tip_head" in result.lifted_with and len(result.lifted_with) >= 2 and result.pushed < 0.04, result
+    assert result.approach_pushed < 0.005, result  # the approach itself does not touch it
     assert result.held_with, result
 
 

@@ -68,6 +68,9 @@ class LiftResult:
     pushed: float = 0.0
     """m the object moved across the table from where it rested until the lift began (or the attempt ended):
     a close that shoves the object holds it by luck, if at all."""
+    approach_pushed: float = 0.0
+    """m it had moved when the close began: the hand brushed it on the way in (a grasp whose approach passes
+    that close topples a tall object in one run and not in the next)."""
 
 
 class LiftCheck:
@@ -124,8 +127,10 @@ class LiftCheck:
                                  self.fingers, c.execution, tuple(hand.fingertip_links), hand.thumb_tip)
         t = 0.0
         executor.start(0.0)
-        pushed = None
+        pushed = approach_pushed = None
         while executor.phase not in TERMINAL and t < c.timeout_s:
+            if approach_pushed is None and executor.phase in (Phase.CLOSE, Phase.RETREAT, Phase.ABORTED):
+                approach_pushed = float(np.linalg.norm(world.object_pose()[:2, 3] - start[:2, 3]))
             if pushed is None and executor.phase == Phase.LIFT:
                 pushed = float(np.linalg.norm(world.object_pose()[:2, 3] - start[:2, 3]))
             q = executor.update(t, world.qpos())
@@ -138,9 +143,11 @@ class LiftCheck:
             t += dt
         end = world.object_pose()
         rise = float(end[2, 3] - start[2, 3])
-        pushed = float(np.linalg.norm(end[:2, 3] - start[:2, 3])) if pushed is None else pushed
+        moved = float(np.linalg.norm(end[:2, 3] - start[:2, 3]))
+        pushed = moved if pushed is None else pushed
         found = dict(phases=tuple(tr.target.value for tr in executor.transitions), lifted_with=executor.lifted_with,
-                     held_with=executor.held_with, pushed=pushed)
+                     held_with=executor.held_with, pushed=pushed,
+                     approach_pushed=moved if approach_pushed is None else approach_pushed)
         outcome = executor.outcome
         if outcome is None:  # still running when the check's time ran out
             last = executor.transitions[-1].reason if executor.transitions else ""
