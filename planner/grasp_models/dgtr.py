@@ -271,13 +271,14 @@ class GraspLossWeights:
 
 
 def hand_losses(hand, self_penetration, pred: GraspSet, target: GraspSet, matches: list[np.ndarray],
-                clouds: torch.Tensor, contact_threshold: float = 0.02) -> dict[str, torch.Tensor]:
+                clouds: torch.Tensor, contact_threshold: float = 0.02, chamfer_stride: int = 8) -> dict[str, torch.Tensor]:
     """The hand-shape terms over every matched prediction, each averaged: `chamfer` between the predicted
     and the target hand's surface samples (m^2), `self_penetration` (core.robots.hand_model.SelfPenetration),
     `penetration` (object points inside the predicted hand: squared signed distance, summed per hand) and
     `distance` (the hand's contact candidates within `contact_threshold` (tau, m) of the object: their
     distance, summed per hand).
-    `hand`: the HandModel whose joint order the grasps use."""
+    `hand`: the HandModel whose joint order the grasps use; the chamfer term uses every `chamfer_stride`-th
+    surface sample (all 2,176 of the LEAP hand's, for 128 hands a batch, took 10 GB)."""
     rows, cols, objects = [], [], []
     for b, assigned in enumerate(matches):
         keep = np.flatnonzero(assigned >= 0)
@@ -295,7 +296,7 @@ def hand_losses(hand, self_penetration, pred: GraspSet, target: GraspSet, matche
     predicted = poses(pred, rows)
     with torch.no_grad():
         wanted = poses(target, cols)
-    a, b = hand.surface_points(predicted), hand.surface_points(wanted)
+    a, b = hand.surface_points(predicted)[:, ::chamfer_stride], hand.surface_points(wanted)[:, ::chamfer_stride]
     d = torch.cdist(a, b).square()
     cloud = clouds[torch.as_tensor(objects)].to(dtype)
     inside = hand.signed_distance(cloud, predicted).clamp(max=0.0)
