@@ -21,7 +21,7 @@ from core.object_set import named_object
 from core.objects import surface_points
 from planner.grasp_models import DEFAULT_CHECKPOINT
 from planner.grasp_models.inference import GraspGenerator
-from planner.grasp_models.refine import ABTTAConfig
+from planner.grasp_models.config import ABTTAConfig
 
 
 def main() -> None:

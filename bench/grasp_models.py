@@ -31,7 +31,7 @@ from deploy.provenance import provenance  # noqa: E402
 from planner.grasp_data.loader import object_cloud  # noqa: E402
 from planner.grasp_models import DEFAULT_CHECKPOINT  # noqa: E402
 from planner.grasp_models.inference import GraspGenerator  # noqa: E402
-from planner.grasp_models.refine import ABTTAConfig  # noqa: E402
+from planner.grasp_models.config import ABTTAConfig  # noqa: E402
 from planner.metrics import MAX_PENETRATION, evaluate_quality, joint_std, occupancy_deltas  # noqa: E402
 from sim_twin.evaluate import evaluate_grasps, evaluate_robust  # noqa: E402
 from sim_twin.harness import Grasp, RobustConfig  # noqa: E402

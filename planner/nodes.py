@@ -20,6 +20,7 @@ import numpy as np
 from core.messages import GraspCandidates, JointState, JointTargets, Level, ObjectTrack, PointCloud, Transforms
 from core.node import END_OF_INPUT, Node
 from core.poses import pose_from_xyz_rpy
+from planner.grasp_models.config import ABTTAConfig, SamplingConfig
 from planner.motion.config import ExecutionConfig, GraspPlanConfig
 
 
@@ -446,12 +447,14 @@ class GraspModelParams:
     sampling costs no simulated time; this stands in for what an update takes on the robot's computer."""
     table_tolerance: float = 0.003
     """m: a grasp whose hand reaches this far below the support plane goes through the table: ranked last."""
-    penetration_margin: float = 0.0
-    """AB-TTA's clearance margin (m; planner.grasp_models.refine.ABTTAConfig). The refinement's default, 3 mm,
-    passes the harness's penetration gate (5 mm on a denser sample than the cloud) far more often, but the
-    executor closes position-driven fingers onto the object and lifts it against gravity, and a hand refined
-    clear of the object dropped the standing cylinder in the twin (0 of 3 lifts with 1.5 mm and with 3 mm,
-    4 of 8 without; docs/benchmarks.md)."""
+    refine: ABTTAConfig = ABTTAConfig(penetration_margin=0.0)
+    """AB-TTA's settings (planner.grasp_models.config), here without its clearance margin: the refinement's
+    default, 3 mm, passes the harness's penetration gate (5 mm on a denser sample than the cloud) far more
+    often, but the executor closes position-driven fingers onto the object and lifts it against gravity, and
+    a hand refined clear of the object dropped the standing cylinder in the twin (0 of 3 lifts with 1.5 mm
+    and with 3 mm, 4 of 8 without; docs/benchmarks.md)."""
+    sampling: SamplingConfig = SamplingConfig()
+    """The T(R,O) sampler's steps, noise and palm guidance (planner.grasp_models.config)."""
 
 
 class GraspModelNode(Node):
@@ -468,12 +471,11 @@ class GraspModelNode(Node):
 
         from planner.grasp_models import DEFAULT_CHECKPOINT
         from planner.grasp_models.inference import GraspGenerator
-        from planner.grasp_models.refine import ABTTAConfig
 
         if self.params.threads:
             torch.set_num_threads(self.params.threads)
         self.generator = GraspGenerator.from_checkpoint(Path(self.params.checkpoint or DEFAULT_CHECKPOINT),
-                                                        ABTTAConfig(penetration_margin=self.params.penetration_margin))
+                                                        self.params.refine, self.params.sampling)
         self.previous: np.ndarray | None = None
         self.updates = 0
         self.last_update_ns: int | None = None

@@ -76,6 +76,7 @@ def test_node_params_nest_their_domains_own_settings(tmp_path):
     graph["nodes"]["motion"]["params"]["plan"] = {"squeeze": 0.4}
     graph["nodes"]["motion"]["params"]["execution"] = {"hold_seconds": 1.5}
     graph["nodes"]["perception"].setdefault("params", {})["tracker"] = {"backend": "kiss"}
+    graph["nodes"]["grasps"]["params"]["sampling"] = {"steps": 10}
     path = tmp_path / "nested.yaml"
     path.write_text(yaml.safe_dump(graph))
     nodes = load_graph(path).nodes
@@ -83,6 +84,10 @@ def test_node_params_nest_their_domains_own_settings(tmp_path):
     assert params.plan.squeeze == 0.4 and params.plan.lift_height == 0.10 and params.execution.hold_seconds == 1.5
     seen = PerceptionNode.make_params(nodes["perception"].params, path, "perception.params")
     assert seen.tracker.backend == "kiss" and seen.tracker.estimation == "generalized" and seen.segmentation.pixel_stride == 2
+    from planner.nodes import GraspModelNode
+
+    model = GraspModelNode.make_params(nodes["grasps"].params, path, "grasps.params")
+    assert model.sampling.steps == 10 and model.sampling.noise_scale == 0.2 and model.refine.penetration_margin == 0.0
     graph["nodes"]["motion"]["params"].pop("plan")
     graph["nodes"]["motion"]["params"]["squeeze"] = 0.4
     path.write_text(yaml.safe_dump(graph))

@@ -10,7 +10,8 @@ from core.object_set import named_object
 from core.objects import surface_points
 from core.robots.description import load_assembly
 from core.robots.hand_model import HandModel
-from planner.grasp_models.refine import ABTTA, ABTTAConfig
+from planner.grasp_models.config import ABTTAConfig
+from planner.grasp_models.refine import ABTTA
 from planner.metrics import max_penetration
 from sim_twin.harness import Grasp, GraspHarness
 

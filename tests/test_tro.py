@@ -7,7 +7,8 @@ import torch
 from core.robots.description import load_assembly
 from core.robots.hand_model import HandModel
 from core.robots.kinematics import pose_matrix
-from planner.grasp_models.sampling import SamplingConfig, TROSampler
+from planner.grasp_models.config import SamplingConfig
+from planner.grasp_models.sampling import TROSampler
 from planner.grasp_models.schedulers import DDIMScheduler, DDPMScheduler
 from planner.grasp_models.se3 import pose_to_vector, relative_vector, so3_exp, so3_log, vector_to_pose
 from planner.grasp_models.tro_denoiser import DenoiserConfig

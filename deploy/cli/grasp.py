@@ -28,7 +28,7 @@ def cmd_grasp(args) -> int:
 
     centroid = None
     try:
-        from planner.grasp_models.refine import ABTTAConfig
+        from planner.grasp_models.config import ABTTAConfig
 
         generator = GraspGenerator.from_checkpoint(args.checkpoint, refine=None if args.no_refine else ABTTAConfig())
         points = generator.model.config.points

@@ -13,8 +13,9 @@ import torch
 
 from core.robots.hand_ik import HandIK, HandIKConfig
 from planner.grasp_models import DEFAULT_CHECKPOINT
-from planner.grasp_models.refine import ABTTA, ABTTAConfig
-from planner.grasp_models.sampling import SamplingConfig, TROSampler
+from planner.grasp_models.refine import ABTTA
+from planner.grasp_models.config import ABTTAConfig, SamplingConfig
+from planner.grasp_models.sampling import TROSampler
 from planner.grasp_models.weights import load_checkpoint
 
 
@@ -53,14 +54,14 @@ class GraspGenerator:
         self.refiners = {h: ABTTA(m, refine) for h, m in hands.items()} if refine is not None else {}
 
     @classmethod
-    def from_checkpoint(cls, checkpoint: Path = DEFAULT_CHECKPOINT,
-                        refine: ABTTAConfig | None = ABTTAConfig()) -> "GraspGenerator":
+    def from_checkpoint(cls, checkpoint: Path = DEFAULT_CHECKPOINT, refine: ABTTAConfig | None = ABTTAConfig(),
+                        sampling: SamplingConfig = SamplingConfig()) -> "GraspGenerator":
         if not Path(checkpoint).is_file():
             raise FileNotFoundError(
                 f"no grasp model at {checkpoint}; train one with `deploy train grasp --config "
                 "configs/models/tro_leap_cpu.yaml` and pass --checkpoint runs/.../last.safetensors")
         model, hands, _ = load_checkpoint(Path(checkpoint))
-        return cls(model, hands, refine)
+        return cls(model, hands, refine, sampling)
 
     def generate(self, cloud: np.ndarray, hand: str, count: int, seed: int = 0,
                  condition: np.ndarray | None = None, support: np.ndarray | None = None) -> GeneratedGrasps:

@@ -10,59 +10,12 @@ object stands on a table, the table's plane, which the hand must stay above.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 
 from core.pointcloud import gather_points
 from core.robots.hand_model import HandModel, SelfPenetration
+from planner.grasp_models.config import ABTTAConfig
 from planner.grasp_models.se3 import so3_exp
-
-
-@dataclass(frozen=True)
-class ABTTAConfig:
-    """DGTR's alphas are (5, 3, 5) for its own loss scales; ours (sums over the 512-point cloud, in m) were
-    tuned on the validation objects with the LEAP T(R,O) model (harness success 10 % raw, 36 % with DGTR's
-    weights, 64 % with w_pen 20, 71 % with w_pen 50, 70 % with w_pen 50 and w_dist 10; freeing the
-    translation, beta_t = 1, did not help; 64 % after this module's speed-ups, within the +-5 % noise of 80
-    grasps). w_dist 10 rather than 3: with 3, a grasp pushed 1 cm into a cylinder came out by turning away
-    and dropped it (tests/test_refine.py)."""
-
-    iterations: int = 30
-    step: float = 0.015
-    """Adam step (rad for the wrist rotation and the joints). Larger, fewer steps (15 of 0.03, 20 of 0.02)
-    score as well on the validation objects in half the time, but turn a nearly valid grasp off its
-    contacts (tests/test_refine.py)."""
-    w_pen: float = 50.0  # alpha_1
-    w_dist: float = 10.0  # alpha_2
-    w_spen: float = 5.0  # alpha_3
-    translation_scale: float = 0.0
-    """beta_t: the wrist translation's gradient scale (DGTR: 0, translation fixed)."""
-    contact_threshold: float = 0.01
-    """tau (m): a palmar point this close to the object cloud is in contact."""
-    penetration_points: int = 128
-    """Per grasp, the object points nearest the hand (or deepest in it) carry the penetration loss: the far
-    side of the object cannot be reached by a small refinement, and the hand's SDF backward pass over all
-    512 points was ~90 % of the cost."""
-    repick_every: int = 10
-    """Steps between re-picks of those points (and of each palmar point's nearest cloud point): a set fixed
-    at the start lets the moving hand sink into points outside it; picking the nearest points at every step
-    instead took a quarter of the time for the same validation success."""
-    self_penetration_margin: float = 0.02
-    w_support: float = 50.0
-    support_clearance: float = 0.005
-    """m: with a support plane (the table the object stands on), hand surface points closer to it than this,
-    or under it, are pushed up: the whole-body IK refuses hands within 3 mm of the table."""
-    penetration_margin: float = 0.003
-    """m: object points closer than this to the hand's surface count as penetrating. The harness judges
-    penetration on a 2,048-point surface sample, which finds fingers between the 512 cloud points. On the
-    validation objects (20 x 8 grasps of the stage-1 LEAP model) 3 mm took the grasps judged too deep
-    (> 5 mm) from 31 % to 6 % and success from 64 to 79 % (w_pen 30: 72 %, 20: 68 %; w_dist 20: 72 %;
-    45 steps: 78 %; a 2,048-point refinement cloud instead of the margin: 62 % on test objects). The
-    price: a power grasp squeezed into a cylinder comes out clear but with its palm pushed off, and drops
-    it (tests/test_refine.py keeps contact there without the margin), and the twin's executor, which lifts
-    against gravity, drops hands refined clear of the object: its grasp node runs without the margin
-    (planner.nodes.GraspModelParams.penetration_margin)."""
 
 
 class ABTTA:

@@ -5,26 +5,14 @@ built once per sampler; the model only predicts noise."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import torch
 
+from planner.grasp_models.config import SamplingConfig
 from planner.grasp_models.schedulers import DDIMScheduler
 from planner.grasp_models.se3 import so3_exp
 from planner.grasp_models.tro_graph import ObjectNodes, denormalise_poses, normalise_poses
 from planner.grasp_models.tro_model import TROGraspModel
-
-
-@dataclass(frozen=True)
-class SamplingConfig:
-    steps: int = 20
-    """DDIM steps M over the whole schedule (a conditioned run starts part-way, at t*)."""
-    noise_scale: float = 0.2
-    """lambda: the share of DDPM's noise each step injects (0: deterministic DDIM)."""
-    guidance_strength: float = 0.5
-    """g_s: the palm-orientation guidance step, ramped up over the run."""
-    condition_t: int = 583
-    """t*: the noise an initial hand status is raised to (matching a ~90 deg rotation error)."""
 
 
 class TROSampler:
