@@ -59,7 +59,7 @@ def main() -> None:
     ids = [r.id for r in load_object_set().recipes("test")][:args.objects]
     grasps, keys = [], []
     for i, object_id in enumerate(tqdm(ids, desc="objects")):
-        cloud = object_cloud(named_object(object_id), generator.model.config.points, np.random.default_rng(i), False)
+        cloud = object_cloud(named_object(object_id), generator.points, np.random.default_rng(i), False)
         for motion, script in motions.items():
             closed, opened = follow(generator, cloud, args.hand, script.poses(np.eye(4), seed=i), seed=100 * i)
             for loop, (wrist, joints) in (("closed", closed), ("open", opened)):

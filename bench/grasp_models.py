@@ -1,10 +1,14 @@
 """Grasp model benchmark on the object set's test objects (never trained on),
-judged by the twin's harness: success rate, Q1, penetration, diversity, time
-per grasp and throughput, for unconditioned and conditioned sampling, for the
+judged by the twin's harness: success rate, Q1, penetration, eta_np / eta_tb,
+diversity (joint std, delta_t / delta_r / delta_q), time per grasp and
+throughput, for unconditioned sampling, its best 4 by contacts and penetration
+on the cloud (DGTR's DGTR*) and, for T(R,O), conditioned sampling; for the
 model alone and with AB-TTA refinement, beside the grasp-synthesis
-optimiser's cost per validated grasp.
+optimiser's cost per validated grasp. Either model (T(R,O) or DGTR: the
+checkpoint says which).
 
     python bench/grasp_models.py --checkpoint planner/grasp_models/checkpoints/tro_leap.safetensors
+    python bench/grasp_models.py --checkpoint planner/grasp_models/checkpoints/dgtr_leap.safetensors --out bench/results/grasp_models_dgtr.json
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ from core.objects import surface_points  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
 from planner.grasp_data.loader import object_cloud  # noqa: E402
 from planner.grasp_models import DEFAULT_CHECKPOINT  # noqa: E402
-from planner.grasp_models.inference import GraspGenerator  # noqa: E402
+from planner.grasp_models.inference import GraspGenerator, contact_ranking  # noqa: E402
 from planner.grasp_models.config import ABTTAConfig  # noqa: E402
 from planner.metrics import MAX_PENETRATION, evaluate_quality, joint_std, occupancy_deltas  # noqa: E402
 from sim_twin.evaluate import evaluate_grasps, evaluate_robust  # noqa: E402
@@ -49,23 +53,31 @@ def _rotate_palm(poses: np.ndarray, degrees: float, rng: np.random.Generator) ->
     return centre @ turn @ np.linalg.inv(centre) @ poses
 
 
+TOP = 4
+"""DGTR*: the best TOP of each object's grasps by contacts and penetration on its cloud (DGTR's top 4 of 16)."""
+
+
 def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, big_batch: int,
         refine: ABTTAConfig | None, partial: bool, lift: bool = False, robust: int = 0) -> dict:
     generator = GraspGenerator.from_checkpoint(checkpoint, refine=refine)
     model = generator.hands[hand]
     ids = [r.id for r in load_object_set().recipes("test")][:objects]
     rng = np.random.default_rng(0)
-    rows, timing = {"unconditioned": [], "conditioned": []}, {"unconditioned": [], "conditioned": []}
-    for object_id in ids:
+    modes = ["unconditioned", f"top {TOP} of {grasps}"] + (["conditioned"] if generator.conditioned else [])
+    rows, timing = {m: [] for m in modes}, {m: [] for m in modes}
+    for i, object_id in enumerate(ids):
         shape = named_object(object_id)
-        cloud = object_cloud(shape, generator.model.config.points, np.random.default_rng(len(rows["unconditioned"])), partial)
+        cloud = object_cloud(shape, generator.points, np.random.default_rng(i), partial)
         free = generator.generate(cloud, hand, grasps, seed=1)
         timing["unconditioned"].append(free.seconds)
-        cond = [generator.generate(cloud, hand, 1, seed=2 + k, condition=_rotate_palm(free.link_poses[k], 30.0, rng))
-                for k in range(min(grasps, 4))]
-        timing["conditioned"] += [c.seconds for c in cond]
         rows["unconditioned"].append((object_id, shape, free))
-        rows["conditioned"].append((object_id, shape, cond))
+        timing[modes[1]].append(free.seconds)
+        rows[modes[1]].append((object_id, shape, free.take(contact_ranking(free, cloud, model)[:TOP])))
+        if generator.conditioned:
+            cond = [generator.generate(cloud, hand, 1, seed=2 + k, condition=_rotate_palm(free.link_poses[k], 30.0, rng))
+                    for k in range(min(grasps, 4))]
+            timing["conditioned"] += [c.seconds for c in cond]
+            rows["conditioned"].append((object_id, shape, cond))
     report = dict(hand=hand, objects=len(ids), grasps_per_object=grasps, refine=None if refine is None else asdict(refine),
                   partial=partial)
     for mode, entries in rows.items():
@@ -115,7 +127,7 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
             seconds_per_call=float(np.median(timing[mode])), **lifted,
         )
     # throughput at batch 16 and a large batch
-    cloud = surface_points(named_object(ids[0]), generator.model.config.points, seed=0)[0]
+    cloud = surface_points(named_object(ids[0]), generator.points, seed=0)[0]
     for batch in (16, big_batch):
         before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
         calls = 5 if batch == 16 else 1  # the target's batch: the median of a few calls
@@ -156,7 +168,7 @@ def main() -> None:
     print(f"{'':<16} {'mode':<14} {'success':>8} {'Q1':>6} {'pen mm':>7} {'eta_np':>6} {'eta_tb':>6} {'joint std':>9} "
           f"{'s/call':>7}")
     for name, part in report.items():
-        for mode in ("unconditioned", "conditioned"):
+        for mode in (m for m, r in part.items() if isinstance(r, dict) and "success_rate" in r):
             r = part[mode]
             print(f"{name:<16} {mode:<14} {r['success_rate']:>8.1%} {r['q1']:>6.3f} {r['penetration_mm']:>7.2f} "
                   f"{r['non_penetration_ratio']:>6.1%} {r['torque_balance_ratio']:>6.1%} "

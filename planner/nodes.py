@@ -120,9 +120,10 @@ class MotionParams:
     """m: a predicted hold for which the close shoved the solid further across the table than this does not
     count (held by luck: the twin's capsule, held on its solid after an 8 cm shove, fell and rolled away; a
     good side grasp of the cylinder pushes it 2-3 cm)."""
-    predict_max_approach_push: float = float("inf")
-    """m: likewise for a hold whose approach had already moved the solid this far before the close (the hand
-    brushing a tall object on the way in); off until measured in bench/pipeline.py."""
+    predict_max_approach_tilt: float = 0.0175
+    """rad: likewise for a hold whose approach tipped the solid more than this before the close (the hand
+    brushing it on the way in; planner.motion.lift_check.LiftResult.approach_tilt): the solid rocks back, the
+    real object falls over."""
     predict_sets: int = 2
     """Candidate sets in a row without a predicted hold before executing the closest anyway (each set is a new
     sampling; an attempt predicted to fail knocks the object over as often as not)."""
@@ -326,13 +327,15 @@ class MotionNode(Node):
             result = self.predictor(wrist, dict(zip(grasps.joint_names, map(float, grasps.joints[k]))), plan)
             self.io.report(Level.INFO, "lift_prediction", f"candidate {k}: {result.outcome} on the completed solid "
                                                           f"({result.reason}; object pushed {1e3 * result.pushed:.0f} mm, "
-                                                          f"{1e3 * result.approach_pushed:.0f} mm before the close)")
+                                                          f"{1e3 * result.approach_pushed:.0f} mm and tipped "
+                                                          f"{np.degrees(result.approach_tilt):.1f} deg before the close)")
             shoved = result.success and (result.pushed > self.params.predict_max_push
-                                         or result.approach_pushed > self.params.predict_max_approach_push)
+                                         or result.approach_tilt > self.params.predict_max_approach_tilt)
             if shoved:
                 self.io.report(Level.INFO, "lift_prediction", f"candidate {k}: held only after shoving the object "
-                                                              f"{1e3 * result.pushed:.0f} mm ({1e3 * result.approach_pushed:.0f} "
-                                                              "mm on the way in): not counted")
+                                                              f"{1e3 * result.pushed:.0f} mm (tipped "
+                                                              f"{np.degrees(result.approach_tilt):.1f} deg on the way in): "
+                                                              "not counted")
             elif result.success:
                 self.unpredicted = 0
                 self.io.report(Level.INFO, "lift_predicted", f"candidate {k}: held on the completed solid, "
@@ -428,8 +431,11 @@ class Approach:
 @dataclass(frozen=True)
 class GraspModelParams:
     hand: str = "leap"
+    model: str = "tro"
+    """The grasp model: "tro" (T(R,O) graph diffusion, conditioned) or "dgtr" (DGTR set prediction, one pass,
+    unconditioned: no approach or closed-loop conditioning)."""
     checkpoint: str = ""
-    """Default: the shipped model (planner.grasp_models.DEFAULT_CHECKPOINT)."""
+    """Default: the model's shipped checkpoint (planner.grasp_models.SHIPPED_CHECKPOINTS)."""
     count: int = 16
     closed_loop: bool = True
     """Condition each update on the previous best grasp (T(R,O) Sec. III-C): the closed-loop step."""
@@ -458,31 +464,30 @@ class GraspModelParams:
 
 
 class GraspModelNode(Node):
-    """The T(R,O) generator on the tracked object: object points (object frame) in, K ranked grasps out."""
+    """The grasp generator (T(R,O) or DGTR) on the tracked object: object points (object frame) in, K ranked
+    grasps out."""
 
     Params = GraspModelParams
     inputs = {"track": ObjectTrack}
     outputs = {"grasps": GraspCandidates}
 
     def start(self) -> None:
-        from pathlib import Path
-
         import torch
 
-        from planner.grasp_models import DEFAULT_CHECKPOINT
+        from planner.grasp_models import model_checkpoint
         from planner.grasp_models.inference import GraspGenerator
 
         if self.params.threads:
             torch.set_num_threads(self.params.threads)
-        self.generator = GraspGenerator.from_checkpoint(Path(self.params.checkpoint or DEFAULT_CHECKPOINT),
-                                                        self.params.refine, self.params.sampling)
+        self.generator = GraspGenerator.from_checkpoint(model_checkpoint(self.params.model, self.params.checkpoint),
+                                                        self.params.refine, self.params.sampling, self.params.model)
         self.previous: np.ndarray | None = None
         self.updates = 0
         self.last_update_ns: int | None = None
         self.approach_palms: list[np.ndarray] = []
         """Palm poses of the approaches relative to the object's centre, base-frame axes."""
         p = self.params
-        if p.approach:
+        if p.approach and self.generator.conditioned:
             hand = self.generator.hands[p.hand]
             default = hand.kinematics.assembly.hand.config.bringup_grasp
             if default is None and not p.approaches:
@@ -504,7 +509,9 @@ class GraspModelNode(Node):
 
     def conditions(self, track: ObjectTrack) -> np.ndarray | None:
         """(count, L, 4, 4): the batch split evenly between the previous best grasp (closed loop) and the
-        approaches; None to sample unconditioned."""
+        approaches; None to sample unconditioned (always, for a model that takes no condition)."""
+        if not self.generator.conditioned:
+            return None
         options = [self.previous[None]] if self.params.closed_loop and self.previous is not None else []
         if self.approach_palms and track.pose is not None:
             options.append(self.approach_condition(track.pose))

@@ -263,7 +263,7 @@ class HarnessValidation:
         for hand in self.hands:
             grasps: list[Grasp] = []
             for object_id in self.object_ids:
-                cloud = surface_points(named_object(object_id), generator.model.config.points, seed=self.seed)[0]
+                cloud = surface_points(named_object(object_id), generator.points, seed=self.seed)[0]
                 generated = generator.generate(cloud, hand, self.grasps_per_object, seed=self.seed)
                 grasps += [Grasp(object_id, w, dict(zip(generated.joint_names, map(float, q))))
                            for w, q in zip(generated.wrist_pose, generated.joints)]

@@ -149,3 +149,40 @@ def test_dsmt_runs_its_three_stages_records_static_matches_and_resumes(tmp_path)
     assert json.loads(meta["model"]) == "dgtr" and json.loads(meta["epoch"]) == 3
     again = DSMTTrainer(config, shards, ObjectClouds(load_object_set(), points=128))
     assert again.resume() and again.epoch == 3 and again.static.as_dict() == trainer.static.as_dict()
+
+
+def test_a_dgtr_checkpoint_generates_and_refines_like_tro(tmp_path):
+    """The generator reads the model from the checkpoint's metadata: more grasps than queries take more
+    passes, joints stay in range, refinement runs, and what DGTR cannot do (a condition, another hand, the
+    other model's name) is refused by name."""
+    from pathlib import Path
+
+    from core.object_set import load_object_set, named_object
+    from core.objects import surface_points
+    from planner.grasp_data.dataset import load_split
+    from planner.grasp_data.loader import ObjectClouds
+    from planner.grasp_models.config import ABTTAConfig
+    from planner.grasp_models.dgtr_train import DSMTConfig, DSMTTrainer
+    from planner.grasp_models.inference import GraspGenerator
+
+    repo = Path(__file__).resolve().parents[1]
+    shards = load_split(repo / "data" / "grasps", "leap", "train")[:1]
+    trainer = DSMTTrainer(DSMTConfig(preset="tiny", out=str(tmp_path / "run"), targets=4), shards,
+                          ObjectClouds(load_object_set(), points=128))
+    path = trainer.checkpoint()
+    generator = GraspGenerator.from_checkpoint(path, refine=ABTTAConfig(iterations=2), model="dgtr")
+    assert not generator.conditioned and generator.points == 512
+    cloud = surface_points(named_object("cylinder"), 600, seed=0)[0]
+    grasps = generator.generate(cloud, "leap", 20, seed=3)
+    assert grasps.joints.shape == (20, 16) and grasps.wrist_pose.shape == (20, 4, 4)
+    assert grasps.link_poses.shape[0] == 20 and (grasps.ik_error == 0).all()
+    limits = trainer.hand.kinematics
+    assert (grasps.joints >= limits.lower.numpy() - 1e-6).all() and (grasps.joints <= limits.upper.numpy() + 1e-6).all()
+    again = generator.generate(cloud, "leap", 20, seed=3)
+    np.testing.assert_allclose(again.wrist_pose, grasps.wrist_pose)  # the seed picks the passes' subsets
+    with pytest.raises(ValueError, match="not conditioned"):
+        generator.generate(cloud, "leap", 4, condition=grasps.link_poses[0])
+    with pytest.raises(ValueError, match="knows hands"):
+        generator.generate(cloud, "allegro", 4)
+    with pytest.raises(ValueError, match="holds a dgtr model, not tro"):
+        GraspGenerator.from_checkpoint(path, model="tro")

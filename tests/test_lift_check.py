@@ -24,8 +24,14 @@ def test_the_bringup_grasp_lifts_the_cylinder(check):
     assert result.success and result.outcome == "lifted" and result.rise > 0.08, result
     assert result.phases[-3:] == ("lift", "hold", "done") and "thumb_tip_head" in result.reason
     assert "thumb_tip_head" in result.lifted_with and len(result.lifted_with) >= 2 and result.pushed < 0.04, result
-    assert result.approach_pushed < 0.005, result  # the approach itself does not touch it
+    assert result.approach_pushed < 0.005 and result.approach_tilt < np.radians(0.2), result  # the approach does not touch it
     assert result.held_with, result
+
+
+def test_an_approach_that_runs_into_the_object_is_seen_before_the_close(check):
+    wrist, joints = bringup((0.03, 0.0, 0.0))  # the palm's target 3 cm into the cylinder: the hand shoves it on the way in
+    result = check(named_object("cylinder"), wrist, joints)
+    assert result.approach_pushed > 0.01 and result.approach_tilt > np.radians(0.3), result
 
 
 def test_a_grasp_beside_the_object_finds_no_contact_and_one_under_the_table_is_unplannable(check):

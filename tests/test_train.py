@@ -41,7 +41,7 @@ def test_trains_checkpoints_resumes_and_samples(synthetic_dataset, tmp_path):
 
     def validation(generator):  # a real generator over the model being trained
         grasps = generator.generate(np.random.default_rng(0).normal(0, 0.03, (128, 3)), "leap", 2)
-        calls.append(generator.model is trainer.model)
+        calls.append(generator.proposer.model is trainer.model)
         return {"leap_ik_error_mm": float(grasps.ik_error.mean() * 1e3)}
 
     trainer = Trainer(config, validation)
@@ -104,13 +104,14 @@ def test_deploy_grasp_writes_grasps_and_a_picture(synthetic_dataset, tmp_path, c
 
 
 def test_harness_validation_judges_generated_grasps(synthetic_dataset, tmp_path):
-    from planner.grasp_models.inference import GraspGenerator
+    from planner.grasp_models.inference import GraspGenerator, TROProposer
     from sim_twin.evaluate import HarnessValidation
 
     config = TrainConfig(dataset=str(synthetic_dataset), preset="tiny", epochs=1, batch_size=6, points=128,
                          out=str(tmp_path / "run"), validate_every=0)
     trainer = Trainer(config)
-    metrics = HarnessValidation(["leap"], objects=1, grasps_per_object=2)(GraspGenerator(trainer.model, trainer.hand_models))
+    metrics = HarnessValidation(["leap"], objects=1, grasps_per_object=2)(
+        GraspGenerator(TROProposer(trainer.model, trainer.hand_models), trainer.hand_models))
     assert set(metrics) == {"leap_success", "leap_penetration_mm"}
     assert 0.0 <= metrics["leap_success"] <= 1.0 and metrics["leap_penetration_mm"] >= 0.0
 

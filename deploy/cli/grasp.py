@@ -8,7 +8,7 @@ from pathlib import Path
 
 from core.robots.config import UnknownRobotError
 from core.robots.description import DescriptionError, load_assembly
-from planner.grasp_models import DEFAULT_CHECKPOINT
+from planner.grasp_models import SHIPPED_CHECKPOINTS, model_checkpoint
 
 
 GRASPABLE_EXTENT = (0.01, 0.40)
@@ -30,8 +30,9 @@ def cmd_grasp(args) -> int:
     try:
         from planner.grasp_models.config import ABTTAConfig
 
-        generator = GraspGenerator.from_checkpoint(args.checkpoint, refine=None if args.no_refine else ABTTAConfig())
-        points = generator.model.config.points
+        generator = GraspGenerator.from_checkpoint(model_checkpoint(args.model, args.checkpoint),
+                                                   refine=None if args.no_refine else ABTTAConfig(), model=args.model)
+        points = generator.points
         if args.cloud is not None:  # the object frame: the cloud's own axes, origin at its centroid
             raw = load_cloud(args.cloud)
             centroid = raw.mean(0)
@@ -44,6 +45,8 @@ def cmd_grasp(args) -> int:
                              f"{GRASPABLE_EXTENT[0] * 100:.0f}-{GRASPABLE_EXTENT[1] * 100:.0f} cm (is it in metres?)")
         condition = None
         if args.condition:
+            if not generator.conditioned:
+                raise ValueError(f"--condition needs a conditioned model (tro); {args.model} samples unconditioned")
             data = json.loads(args.condition.read_text())
             condition = np.asarray([data["link_poses"][n] for n in generator.hands[args.hand].link_names], dtype=float)
         grasps = generator.generate(cloud, args.hand, args.n, seed=args.seed, condition=condition)
@@ -115,8 +118,11 @@ def add_commands(sub) -> None:
     grasps.add_argument("--robot", default="xarm7", help="the arm the lift check plans with")
     grasps.set_defaults(func=cmd_eval_grasps)
 
-    grasp = sub.add_parser("grasp", help="generate grasps for an object with the T(R,O) model")
+    grasp = sub.add_parser("grasp", help="generate grasps for an object with a grasp model (T(R,O) or DGTR)")
     grasp.add_argument("--hand", default="leap")
+    grasp.add_argument("--model", choices=sorted(SHIPPED_CHECKPOINTS), default="tro",
+                       help="tro: T(R,O) graph diffusion (conditioned, 20 denoising passes); dgtr: DGTR set "
+                       "prediction (16 grasps a forward pass)")
     source = grasp.add_mutually_exclusive_group(required=True)
     source.add_argument("--object", help="a named or procedural object id, or a mesh file (repaired if broken)")
     source.add_argument("--cloud", type=Path, help="the object's point cloud instead (PLY, PCD, XYZ or NPY (N, 3); m)")
@@ -125,6 +131,6 @@ def add_commands(sub) -> None:
     grasp.add_argument("-n", type=int, default=16, help="grasps to generate")
     grasp.add_argument("--seed", type=int, default=0)
     grasp.add_argument("--no-refine", action="store_true", help="the model's grasps without AB-TTA refinement")
-    grasp.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
+    grasp.add_argument("--checkpoint", type=Path, help="default: the model's shipped checkpoint")
     grasp.add_argument("--out", type=Path, default=Path("runs/grasp"))
     grasp.set_defaults(func=cmd_grasp)

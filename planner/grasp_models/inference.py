@@ -1,22 +1,24 @@
-"""Grasp generation from a trained T(R,O) checkpoint: object cloud in, grasps
-(wrist pose, joints, link poses, IK residual) out, plus a picture of them."""
+"""Grasp generation from a trained checkpoint, T(R,O) or DGTR: object cloud in, grasps (wrist pose, joints,
+link poses, IK residual) out, plus a picture of them."""
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from core.robots.description import load_assembly
 from core.robots.hand_ik import HandIK, HandIKConfig
+from core.robots.hand_model import HandModel
 from planner.grasp_models import DEFAULT_CHECKPOINT
 from planner.grasp_models.refine import ABTTA
 from planner.grasp_models.config import ABTTAConfig, SamplingConfig
 from planner.grasp_models.sampling import TROSampler
-from planner.grasp_models.weights import load_checkpoint
+from planner.grasp_models.weights import checkpoint_model, load_checkpoint, load_dgtr_checkpoint
 
 
 @dataclass(frozen=True)
@@ -33,6 +35,12 @@ class GeneratedGrasps:
     """(K,) height of the hand's lowest surface point over the support plane (m; negative: into the table),
     when a support plane was given."""
 
+    def take(self, index: np.ndarray) -> "GeneratedGrasps":
+        """These grasps at `index` (e.g. a ranking's best few)."""
+        clearance = None if self.support_clearance is None else self.support_clearance[index]
+        return replace(self, wrist_pose=self.wrist_pose[index], joints=self.joints[index],
+                       link_poses=self.link_poses[index], ik_error=self.ik_error[index], support_clearance=clearance)
+
     def to_grasp_file(self, object_name: str) -> dict:
         """The grasp-file format `deploy eval grasps` reads."""
         return {"grasps": [{"object": object_name, "wrist_pose": w.tolist(),
@@ -40,55 +48,143 @@ class GeneratedGrasps:
                            for w, q in zip(self.wrist_pose, self.joints)]}
 
 
-class GraspGenerator:
-    """T(R,O) sampling -> hand IK -> AB-TTA refinement against the object cloud (`refine=None`: the model's
-    grasps as they are, e.g. to measure the model alone)."""
+@dataclass(frozen=True)
+class Proposals:
+    """A model's grasps before refinement, object frame."""
 
-    def __init__(self, model, hands: dict, refine: ABTTAConfig | None = ABTTAConfig(),
-                 sampling: SamplingConfig = SamplingConfig()):
-        self.model, self.hands = model, hands
-        self.sampler = TROSampler(model, sampling)
+    wrist: torch.Tensor  # (K, 4, 4)
+    joints: torch.Tensor  # (K, n), the hand model's joint order
+    ik_error: torch.Tensor  # (K,) m; 0 for a model that predicts joints itself
+
+
+class TROProposer:
+    """T(R,O): DDIM sampling of the hand's link poses (unconditioned, or from an initial hand status), then
+    hand IK to a wrist pose and joints."""
+
+    conditioned = True
+
+    def __init__(self, model, hands: dict, sampling: SamplingConfig = SamplingConfig()):
+        self.model, self.sampler = model, TROSampler(model, sampling)
         # no restarts or Adam polish: they chase < 1 mm fits of FK-consistent targets, which sampled link
         # poses never are; for them they cost 20x the plain least squares and fit no better
         self.ik = {h: HandIK(m, HandIKConfig(restart_above=math.inf)) for h, m in hands.items()}
+
+    @property
+    def points(self) -> int:
+        return self.model.config.points
+
+    @property
+    def min_points(self) -> int:
+        return self.model.config.patches
+
+    def __call__(self, cloud: torch.Tensor, hand: str, count: int, generator: torch.Generator,
+                 condition: torch.Tensor | None) -> Proposals:
+        if condition is not None and condition.dim() == 3:
+            condition = condition[None].expand(count, -1, -1, -1)
+        if condition is not None and condition.shape[0] != count:
+            raise ValueError(f"{condition.shape[0]} conditions for {count} grasps")
+        poses = self.sampler(self.model.object_nodes(cloud[None].expand(count, -1, -1)), hand, generator, condition)
+        if not torch.isfinite(poses).all():
+            raise RuntimeError("the grasp model produced NaN or inf link poses")
+        solved = self.ik[hand].solve(poses)
+        return Proposals(solved.wrist, solved.joints, solved.position_error)
+
+
+DGTR_POINTS = 512
+"""Points of the clouds DGTR is trained on (planner.grasp_data.loader.ObjectClouds)."""
+
+
+class DGTRProposer:
+    """DGTR: N grasps (wrist pose and joints) in one forward pass; more than N take further passes, each over
+    another random `points`-point subset (or order) of the cloud, which moves the encoder's farthest-point
+    centres."""
+
+    conditioned = False
+
+    def __init__(self, model, hand: str):
+        self.model, self.hand = model, hand
+
+    @property
+    def points(self) -> int:
+        return DGTR_POINTS
+
+    @property
+    def min_points(self) -> int:
+        return self.model.config.encoder[0].centres
+
+    @torch.no_grad()
+    def __call__(self, cloud: torch.Tensor, hand: str, count: int, generator: torch.Generator,
+                 condition: torch.Tensor | None) -> Proposals:
+        if condition is not None:
+            raise ValueError("DGTR is not conditioned on a hand status: sample it unconditioned")
+        if hand != self.hand:
+            raise ValueError(f"this DGTR checkpoint is for {self.hand}, not {hand!r}")
+        passes = -(-count // self.model.config.queries)
+        clouds = torch.stack([cloud[torch.randperm(len(cloud), generator=generator)[:self.points]]
+                              for _ in range(passes)])
+        grasps = self.model(clouds.float())
+        wrist = grasps.wrist_poses().flatten(0, 1)[:count].double()
+        joints = grasps.joints.flatten(0, 1)[:count].double()
+        if not (torch.isfinite(wrist).all() and torch.isfinite(joints).all()):
+            raise RuntimeError("the grasp model produced NaN or inf grasps")
+        return Proposals(wrist, joints, torch.zeros(count, dtype=torch.float64))
+
+
+class GraspGenerator:
+    """A grasp model's proposals (T(R,O) or DGTR) -> AB-TTA refinement against the object cloud
+    (`refine=None`: the model's grasps as they are, e.g. to measure the model alone)."""
+
+    def __init__(self, proposer: TROProposer | DGTRProposer, hands: dict, refine: ABTTAConfig | None = ABTTAConfig()):
+        self.proposer, self.hands = proposer, hands
         self.refiners = {h: ABTTA(m, refine) for h, m in hands.items()} if refine is not None else {}
 
     @classmethod
     def from_checkpoint(cls, checkpoint: Path = DEFAULT_CHECKPOINT, refine: ABTTAConfig | None = ABTTAConfig(),
-                        sampling: SamplingConfig = SamplingConfig()) -> "GraspGenerator":
+                        sampling: SamplingConfig = SamplingConfig(), model: str | None = None) -> "GraspGenerator":
+        """Either model's checkpoint (its metadata says which; `model`, when given, must agree); `sampling`
+        applies to T(R,O)."""
         if not Path(checkpoint).is_file():
-            raise FileNotFoundError(
-                f"no grasp model at {checkpoint}; train one with `deploy train grasp --config "
-                "configs/models/tro_leap_cpu.yaml` and pass --checkpoint runs/.../last.safetensors")
+            recipe = "dgtr --config configs/models/dgtr_leap_cpu.yaml" if model == "dgtr" else \
+                "grasp --config configs/models/tro_leap_cpu.yaml"
+            raise FileNotFoundError(f"no grasp model at {checkpoint}; train one with `deploy train {recipe}` "
+                                    "and pass --checkpoint runs/.../last.safetensors")
+        held = checkpoint_model(Path(checkpoint))
+        if model is not None and model != held:
+            raise ValueError(f"{checkpoint} holds a {held} model, not {model}")
+        if held == "dgtr":
+            model, hand, _ = load_dgtr_checkpoint(Path(checkpoint))
+            return cls(DGTRProposer(model, hand), {hand: HandModel(load_assembly(hand))}, refine)
         model, hands, _ = load_checkpoint(Path(checkpoint))
-        return cls(model, hands, refine, sampling)
+        return cls(TROProposer(model, hands, sampling), hands, refine)
+
+    @property
+    def points(self) -> int:
+        """Object points the model is trained on."""
+        return self.proposer.points
+
+    @property
+    def conditioned(self) -> bool:
+        """Whether `generate` takes an initial hand status."""
+        return self.proposer.conditioned
 
     def generate(self, cloud: np.ndarray, hand: str, count: int, seed: int = 0,
                  condition: np.ndarray | None = None, support: np.ndarray | None = None) -> GeneratedGrasps:
         """cloud (N, 3) object frame (m); condition (L, 4, 4) link poses of an initial hand status, or
-        (count, L, 4, 4) one per grasp; support (4,) the plane the object stands on, in the object frame (normal
-        up), which refinement keeps the hand above."""
+        (count, L, 4, 4) one per grasp (conditioned models only); support (4,) the plane the object stands on,
+        in the object frame (normal up), which refinement keeps the hand above."""
         if hand not in self.hands:
             raise ValueError(f"this checkpoint knows hands {sorted(self.hands)}, not {hand!r}")
-        if not np.isfinite(cloud).all() or len(cloud) < self.model.config.patches:
-            raise ValueError(f"object cloud needs >= {self.model.config.patches} finite points, got {len(cloud)}")
+        if not np.isfinite(cloud).all() or len(cloud) < self.proposer.min_points:
+            raise ValueError(f"object cloud needs >= {self.proposer.min_points} finite points, got {len(cloud)}")
         if support is not None and (np.shape(support) != (4,) or not np.isfinite(support).all()
                                     or abs(np.linalg.norm(support[:3]) - 1) > 1e-3):
             raise ValueError(f"support plane must be finite (a, b, c, d) with a unit normal, got {support}")
         start = time.perf_counter()
-        clouds = torch.as_tensor(cloud, dtype=torch.float32)[None].expand(count, -1, -1)
         cond = None if condition is None else torch.as_tensor(condition, dtype=torch.float32)
-        if cond is not None and cond.dim() == 3:
-            cond = cond[None].expand(count, -1, -1, -1)
-        if cond is not None and cond.shape[0] != count:
-            raise ValueError(f"{cond.shape[0]} conditions for {count} grasps")
-        generator = torch.Generator().manual_seed(seed)
-        poses = self.sampler(self.model.object_nodes(clouds), hand, generator, cond)
-        if not torch.isfinite(poses).all():
-            raise RuntimeError("the grasp model produced NaN or inf link poses")
-        solved = self.ik[hand].solve(poses)
+        proposed = self.proposer(torch.as_tensor(cloud, dtype=torch.float32), hand, count,
+                                 torch.Generator().manual_seed(seed), cond)
         model = self.hands[hand]
-        wrist, joints = solved.wrist, solved.joints
+        wrist, joints = proposed.wrist, proposed.joints
         if hand in self.refiners:
             wrist, joints = self.refiners[hand].refine(wrist, joints, torch.as_tensor(cloud), support)
         with torch.no_grad():
@@ -100,9 +196,24 @@ class GraspGenerator:
         return GeneratedGrasps(
             hand=hand, joint_names=list(model.joint_names), link_names=list(model.link_names),
             wrist_pose=wrist.numpy(), joints=joints.numpy(), link_poses=links.numpy(),
-            ik_error=solved.position_error.numpy(), seconds=time.perf_counter() - start,
+            ik_error=proposed.ik_error.numpy(), seconds=time.perf_counter() - start,
             support_clearance=clearance,
         )
+
+
+def contact_ranking(grasps: GeneratedGrasps, cloud: np.ndarray, hand_model, contact_threshold: float = 0.01,
+                    max_penetration: float = 0.005) -> np.ndarray:
+    """Grasp indices best first by what the object cloud alone tells (DGTR's DGTR*: "the number of contact
+    points and object penetration"): grasps whose deepest cloud point inside the hand is within
+    `max_penetration` (m) before those deeper, then by the palmar contact candidates within
+    `contact_threshold` (m) of the cloud, most first, then by the depth, shallowest first."""
+    with torch.no_grad():
+        links = torch.as_tensor(grasps.link_poses, dtype=hand_model.dtype)
+        points = torch.as_tensor(cloud, dtype=hand_model.dtype)
+        contacts = (torch.cdist(hand_model.contact_candidates(links), points[None].expand(len(links), -1, -1))
+                    .amin(-1) < contact_threshold).sum(-1).numpy()
+        depth = (-hand_model.signed_distance(points[None].expand(len(links), -1, -1), links)).amax(-1).clamp(min=0).numpy()
+    return np.lexsort((depth, -contacts, depth > max_penetration))
 
 
 def plot_grasps(path: Path, cloud: np.ndarray, grasps: GeneratedGrasps, hand_model, columns: int = 4) -> Path:

@@ -169,12 +169,12 @@ class Trainer:
         return self.validation is not None and every > 0 and (self.epoch % every == 0 or self.epoch == self.config.epochs)
 
     def validate(self) -> dict[str, float]:
-        from planner.grasp_models.inference import GraspGenerator
+        from planner.grasp_models.inference import GraspGenerator, TROProposer
 
         wrapped, self.model.denoiser = self.model.denoiser, self.denoiser  # sample without DDP hooks
         self.model.eval()
         try:
-            return self.validation(GraspGenerator(self.model, self.hand_models, refine=None))  # the model alone
+            return self.validation(GraspGenerator(TROProposer(self.model, self.hand_models), self.hand_models, refine=None))  # the model alone
         finally:
             self.model.train()
             self.model.denoiser = wrapped

@@ -1,6 +1,7 @@
-"""A T(R,O) model for a set of hands, and its weights on disk: safetensors (the denoiser, and the frozen
-patch VQ-VAE when the model uses one, so the file is complete on its own) with the model config, hands and
-dataset version as metadata. Training writes them, inference reads them."""
+"""Grasp models' weights on disk, safetensors with JSON metadata. A T(R,O) model for a set of hands: the
+denoiser, and the frozen patch VQ-VAE when the model uses one, so the file is complete on its own, with the
+model config, hands and dataset version. A DGTR model for one hand (metadata `model: dgtr`, written by
+planner/grasp_models/dgtr_train.py): its weights, preset and hand. Training writes them, inference reads them."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from safetensors.torch import load_file, save_file
 
 from core.robots.description import load_assembly
 from core.robots.hand_model import HandModel
+from planner.grasp_models.dgtr import DGTR, DGTRConfig
 from planner.grasp_models.patch_vqvae import PatchVQVAE, PatchVQVAEConfig
 from planner.grasp_models.tro_denoiser import DenoiserConfig
 from planner.grasp_models.tro_graph import HandGraphSpec
@@ -51,13 +53,37 @@ def denoiser_tensors(tensors: dict[str, torch.Tensor]) -> dict[str, torch.Tensor
     return {k: v for k, v in tensors.items() if not k.startswith(VQVAE_PREFIX)}
 
 
-def load_checkpoint(path: Path) -> tuple[TROGraspModel, dict[str, HandModel], dict]:
+def _metadata(path: Path) -> dict:
     from safetensors import safe_open
 
     if not Path(path).is_file():
         raise FileNotFoundError(f"checkpoint not found: {path}")
-    with safe_open(str(path), framework="pt") as f:
-        meta = {k: json.loads(v) for k, v in (f.metadata() or {}).items()}
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            return {k: json.loads(v) for k, v in (f.metadata() or {}).items()}
+    except (OSError, ValueError, RuntimeError) as exc:  # safetensors raises SafetensorError, a RuntimeError
+        raise ValueError(f"{path}: not a readable safetensors checkpoint ({exc})") from exc
+
+
+def checkpoint_model(path: Path) -> str:
+    """"dgtr" or "tro": which grasp model a checkpoint holds."""
+    return "dgtr" if _metadata(path).get("model") == "dgtr" else "tro"
+
+
+def load_dgtr_checkpoint(path: Path) -> tuple[DGTR, str, dict]:
+    """A DGTR model (eval mode), the hand it predicts for, the checkpoint's metadata."""
+    meta = _metadata(path)
+    if meta.get("model") != "dgtr" or "preset" not in meta or "hand" not in meta:
+        raise ValueError(f"{path}: not a DGTR checkpoint (metadata lacks model: dgtr, preset, hand)")
+    kinematics = HandModel(load_assembly(meta["hand"])).kinematics
+    model = DGTR(DGTRConfig.preset(meta["preset"]), kinematics.lower.float(), kinematics.upper.float())
+    model.load_state_dict(load_file(str(path)))
+    model.eval()
+    return model, meta["hand"], meta
+
+
+def load_checkpoint(path: Path) -> tuple[TROGraspModel, dict[str, HandModel], dict]:
+    meta = _metadata(path)
     if "preset" not in meta or "hands" not in meta:
         raise ValueError(f"{path}: not a T(R,O) checkpoint (metadata lacks preset/hands)")
     tensors = load_file(str(path))

@@ -71,6 +71,10 @@ class LiftResult:
     approach_pushed: float = 0.0
     """m it had moved when the close began: the hand brushed it on the way in (a grasp whose approach passes
     that close topples a tall object in one run and not in the next)."""
+    approach_tilt: float = 0.0
+    """rad: the most the object tipped from its resting orientation before the close began. A brush on the
+    way in that rocks the object back onto its base here knocked the real one over (box_012 rocked 2 deg
+    in the prediction and fell over in the twin; cylinder_015 9 deg and rolled off the table)."""
 
 
 class LiftCheck:
@@ -128,9 +132,13 @@ class LiftCheck:
         t = 0.0
         executor.start(0.0)
         pushed = approach_pushed = None
+        approach_tilt = 0.0
         while executor.phase not in TERMINAL and t < c.timeout_s:
             if approach_pushed is None and executor.phase in (Phase.CLOSE, Phase.RETREAT, Phase.ABORTED):
                 approach_pushed = float(np.linalg.norm(world.object_pose()[:2, 3] - start[:2, 3]))
+            if approach_pushed is None:
+                up = float(np.clip(world.object_pose()[:3, 2] @ start[:3, 2], -1.0, 1.0))
+                approach_tilt = max(approach_tilt, float(np.arccos(up)))
             if pushed is None and executor.phase == Phase.LIFT:
                 pushed = float(np.linalg.norm(world.object_pose()[:2, 3] - start[:2, 3]))
             q = executor.update(t, world.qpos())
@@ -147,7 +155,7 @@ class LiftCheck:
         pushed = moved if pushed is None else pushed
         found = dict(phases=tuple(tr.target.value for tr in executor.transitions), lifted_with=executor.lifted_with,
                      held_with=executor.held_with, pushed=pushed,
-                     approach_pushed=moved if approach_pushed is None else approach_pushed)
+                     approach_pushed=moved if approach_pushed is None else approach_pushed, approach_tilt=approach_tilt)
         outcome = executor.outcome
         if outcome is None:  # still running when the check's time ran out
             last = executor.transitions[-1].reason if executor.transitions else ""
