@@ -52,14 +52,18 @@ def episode_objects(count: int, seed: int) -> list[dict]:
 
 
 def measure(log_path: Path) -> dict:
-    """From an episode's log: how far the object rose by the end (lifted and still held), the simulated time
-    from the first depth frame to the lift, and the feasible share of each ranking."""
+    """From an episode's log: how far the object rose by the end (lifted and still held) above where it rested
+    when the last lift began (an object an earlier attempt knocked over is lifted from where it lies), the
+    simulated time from the first depth frame to the first lift, and the feasible share of each ranking."""
     log = read_log(log_path)
-    heights = [log.decode(m).transforms[0].matrix[2, 3] for m in log.topic("/twin/object_truth")]
+    truth = [(t.stamp_ns, t.transforms[0].matrix[2, 3]) for t in map(log.decode, log.topic("/twin/object_truth"))]
     depth = log.topic("/camera/depth")
     events = [log.decode(m) for m in log.topic("/status")]
     first_depth = log.decode(depth[0]).stamp_ns if depth else None
-    lift = next((e.stamp_ns for e in events if e.node == "motion" and e.event == "grasp_lift"), None)
+    lifts = [e.stamp_ns for e in events if e.node == "motion" and e.event == "grasp_lift"]
+    lift = lifts[0] if lifts else None
+    rested = [z for t, z in truth if lifts and t <= lifts[-1]] or [z for _, z in truth[:1]]
+    heights = [rested[-1], truth[-1][1]] if truth else []
     rankings = Counter()
     for e in events:
         if e.node == "motion" and e.event == "grasp_ranking":
