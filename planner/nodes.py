@@ -133,7 +133,8 @@ class MotionParams:
 
 PREDICTED_NEARNESS = {"lifted": 4, "dropped": 3, "slipped": 2, "timeout": 1}
 """How near a prediction not counted came to a hold (a hold after a shove first; a missing outcome: not at
-all), then the less pushed."""
+all), then the less pushed; after an approach that leaves the object standing (a failed attempt that knocks
+it over leaves the next one a harder object)."""
 
 
 class MotionNode(Node):
@@ -311,6 +312,7 @@ class MotionNode(Node):
             self.io.report(Level.WARNING, "lift_prediction", "no object cloud or camera pose yet: not predicting")
             return next(plannable, None)
         from perception.shape_completion import resting_sphere, view_parts
+        from planner.motion.grasp_execution import via_raised_pregrasp
 
         ball = resting_sphere(self.cloud)
         if ball is not None:
@@ -324,11 +326,13 @@ class MotionNode(Node):
             tried += 1
             k = r.index
             wrist = self.object_pose @ grasps.wrist_poses[k]
-            result = self.predictor(wrist, dict(zip(grasps.joint_names, map(float, grasps.joints[k]))), plan)
-            self.io.report(Level.INFO, "lift_prediction", f"candidate {k}: {result.outcome} on the completed solid "
-                                                          f"({result.reason}; object pushed {1e3 * result.pushed:.0f} mm, "
-                                                          f"{1e3 * result.approach_pushed:.0f} mm and tipped "
-                                                          f"{np.degrees(result.approach_tilt):.1f} deg before the close)")
+            joints = dict(zip(grasps.joint_names, map(float, grasps.joints[k])))
+            result = self._predict(k, wrist, joints, plan, "")
+            brushed = result.success and result.approach_tilt > self.params.predict_max_approach_tilt
+            via = via_raised_pregrasp(plan, self.ik.joint_names, self.guard.workspace, self.ik.clearance) if brushed else None
+            if via is not None:  # the same grasp approached from above its pre-grasp: clear of the object's side?
+                tried += 1
+                result, plan = self._predict(k, wrist, joints, via, " from above"), via
             shoved = result.success and (result.pushed > self.params.predict_max_push
                                          or result.approach_tilt > self.params.predict_max_approach_tilt)
             if shoved:
@@ -341,7 +345,8 @@ class MotionNode(Node):
                 self.io.report(Level.INFO, "lift_predicted", f"candidate {k}: held on the completed solid, "
                                                              f"{tried} simulated in {time.perf_counter() - start:.1f} s")
                 return r, plan
-            nearness = (PREDICTED_NEARNESS.get(result.outcome, 0), -result.pushed)
+            nearness = (result.approach_tilt <= self.params.predict_max_approach_tilt,
+                        PREDICTED_NEARNESS.get(result.outcome, 0), -result.pushed)
             if closest is None or nearness > closest[0]:
                 closest = (nearness, r, plan)
         if closest is None:
@@ -358,6 +363,15 @@ class MotionNode(Node):
         self.io.report(Level.WARNING, "lift_prediction", f"none held on the completed solid in {self.params.predict_sets} "
                                                          f"sets: executing the closest of the last (candidate {r.index})")
         return r, plan
+
+    def _predict(self, k: int, wrist: np.ndarray, joints: dict[str, float], plan, how: str):
+        """The lift of candidate k by `plan`, simulated on the completed solid, and reported."""
+        result = self.predictor(wrist, joints, plan)
+        self.io.report(Level.INFO, "lift_prediction", f"candidate {k}{how}: {result.outcome} on the completed solid "
+                                                      f"({result.reason}; object pushed {1e3 * result.pushed:.0f} mm, "
+                                                      f"{1e3 * result.approach_pushed:.0f} mm and tipped "
+                                                      f"{np.degrees(result.approach_tilt):.1f} deg before the close)")
+        return result
 
     def _control(self) -> None:
         from core.safety import CommandError

@@ -155,16 +155,25 @@ def blocked_leg(plan: GraspPlan, joint_names, check, clearance=None, step: float
     return ""
 
 
+def via_raised_pregrasp(plan: GraspPlan, joint_names, check, clearance=None) -> GraspPlan | None:
+    """The plan approaching from above its pre-grasp (via the raised pre-grasp, then straight down to it) when
+    that path is clear; None when it already does, or that path is blocked."""
+    from dataclasses import replace
+
+    if plan.approach_via is not None:
+        return None
+    via = replace(plan, approach_via=plan.retreat)
+    return None if blocked_leg(via, joint_names, check, clearance) else via
+
+
 def with_clear_path(plan: GraspPlan, joint_names, check, clearance=None) -> tuple[GraspPlan, str]:
     """The plan itself when its path is clear; else the approach via the raised pre-grasp when that one is;
     else the plan and why its path is not (the first blocked leg)."""
-    from dataclasses import replace
-
     why = blocked_leg(plan, joint_names, check, clearance)
     if not why:
         return plan, ""
-    via = replace(plan, approach_via=plan.retreat)
-    return (via, "") if not blocked_leg(via, joint_names, check, clearance) else (plan, why)
+    via = via_raised_pregrasp(plan, joint_names, check, clearance)
+    return (via, "") if via is not None else (plan, why)
 
 
 def finger_of_joints(ik: WholeBodyIK) -> np.ndarray:
