@@ -151,7 +151,7 @@ def test_dsmt_runs_its_three_stages_records_static_matches_and_resumes(tmp_path)
     assert again.resume() and again.epoch == 3 and again.static.as_dict() == trainer.static.as_dict()
 
 
-def test_a_dgtr_checkpoint_generates_and_refines_like_tro(tmp_path):
+def test_a_dgtr_checkpoint_generates_and_refines_like_tro(tmp_path, capsys):
     """The generator reads the model from the checkpoint's metadata: more grasps than queries take more
     passes, joints stay in range, refinement runs, and what DGTR cannot do (a condition, another hand, the
     other model's name) is refused by name."""
@@ -186,3 +186,12 @@ def test_a_dgtr_checkpoint_generates_and_refines_like_tro(tmp_path):
         generator.generate(cloud, "allegro", 4)
     with pytest.raises(ValueError, match="holds a dgtr model, not tro"):
         GraspGenerator.from_checkpoint(path, model="tro")
+    from deploy.cli import main
+
+    out = tmp_path / "grasps"
+    assert main(["grasp", "--model", "dgtr", "--checkpoint", str(path), "--object", "cylinder", "-n", "4",
+                 "--no-refine", "--out", str(out)]) == 0
+    assert "4 leap grasps for cylinder" in capsys.readouterr().out
+    assert len(json.loads((out / "grasps.json").read_text())["grasps"]) == 4
+    assert main(["grasp", "--model", "tro", "--checkpoint", str(path), "--object", "cylinder"]) == 2
+    assert "holds a dgtr model, not tro" in capsys.readouterr().err

@@ -181,7 +181,7 @@ class DSMTTrainer:
         if not state_path.is_file():
             return False
         self.model.load_state_dict(load_file(str(self.out / "last.safetensors")))
-        state = torch.load(state_path, weights_only=False)
+        state = torch.load(state_path, weights_only=True)  # tensors and plain data only: a shared state file runs no code
         self.optimiser.load_state_dict(state["optimiser"])
         self.epoch, self.rng.bit_generator.state = state["epoch"], state["rng"]
         self.static = StaticMatches.from_dict(state["static"])

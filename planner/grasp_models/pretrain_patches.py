@@ -51,7 +51,7 @@ class PatchPretrainer:
         self.rng = np.random.default_rng(config.seed)
         state = self.out / "trainer_state.pt"
         if state.is_file():
-            saved = torch.load(state, weights_only=False)
+            saved = torch.load(state, weights_only=True)  # tensors and plain data only: a shared state file runs no code
             self.model.load_state_dict(load_file(str(self.out / "last.safetensors")))
             self.optimiser.load_state_dict(saved["optimiser"])
             self.epoch = saved["epoch"]

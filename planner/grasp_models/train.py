@@ -102,7 +102,7 @@ class Trainer:
             if self.config.init_from:
                 self._init_from(Path(self.config.init_from))
             return
-        state = torch.load(self.state_path, weights_only=False)
+        state = torch.load(self.state_path, weights_only=True)  # tensors and plain data only: a shared state file runs no code
         self.denoiser.load_state_dict(denoiser_tensors(load_file(str(self.out / "last.safetensors"), device=self.config.device)))
         self.optimiser.load_state_dict(state["optimiser"])
         self.scheduler.load_state_dict(state["scheduler"])
