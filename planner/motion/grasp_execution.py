@@ -289,7 +289,7 @@ class GraspExecutor:
     def start(self, now: float, object_height: float | None = None) -> None:
         self._object_start = object_height
         if self.plan.approach_via is not None:
-            self._go(now, Phase.APPROACH, "start: above the pre-grasp (the straight path is not clear)",
+            self._go(now, Phase.APPROACH, "start: above the pre-grasp (the straight path is blocked or brushes the object)",
                      self.plan.approach_via)
         else:
             self._go(now, Phase.APPROACH, "start: to the pre-grasp", self.plan.pregrasp)
