@@ -10,7 +10,7 @@ from the first depth frame to the lift, the wall time it cost, the feasible
 share of the first ranking and how far the object rose and stayed up; then the
 lift rate and the failure reasons (table, bar chart PNG).
 
-    python bench/pipeline.py --episodes 50 [--seed 0] [--graph configs/graphs/twin_tro_grasp.yaml] [--checkpoint F]
+    python bench/pipeline.py --episodes 50 [--seed 0] [--graph configs/graphs/twin_tro_grasp.yaml] [--model tro|dgtr] [--checkpoint F]
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from deploy.episodes import run_episode  # noqa: E402
 from deploy.graph import load_graph  # noqa: E402
 from deploy.mcap_log import read_log  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
-from planner.grasp_models import DEFAULT_CHECKPOINT  # noqa: E402
+from planner.grasp_models import SHIPPED_CHECKPOINTS, model_checkpoint  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 PLACEMENT = dict(x=(0.40, 0.60), y=(-0.15, 0.15))
@@ -122,18 +122,23 @@ def main() -> None:
                         help="comma-separated episode numbers: run just these (e.g. an earlier run's failures)")
     parser.add_argument("--known-mesh", action="store_true",
                         help="perception registers each episode's object mesh (the generator sees all of it)")
-    parser.add_argument("--checkpoint", type=Path, help="the grasp node's model (default: the graph's, else the shipped one)")
+    parser.add_argument("--model", choices=sorted(SHIPPED_CHECKPOINTS),
+                        help="the grasp node's model: tro (T(R,O)) or dgtr (DGTR, unconditioned); default: the graph's")
+    parser.add_argument("--checkpoint", type=Path, help="the grasp node's weights (default: the graph's, else the "
+                        "model's shipped checkpoint)")
     parser.add_argument("--keep-logs", type=Path, help="keep each episode's MCAP log in this folder")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "pipeline.json")
     args = parser.parse_args()
     graph = load_graph(args.graph)
     model = graph.nodes.get("grasps")
-    if args.checkpoint is not None:
-        model = replace(model, params={**model.params, "checkpoint": str(args.checkpoint)})
+    chosen = {k: v for k, v in (("model", args.model), ("checkpoint", args.checkpoint and str(args.checkpoint))) if v}
+    if chosen:
+        model = replace(model, params={**model.params, **chosen})
         graph = replace(graph, nodes={**graph.nodes, "grasps": model})
-    checkpoint = Path(model.params.get("checkpoint") or DEFAULT_CHECKPOINT) \
+    checkpoint = model_checkpoint(model.params.get("model", "tro"), model.params.get("checkpoint")) \
         if model is not None and model.cls == "planner.nodes.GraspModelNode" else None
-    record = provenance(checkpoint, graph=str(args.graph), episodes=args.episodes, seed=args.seed,
+    record = provenance(checkpoint, graph=str(args.graph), model=model.params.get("model", "tro") if checkpoint else None,
+                        episodes=args.episodes, seed=args.seed,
                         placement=PLACEMENT, clock=graph.clock.mode, known_mesh=args.known_mesh)
     title = f"{args.graph.name}{' (known mesh)' if args.known_mesh else ''}, seed {args.seed}"
     rows = json.loads(args.out.read_text())["episodes"] if args.resume and args.out.is_file() else []
