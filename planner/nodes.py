@@ -124,6 +124,12 @@ class MotionParams:
     """rad: likewise for a hold whose approach tipped the solid more than this before the close (the hand
     brushing it on the way in; planner.motion.lift_check.LiftResult.approach_tilt): the solid rocks back, the
     real object falls over."""
+    predict_approach_clearance: float = 0.001
+    """m: before simulating a candidate, the open hand on its way to the pre-grasp must pass the completed
+    solid's points at least this far (planner.motion.object_clearance), else it is approached from above its
+    pre-grasp, and skipped when that passes as close. On the failed episodes' attempts the hand passed the
+    solid by -9.4 to 0.1 mm where it knocked the real object over before the close (6 of 6), by 1.5 to 8.7 mm
+    where it did not (4 of 4): the pre-grasp's open fingers are meant to be near the object."""
     predict_sets: int = 2
     """Candidate sets in a row without a predicted hold before executing the closest anyway (each set is a new
     sampling; an attempt predicted to fail knocks the object over as often as not)."""
@@ -182,8 +188,12 @@ class MotionNode(Node):
             from planner.motion.lift_check import LiftCheckConfig, LiftPrediction
             from sim_twin.grasp_world import TwinGraspWorlds
 
+            from core.robots.hand_model import HandModel
+            from planner.motion.object_clearance import HandObjectClearance
+
             self.predictor = LiftPrediction(self.assembly, TwinGraspWorlds(self.assembly),
                                             LiftCheckConfig(control_hz=p.control_hz, plan=p.plan, execution=p.execution))
+            self.object_clearance = HandObjectClearance(self.ik, HandModel(load_assembly(p.hand)))
         self.verdict: str | None = None
         self.waiting_since: float | None = None
         """Control-clock time since the node has been waiting to plan (None while an attempt runs)."""
@@ -254,7 +264,7 @@ class MotionNode(Node):
         for r in ranked:
             self.io.report(Level.INFO, "grasp_ranking", f"candidate {r.index}: score {r.score:.3f}: {r.why}")
         why = Counter(r.why.split(":")[1].strip() if r.why.startswith("infeasible") else "" for r in ranked)
-        chosen = self._choose(self._plannable(ranked, targets, q, p.plan, why), grasps)
+        chosen = self._choose(self._plannable(ranked, targets, q, p.plan, why), grasps, why)
         if chosen == "wait":
             return
         if chosen is not None:
@@ -300,10 +310,10 @@ class MotionNode(Node):
                 continue
             yield r, plan
 
-    def _choose(self, plannable, grasps: GraspCandidates):
+    def _choose(self, plannable, grasps: GraspCandidates, why):
         """The first plannable candidate; with predict_lift, the first whose lift simulated on the completed
         solid holds (at most predict_limit simulated), else "wait" for the next set, and after predict_sets
-        sets the one whose simulation came closest. None: nothing plannable."""
+        sets the one whose simulation came closest. None: nothing plannable (the reasons counted in `why`)."""
         import time
 
         if self.predictor is None:
@@ -311,7 +321,7 @@ class MotionNode(Node):
         if self.cloud is None or self.camera is None:
             self.io.report(Level.WARNING, "lift_prediction", "no object cloud or camera pose yet: not predicting")
             return next(plannable, None)
-        from perception.shape_completion import resting_sphere, view_parts
+        from perception.shape_completion import completed_points, resting_sphere, view_parts
         from planner.motion.grasp_execution import via_raised_pregrasp
 
         ball = resting_sphere(self.cloud)
@@ -319,12 +329,18 @@ class MotionNode(Node):
             self.predictor.set_sphere(*ball)
         else:
             self.predictor.set_parts(view_parts(self.cloud, self.camera))
+        solid = completed_points(self.cloud, self.camera)
         closest, tried, start = None, 0, time.perf_counter()
         for r, plan in plannable:
             if tried >= self.params.predict_limit:
                 break
-            tried += 1
             k = r.index
+            plan, brush = self._clear_of_object(plan, solid)
+            if brush:
+                self.io.report(Level.INFO, "lift_prediction", f"candidate {k}: {brush}: not simulated")
+                why["brushes the object"] += 1
+                continue
+            tried += 1
             wrist = self.object_pose @ grasps.wrist_poses[k]
             joints = dict(zip(grasps.joint_names, map(float, grasps.joints[k])))
             result = self._predict(k, wrist, joints, plan, "")
@@ -363,6 +379,22 @@ class MotionNode(Node):
         self.io.report(Level.WARNING, "lift_prediction", f"none held on the completed solid in {self.params.predict_sets} "
                                                          f"sets: executing the closest of the last (candidate {r.index})")
         return r, plan
+
+    def _clear_of_object(self, plan, solid: np.ndarray):
+        """(plan, "") with the plan, or the plan approached from above its pre-grasp, whose open hand passes the
+        completed solid's points by predict_approach_clearance on its way to the pre-grasp; else (plan, why)."""
+        from planner.motion.grasp_execution import via_raised_pregrasp
+
+        limit = self.params.predict_approach_clearance
+        gap = self.object_clearance.approach(plan, solid)
+        if gap >= limit:
+            return plan, ""
+        via = via_raised_pregrasp(plan, self.ik.joint_names, self.guard.workspace, self.ik.clearance)
+        above = self.object_clearance.approach(via, solid) if via is not None else -np.inf
+        if above >= limit:
+            return via, ""
+        return plan, (f"the open hand passes the completed solid by {gap * 1e3:.1f} mm on its way in "
+                      f"({above * 1e3:.1f} mm from above; {limit * 1e3:.1f} mm needed)")
 
     def _predict(self, k: int, wrist: np.ndarray, joints: dict[str, float], plan, how: str):
         """The lift of candidate k by `plan`, simulated on the completed solid, and reported."""

@@ -145,3 +145,29 @@ def test_a_lift_predicted_on_the_view_hull_follows_the_grasp(check):
     assert by_plan.success and by_plan.phases[0] == "approach", by_plan
     wrist, joints = bringup((0.0, -0.20, 0.0))
     assert predictor(on_table @ wrist, joints).outcome == "no_contact"
+
+
+def test_the_hand_clears_the_object_on_the_bringup_approach_and_not_on_one_through_it(check):
+    """HandObjectClearance: the open hand's distance to the cylinder's surface along the legs to the pre-grasp -
+    clear on the bringup grasp's approach, negative for the same approach aimed 4 cm into the object."""
+    from core.objects import surface_points
+    from core.robots.hand_model import HandModel
+    from planner.motion.grasp_execution import plan_grasp
+    from planner.motion.object_clearance import HandObjectClearance
+
+    cylinder = named_object("cylinder")
+    object_pose = np.eye(4)
+    object_pose[:3, 3] = [0.5, 0.0, cylinder.half_height()]
+    points = surface_points(cylinder, 2000, seed=0)[0] + object_pose[:3, 3]
+    clearance = HandObjectClearance(check.ik, HandModel(load_assembly("leap")))
+
+    def approach_gap(offset):
+        wrist, joints = bringup(offset)
+        plan = plan_grasp(check.ik, check.palm_target(object_pose, wrist, joints), check.ik.home, check.config.plan)
+        return clearance.approach(plan, points)
+
+    assert approach_gap((0.0, 0.0, 0.0)) > 0.001
+    print(approach_gap((0.0, 0.0, 0.0)), approach_gap((0.04, 0.0, 0.0)))
+    assert approach_gap((0.0, 0.0, 0.0)) > approach_gap((0.04, 0.0, 0.0))
+    far = clearance.at(check.ik.home[None], points + [5.0, 0.0, 0.0])
+    assert far.shape == (1,) and far[0] > 3.0  # the hand at home, the object 5 m away
