@@ -136,7 +136,7 @@ def main() -> None:
         model = replace(model, params={**model.params, **chosen})
         graph = replace(graph, nodes={**graph.nodes, "grasps": model})
     checkpoint = model_checkpoint(model.params.get("model", "tro"), model.params.get("checkpoint")) \
-        if model is not None and model.cls == "planner.nodes.GraspModelNode" else None
+        if model is not None and model.cls == "planner.nodes.grasping.GraspModelNode" else None
     record = provenance(checkpoint, graph=str(args.graph), model=model.params.get("model", "tro") if checkpoint else None,
                         episodes=args.episodes, seed=args.seed,
                         placement=PLACEMENT, clock=graph.clock.mode, known_mesh=args.known_mesh)

@@ -23,7 +23,7 @@ from deploy.recorder import recorder_spec
 class Episode:
     result: GraphResult
     verdict: str
-    """The motion node's outcome (planner.nodes.MotionNode: lifted, no_feasible_grasp, no_contact, slipped,
+    """The motion node's outcome (planner.nodes.motion.MotionNode: lifted, no_feasible_grasp, no_contact, slipped,
     timeout, fault), or none (the graph stopped, or timed out, first)."""
     reason: str
     """Why, as the verdict says it, or why there was none."""

@@ -78,9 +78,10 @@ class ReplaySource(Node):
             self.finished_at = float("inf")  # report once
 
 
-def recorded_graph(log: RunLog, allowed_modules: tuple[str, ...] = ()) -> GraphConfig:
-    """The graph the log was recorded with; every node class checked against this project's packages and
-    `allowed_modules` before any is imported (validating a graph imports its classes)."""
+def recorded_graph(log: RunLog, allowed_modules: tuple[str, ...] = ()) -> tuple[GraphConfig, list[str]]:
+    """The graph the log was recorded with, node classes that moved since (MOVED_CLASSES) at their new paths,
+    and a note per moved one; every node class checked against this project's packages and `allowed_modules`
+    before any is imported (validating a graph imports its classes)."""
     from deploy.graph import parse_graph, validate
 
     if "graph" not in log.metadata:
@@ -91,14 +92,25 @@ def recorded_graph(log: RunLog, allowed_modules: tuple[str, ...] = ()) -> GraphC
     except (KeyError, json.JSONDecodeError) as exc:
         raise ValueError(f"{source}: not a graph record ({exc})") from None
     graph = parse_graph(data, source)
+    notes = [f"node {n!r}'s class path {spec.cls} (moved: run as {MOVED_CLASSES[spec.cls]})"
+             for n, spec in graph.nodes.items() if spec.cls in MOVED_CLASSES]
+    graph = replace(graph, nodes={n: replace(spec, cls=MOVED_CLASSES.get(spec.cls, spec.cls))
+                                  for n, spec in graph.nodes.items()})
     for n, spec in graph.nodes.items():
         if not _trusted(spec.cls, allowed_modules):
             raise ValueError(f"the log's node {n!r} is of class {spec.cls!r}, not of this project's packages "
                              f"({', '.join(PROJECT_PACKAGES)}): replay does not import code a log names (trust its "
                              f"module with --allow-module {spec.cls.rpartition('.')[0]})")
     validate(graph, source)
-    return graph
+    return graph, notes
 
+
+MOVED_CLASSES = {
+    "planner.nodes.MotionNode": "planner.nodes.motion.MotionNode",
+    "planner.nodes.GraspModelNode": "planner.nodes.grasping.GraspModelNode",
+    "planner.nodes.ScriptedGraspNode": "planner.nodes.grasping.ScriptedGraspNode",
+}
+"""Node classes that moved (planner/nodes.py split by domain): the path a log recorded -> today's."""
 
 PROJECT_PACKAGES = ("deploy", "perception", "planner", "drivers", "sim_twin")
 """Node classes of these packages are this project's own: the only ones replay imports unasked."""
@@ -117,14 +129,13 @@ def replay_graph(log: RunLog, rerun: list[str], out: Path, speed: float = 1.0, s
     from deploy.graph import ClockSpec, HostSpec
     from deploy.recorder import recorder_spec
 
-    graph = recorded_graph(log, allowed_modules)
+    graph, ignored = recorded_graph(log, allowed_modules)
     if not log.messages:
         raise ValueError(f"{log.path}: no readable messages to replay" + (f" ({len(log.errors)} unreadable part(s))"
                                                                           if log.errors else ""))
     unknown = [n for n in rerun if n not in graph.nodes]
     if unknown:
         raise ValueError(f"no nodes {unknown} in the recorded graph (nodes: {sorted(graph.nodes)})")
-    ignored = []
     for n in rerun:
         spec = graph.nodes[n]
         if spec.env:

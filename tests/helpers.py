@@ -13,7 +13,7 @@ from core.poses import pose_from_xyz_rpy
 from core.robots.description import load_assembly
 from core.robots.hand_model import HandModel
 from core.robots.kinematics import pose_matrix
-from planner.nodes import _hand_status
+from planner.nodes.grasping import _hand_status
 from sim_twin.depth_camera import D435_640x480, RaycastDepthRenderer, TriangleMesh, look_at, to_millimetres
 
 CAMERA = look_at((0.95, 0.0, 0.65), (0.45, 0.0, 0.05))

@@ -68,7 +68,7 @@ def test_node_params_nest_their_domains_own_settings(tmp_path):
     import yaml
 
     from perception.nodes import PerceptionNode
-    from planner.nodes import MotionNode
+    from planner.nodes.motion import MotionNode
 
     from pathlib import Path
 
@@ -84,7 +84,7 @@ def test_node_params_nest_their_domains_own_settings(tmp_path):
     assert params.plan.squeeze == 0.4 and params.plan.lift_height == 0.10 and params.execution.hold_seconds == 1.5
     seen = PerceptionNode.make_params(nodes["perception"].params, path, "perception.params")
     assert seen.tracker.backend == "kiss" and seen.tracker.estimation == "generalized" and seen.segmentation.pixel_stride == 2
-    from planner.nodes import GraspModelNode
+    from planner.nodes.grasping import GraspModelNode
 
     model = GraspModelNode.make_params(nodes["grasps"].params, path, "grasps.params")
     assert model.sampling.steps == 10 and model.sampling.noise_scale == 0.2 and model.refine.penetration_margin == 0.0

@@ -265,6 +265,21 @@ def test_replaying_a_crafted_log_runs_no_code_from_it(tmp_path, capsys):
     assert not (tmp_path / "pwned").exists()
 
 
+def test_a_log_recorded_before_a_node_class_moved_replays_under_its_new_path(tmp_path):
+    """planner/nodes.py was split by domain: a log naming planner.nodes.ScriptedGraspNode rebuilds the node
+    from planner.nodes.grasping, and the note says so."""
+    from deploy.replay import recorded_graph
+
+    def old_layout(graph):
+        graph["nodes"]["grasp"] = {**graph["nodes"]["src"], "cls": "planner.nodes.ScriptedGraspNode", "params": {},
+                                   "subscribes": {}, "publishes": {"grasps": "/grasp/candidates"}}
+
+    graph, notes = recorded_graph(read_log(crafted_log(tmp_path, old_layout)), ("tests.graph_nodes",))
+    assert graph.nodes["grasp"].cls == "planner.nodes.grasping.ScriptedGraspNode"
+    assert notes == ["node 'grasp''s class path planner.nodes.ScriptedGraspNode (moved: run as "
+                     "planner.nodes.grasping.ScriptedGraspNode)"]
+
+
 def test_a_node_that_fails_at_start_up_leaves_a_log_that_says_why(tmp_path):
     """The graph is never released (a driver's device is missing), yet the log holds the runner's and the
     supervisor's status events and `deploy log info` leads with the failure."""

@@ -164,7 +164,7 @@ def test_grasp_model_node_closes_the_loop(tmp_path):
     each update conditioned on the previous best; bad input is a status event, not a crash."""
     from core.messages import ObjectTrack
     from planner.grasp_models.weights import build_model, save_checkpoint
-    from planner.nodes import GraspModelNode, GraspModelParams
+    from planner.nodes.grasping import GraspModelNode, GraspModelParams
 
     model, _ = build_model("tiny", ["leap"])
     path = save_checkpoint(model.denoiser, tmp_path / "tiny.safetensors", {"preset": "tiny", "hands": ["leap"]})
@@ -194,7 +194,7 @@ def test_grasp_model_node_first_update_asks_for_the_approach(tmp_path):
     from core.messages import ObjectTrack
     from core.robots.config import load_robot_config
     from planner.grasp_models.weights import build_model, save_checkpoint
-    from planner.nodes import Approach, GraspModelNode, GraspModelParams
+    from planner.nodes.grasping import Approach, GraspModelNode, GraspModelParams
 
     model, hands = build_model("tiny", ["leap"])
     path = save_checkpoint(model.denoiser, tmp_path / "tiny.safetensors", {"preset": "tiny", "hands": ["leap"]})
@@ -228,7 +228,7 @@ def test_grasp_model_node_maps_the_table_into_the_object_frame():
     from scipy.spatial.transform import Rotation
 
     from core.messages import ObjectTrack
-    from planner.nodes import GraspModelNode
+    from planner.nodes.grasping import GraspModelNode
 
     pose = np.eye(4)
     pose[:3, :3] = Rotation.from_euler("xyz", [0.3, -0.2, 2.0]).as_matrix()  # the tracker's frame, any way round

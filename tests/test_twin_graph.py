@@ -80,7 +80,7 @@ def test_hardware_graph_is_wired(capsys, tmp_path):
     from deploy.cli.common import GRAPHS
 
     tro = load_graph(GRAPHS / "twin_tro_grasp.yaml")  # the full twin pipeline, waiting for a shipped model
-    assert tro.nodes["grasps"].cls == "planner.nodes.GraspModelNode"
+    assert tro.nodes["grasps"].cls == "planner.nodes.grasping.GraspModelNode"
     assert tro.nodes["motion"].subscribes["object_pose"].topic == "/object/pose"
     graph = load_graph(GRAPHS / "grasp_xarm7_leap.yaml")  # classes, ports, topics and types check out
     assert {graph.nodes[n].cls for n in ("arm", "hand", "camera")} == {

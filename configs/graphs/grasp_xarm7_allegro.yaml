@@ -41,11 +41,11 @@ nodes:
       hand_state: /hand/state
     publishes: {track: /object/track, object_pose: /object/pose, object_cloud: /object/cloud}
   grasps:
-    class: planner.nodes.ScriptedGraspNode
+    class: planner.nodes.grasping.ScriptedGraspNode
     rate_hz: 1
     publishes: {grasps: /grasp/candidates}
   motion:
-    class: planner.nodes.MotionNode
+    class: planner.nodes.motion.MotionNode
     heartbeat_timeout_s: 10.0
     params: {control_hz: 100, object_frame: object}
     subscribes:

@@ -32,11 +32,11 @@ nodes:
       hand_state: /hand/state
     publishes: {track: /object/track, object_pose: /object/pose, object_cloud: /object/cloud}
   grasps:
-    class: planner.nodes.ScriptedGraspNode
+    class: planner.nodes.grasping.ScriptedGraspNode
     rate_hz: 1
     publishes: {grasps: /grasp/candidates}
   motion:
-    class: planner.nodes.MotionNode   # clocked by /arm/state (120 Hz from the twin)
+    class: planner.nodes.motion.MotionNode   # clocked by /arm/state (120 Hz from the twin)
     heartbeat_timeout_s: 10.0   # ranking solves IK for every candidate in one callback
     params: {control_hz: 120, object_frame: cylinder_truth,
              end_run: true}   # the run ends at the verdict

@@ -33,7 +33,7 @@ nodes:
       hand_state: /hand/state
     publishes: {track: /object/track, object_pose: /object/pose, object_cloud: /object/cloud}
   grasps:
-    class: planner.nodes.GraspModelNode
+    class: planner.nodes.grasping.GraspModelNode
     heartbeat_timeout_s: 30.0   # a sampling run on a CPU takes seconds
     # every update is conditioned on approaches from the robot's side, so the forearm stays clear of the table -
     # the bringup grasp's side approach pitched 30 deg down, and a steep one that gives flat objects (the
@@ -46,7 +46,7 @@ nodes:
     subscribes: {track: /object/track}
     publishes: {grasps: /grasp/candidates}
   motion:
-    class: planner.nodes.MotionNode   # clocked by /arm/state (120 Hz from the twin)
+    class: planner.nodes.motion.MotionNode   # clocked by /arm/state (120 Hz from the twin)
     # ranking solves IK for every candidate, and predicting lifts simulates up to predict_limit of them in the
     # same callback: seconds each on a loaded core (30 s was overrun once with three benchmarks sharing 2 cores)
     heartbeat_timeout_s: 120.0

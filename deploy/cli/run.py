@@ -83,7 +83,7 @@ def cmd_run(args) -> int:
 
 def _verdict(graph, result) -> int:
     """A graph with a motion node succeeds when it lifted and held the object: one line says so."""
-    if not any(s.cls == "planner.nodes.MotionNode" for s in graph.nodes.values()):
+    if not any(s.cls == "planner.nodes.motion.MotionNode" for s in graph.nodes.values()):
         return 0 if result.ok else 1
     verdict = next((e for e in result.events if e.event == "verdict"), None)
     if verdict is None:

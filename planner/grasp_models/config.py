@@ -61,4 +61,4 @@ class ABTTAConfig:
     price: a power grasp squeezed into a cylinder comes out clear but with its palm pushed off, and drops
     it (tests/test_refine.py keeps contact there without the margin), and the twin's executor, which lifts
     against gravity, drops hands refined clear of the object: its grasp node runs without the margin
-    (planner.nodes.GraspModelParams.refine)."""
+    (planner.nodes.grasping.GraspModelParams.refine)."""

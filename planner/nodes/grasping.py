@@ -1,0 +1,217 @@
+"""Grasping graph nodes: grasp candidates in the object frame for the motion node.
+
+- `GraspModelNode`: the tracked object's points -> a grasp model (T(R,O), conditioned on approach hand statuses
+  and the previous best grasp; or DGTR, unconditioned) -> candidates ranked by kinematic consistency, those
+  through the table last.
+- `ScriptedGraspNode`: publishes one hand-made grasp, for runs without a grasp model (bring-up, hardware
+  checks, the twin demo).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from core.messages import GraspCandidates, Level, ObjectTrack
+from core.node import Node
+from core.poses import pose_from_xyz_rpy
+from planner.grasp_models.config import ABTTAConfig, SamplingConfig
+
+
+def _hand_status(hand, palm_pose: np.ndarray, joints: dict[str, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A hand status from its palm pose: joint vector (config order; joints not named at the hand's home),
+    wrist (hand root) pose and poses (K, 4, 4) of `hand.kinematics.link_names` that put the palm link (the
+    hand's tip_link) at `palm_pose`, all in palm_pose's frame."""
+    import torch
+
+    config = hand.kinematics.assembly.hand.config
+    unknown = sorted(set(joints) - set(config.joint_names))
+    if unknown:
+        raise ValueError(f"{config.name} has no joints {unknown}")
+    q = np.array([joints.get(n, h) for n, h in zip(config.joint_names, config.home_vector())])
+    with torch.no_grad():
+        links = hand.kinematics.forward(torch.as_tensor(q, dtype=torch.float32)[None])[0].double().numpy()
+    wrist = palm_pose @ np.linalg.inv(links[hand.kinematics.link_names.index(config.tip_link)])
+    return q, wrist, wrist @ links
+
+
+
+@dataclass(frozen=True)
+class ScriptedGraspParams:
+    hand: str = "leap"
+    palm_xyz: tuple[float, float, float] | None = None
+    """Palm link position in the object frame (m); default: the hand config's bringup_grasp."""
+    palm_rpy: tuple[float, float, float] | None = None
+    """Palm link orientation in the object frame (roll, pitch, yaw; rad); default: the bringup_grasp's."""
+    joints: dict[str, float] | None = None
+    """Hand joints of the grasp by name, the rest at the hand's home; default: the bringup_grasp's."""
+    frame_id: str = "object"
+
+
+class ScriptedGraspNode(Node):
+    Params = ScriptedGraspParams
+    outputs = {"grasps": GraspCandidates}
+
+    def start(self) -> None:
+        from core.robots.description import load_assembly
+        from core.robots.hand_model import HandModel
+
+        hand = HandModel(load_assembly(self.params.hand))
+        config = hand.kinematics.assembly.hand.config
+        p, default = self.params, config.bringup_grasp
+        if default is None and None in (p.palm_xyz, p.palm_rpy, p.joints):
+            raise ValueError(f"scripted grasp: {config.name}'s config has no bringup_grasp; give palm_xyz, "
+                             "palm_rpy and joints in the node's params")
+        joints = p.joints if p.joints is not None else default.joints
+        palm_xyz = p.palm_xyz if p.palm_xyz is not None else default.palm_xyz
+        palm_rpy = p.palm_rpy if p.palm_rpy is not None else default.palm_rpy
+        try:
+            q, wrist, links = _hand_status(hand, pose_from_xyz_rpy(palm_xyz, palm_rpy), joints)
+        except ValueError as exc:
+            raise ValueError(f"scripted grasp: {exc}") from None
+        names = hand.kinematics.link_names  # links with geometry, then the fingertip frames
+        self.message = lambda stamp: GraspCandidates(
+            stamp, self.params.frame_id, config.name, tuple(config.joint_names), tuple(names), q[None],
+            wrist[None], links[None], np.zeros(1))
+
+    def tick(self, now_ns: int) -> None:
+        self.io.publish("grasps", self.message(now_ns))
+
+
+
+@dataclass(frozen=True)
+class Approach:
+    palm_xyz: tuple[float, float, float]
+    """The palm's position relative to the object's centre, along the base frame's axes (m)."""
+    palm_rpy: tuple[float, float, float]
+    """The palm's orientation in the base frame (roll, pitch, yaw; rad)."""
+
+
+@dataclass(frozen=True)
+class GraspModelParams:
+    hand: str = "leap"
+    model: str = "tro"
+    """The grasp model: "tro" (T(R,O) graph diffusion, conditioned) or "dgtr" (DGTR set prediction, one pass,
+    unconditioned: no approach or closed-loop conditioning)."""
+    checkpoint: str = ""
+    """Default: the model's shipped checkpoint (planner.grasp_models.SHIPPED_CHECKPOINTS)."""
+    count: int = 16
+    closed_loop: bool = True
+    """Condition each update on the previous best grasp (T(R,O) Sec. III-C): the closed-loop step."""
+    approach: bool = True
+    """Condition the first update (no previous grasp yet) on an approach hand status at the tracked object,
+    as T(R,O) does for table-top grasping (Sec. IV-C): unconditioned samples come from every side, and for
+    an object on a table most put the arm's forearm into the table."""
+    approaches: list[Approach] = field(default_factory=list)
+    """The approach hand statuses, the batch split evenly between them (a side approach for tall objects, a
+    steep one for flat ones, whose side grasps put the robot's wrist into the table); default: the hand
+    config's bringup_grasp."""
+    threads: int = 1
+    period_s: float = 0.0
+    """At least this long between updates on the node's clock (0: one per track). In a lockstep graph
+    sampling costs no simulated time; this stands in for what an update takes on the robot's computer."""
+    table_tolerance: float = 0.003
+    """m: a grasp whose hand reaches this far below the support plane goes through the table: ranked last."""
+    refine: ABTTAConfig = ABTTAConfig(penetration_margin=0.0)
+    """AB-TTA's settings (planner.grasp_models.config), here without its clearance margin: the refinement's
+    default, 3 mm, passes the harness's penetration gate (5 mm on a denser sample than the cloud) far more
+    often, but the executor closes position-driven fingers onto the object and lifts it against gravity, and
+    a hand refined clear of the object dropped the standing cylinder in the twin (0 of 3 lifts with 1.5 mm
+    and with 3 mm, 4 of 8 without; docs/benchmarks.md)."""
+    sampling: SamplingConfig = SamplingConfig()
+    """The T(R,O) sampler's steps, noise and palm guidance (planner.grasp_models.config)."""
+
+
+class GraspModelNode(Node):
+    """The grasp generator (T(R,O) or DGTR) on the tracked object: object points (object frame) in, K ranked
+    grasps out."""
+
+    Params = GraspModelParams
+    inputs = {"track": ObjectTrack}
+    outputs = {"grasps": GraspCandidates}
+
+    def start(self) -> None:
+        import torch
+
+        from planner.grasp_models import model_checkpoint
+        from planner.grasp_models.inference import GraspGenerator
+
+        if self.params.threads:
+            torch.set_num_threads(self.params.threads)
+        self.generator = GraspGenerator.from_checkpoint(model_checkpoint(self.params.model, self.params.checkpoint),
+                                                        self.params.refine, self.params.sampling, self.params.model)
+        self.previous: np.ndarray | None = None
+        self.updates = 0
+        self.last_update_ns: int | None = None
+        self.approach_palms: list[np.ndarray] = []
+        """Palm poses of the approaches relative to the object's centre, base-frame axes."""
+        p = self.params
+        if p.approach and self.generator.conditioned:
+            hand = self.generator.hands[p.hand]
+            default = hand.kinematics.assembly.hand.config.bringup_grasp
+            if default is None and not p.approaches:
+                raise ValueError(f"grasp model: {p.hand}'s config has no bringup_grasp; give approaches in the "
+                                 "node's params, or approach: false")
+            self.approach_joints = default.joints if default is not None else {}
+            self.approach_palms = [pose_from_xyz_rpy(a.palm_xyz, a.palm_rpy) for a in p.approaches] or [
+                pose_from_xyz_rpy(default.palm_xyz, default.palm_rpy)]
+
+    def approach_condition(self, object_pose: np.ndarray) -> np.ndarray:
+        """Link poses (A, L, 4, 4) in the object frame of the approach hand statuses at an object at
+        `object_pose` (base <- object): approaches are set along the base frame's axes, the object's own frame
+        may be turned any way (the tracker's model frame)."""
+        hand = self.generator.hands[self.params.hand]
+        at_object = np.eye(4)
+        at_object[:3, 3] = object_pose[:3, 3]
+        return np.stack([_hand_status(hand, np.linalg.inv(object_pose) @ at_object @ palm, self.approach_joints)[2]
+                         [: len(hand.link_names)] for palm in self.approach_palms])
+
+    def conditions(self, track: ObjectTrack) -> np.ndarray | None:
+        """(count, L, 4, 4): the batch split evenly between the previous best grasp (closed loop) and the
+        approaches; None to sample unconditioned (always, for a model that takes no condition)."""
+        if not self.generator.conditioned:
+            return None
+        options = [self.previous[None]] if self.params.closed_loop and self.previous is not None else []
+        if self.approach_palms and track.pose is not None:
+            options.append(self.approach_condition(track.pose))
+        if not options:
+            return None
+        options = np.concatenate(options)
+        return options[np.arange(self.params.count) * len(options) // self.params.count]
+
+    @staticmethod
+    def support(track: ObjectTrack) -> np.ndarray | None:
+        """The table under the object in the object frame: n.x + d = 0 with x = R x_o + t is
+        (R^T n).x_o + (n.t + d) = 0."""
+        if track.support_plane is None or track.pose is None:
+            return None
+        normal, offset = np.asarray(track.support_plane[:3]), float(track.support_plane[3])
+        rotation, origin = track.pose[:3, :3], track.pose[:3, 3]
+        return np.append(rotation.T @ normal, normal @ origin + offset)
+
+    def on_message(self, port: str, track: ObjectTrack) -> None:
+        if track.state not in ("initialised", "tracking", "redetected") or track.points is None:
+            return
+        if track.state == "initialised":  # a new object frame: the previous grasp is in the old one
+            self.previous = None
+        now = self.io.now_ns()
+        if self.last_update_ns is not None and now - self.last_update_ns < self.params.period_s * 1e9:
+            return
+        self.last_update_ns = now
+        try:
+            grasps = self.generator.generate(track.points, self.params.hand, self.params.count, seed=self.updates,
+                                             condition=self.conditions(track), support=self.support(track))
+        except (ValueError, RuntimeError) as exc:  # a degenerate cloud, NaN model outputs: skip this frame
+            self.io.report(Level.ERROR, "grasp_model_error", str(exc))
+            return
+        self.updates += 1
+        # most kinematically consistent first, grasps through the table last; the next update is conditioned on
+        # the best one clear of the table (conditioned on one under it, the closed loop would stay there)
+        through = (grasps.support_clearance < -self.params.table_tolerance if grasps.support_clearance is not None
+                   else np.zeros(len(grasps.ik_error), bool))
+        order = np.lexsort((grasps.ik_error, through))
+        self.previous = None if through[order[0]] else grasps.link_poses[order[0]]
+        self.io.publish("grasps", GraspCandidates(
+            track.stamp_ns, "object", grasps.hand, tuple(grasps.joint_names), tuple(grasps.link_names),
+            grasps.joints[order], grasps.wrist_pose[order], grasps.link_poses[order], -grasps.ik_error[order]))
