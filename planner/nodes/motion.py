@@ -326,8 +326,10 @@ class MotionNode(Node):
         above = self.object_clearance.approach(via, solid) if via is not None else -np.inf
         if above >= limit:
             return via, ""
+        from_above = (f"{above * 1e3:.1f} mm from above" if via is not None else
+                      "already from above" if plan.approach_via is not None else "no clear path from above")
         return plan, (f"the open hand passes the completed solid by {gap * 1e3:.1f} mm on its way in "
-                      f"({above * 1e3:.1f} mm from above; {limit * 1e3:.1f} mm needed)")
+                      f"({from_above}; {limit * 1e3:.1f} mm needed)")
 
     def _predict(self, k: int, wrist: np.ndarray, joints: dict[str, float], plan, how: str):
         """The lift of candidate k by `plan`, simulated on the completed solid, and reported."""
