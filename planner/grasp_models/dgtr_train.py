@@ -15,7 +15,6 @@ config, hand, stage, epoch as metadata) plus a trainer state, written every epoc
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -158,16 +157,11 @@ class DSMTTrainer:
         return row
 
     def checkpoint(self) -> Path:
-        from safetensors.torch import save_file
+        from planner.grasp_models.weights import save_checkpoint
 
-        self.out.mkdir(parents=True, exist_ok=True)
         meta = {"model": "dgtr", "preset": self.config.preset, "hand": self.config.hand, "epoch": self.epoch,
                 "train": asdict(self.config), "dgtr": asdict(self.model.config)}
-        path = self.out / "last.safetensors"
-        tmp = path.with_suffix(".tmp")
-        save_file({k: v.detach().contiguous() for k, v in self.model.state_dict().items()}, str(tmp),
-                  metadata={k: json.dumps(v) for k, v in meta.items()})
-        tmp.replace(path)
+        path = save_checkpoint(self.model, self.out / "last.safetensors", meta)
         torch.save(dict(optimiser=self.optimiser.state_dict(), epoch=self.epoch, rng=self.rng.bit_generator.state,
                         static=self.static.as_dict(), previous={k: m.tolist() for k, m in self.previous.items()}),
                    self.out / "trainer_state.pt")

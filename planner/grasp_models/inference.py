@@ -11,9 +11,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from core.robots.description import load_assembly
 from core.robots.hand_ik import HandIK, HandIKConfig
-from core.robots.hand_model import HandModel
 from planner.grasp_models import DEFAULT_CHECKPOINT
 from planner.grasp_models.refine import ABTTA
 from planner.grasp_models.config import ABTTAConfig, SamplingConfig
@@ -101,8 +99,8 @@ class DGTRProposer:
 
     conditioned = False
 
-    def __init__(self, model, hand: str):
-        self.model, self.hand = model, hand
+    def __init__(self, model):
+        self.model = model
 
     @property
     def points(self) -> int:
@@ -117,8 +115,6 @@ class DGTRProposer:
                  condition: torch.Tensor | None) -> Proposals:
         if condition is not None:
             raise ValueError("DGTR is not conditioned on a hand status: sample it unconditioned")
-        if hand != self.hand:
-            raise ValueError(f"this DGTR checkpoint is for {self.hand}, not {hand!r}")
         passes = -(-count // self.model.config.queries)
         clouds = torch.stack([cloud[torch.randperm(len(cloud), generator=generator)[:self.points]]
                               for _ in range(passes)])
@@ -152,8 +148,8 @@ class GraspGenerator:
         if model is not None and model != held:
             raise ValueError(f"{checkpoint} holds a {held} model, not {model}")
         if held == "dgtr":
-            model, hand, _ = load_dgtr_checkpoint(Path(checkpoint))
-            return cls(DGTRProposer(model, hand), {hand: HandModel(load_assembly(hand))}, refine)
+            model, hands, _ = load_dgtr_checkpoint(Path(checkpoint))
+            return cls(DGTRProposer(model), hands, refine)
         model, hands, _ = load_checkpoint(Path(checkpoint))
         return cls(TROProposer(model, hands, sampling), hands, refine)
 

@@ -35,9 +35,11 @@ VQVAE_PREFIX = "patch_vqvae."
 checkpoint is then complete on its own."""
 
 
-def save_checkpoint(denoiser: torch.nn.Module, path: Path, metadata: dict, patch_vqvae: PatchVQVAE | None = None) -> Path:
+def save_checkpoint(network: torch.nn.Module, path: Path, metadata: dict, patch_vqvae: PatchVQVAE | None = None) -> Path:
+    """`network`'s weights (T(R,O)'s denoiser, or a DGTR model) with `metadata` as JSON, written whole then
+    renamed: a crash never leaves half a checkpoint."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tensors = dict(denoiser.state_dict())
+    tensors = dict(network.state_dict())
     if patch_vqvae is not None:
         tensors.update({VQVAE_PREFIX + k: v for k, v in patch_vqvae.state_dict().items()})
         metadata = {**metadata, "patch_vqvae": asdict(patch_vqvae.config)}
@@ -70,16 +72,16 @@ def checkpoint_model(path: Path) -> str:
     return "dgtr" if _metadata(path).get("model") == "dgtr" else "tro"
 
 
-def load_dgtr_checkpoint(path: Path) -> tuple[DGTR, str, dict]:
-    """A DGTR model (eval mode), the hand it predicts for, the checkpoint's metadata."""
+def load_dgtr_checkpoint(path: Path) -> tuple[DGTR, dict[str, HandModel], dict]:
+    """A DGTR model (eval mode), {its hand: the hand's model}, the checkpoint's metadata."""
     meta = _metadata(path)
     if meta.get("model") != "dgtr" or "preset" not in meta or "hand" not in meta:
         raise ValueError(f"{path}: not a DGTR checkpoint (metadata lacks model: dgtr, preset, hand)")
-    kinematics = HandModel(load_assembly(meta["hand"])).kinematics
-    model = DGTR(DGTRConfig.preset(meta["preset"]), kinematics.lower.float(), kinematics.upper.float())
+    hand = HandModel(load_assembly(meta["hand"]))
+    model = DGTR(DGTRConfig.preset(meta["preset"]), hand.kinematics.lower.float(), hand.kinematics.upper.float())
     model.load_state_dict(load_file(str(path)))
     model.eval()
-    return model, meta["hand"], meta
+    return model, {meta["hand"]: hand}, meta
 
 
 def load_checkpoint(path: Path) -> tuple[TROGraspModel, dict[str, HandModel], dict]:

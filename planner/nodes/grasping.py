@@ -36,7 +36,6 @@ def _hand_status(hand, palm_pose: np.ndarray, joints: dict[str, float]) -> tuple
     return q, wrist, wrist @ links
 
 
-
 @dataclass(frozen=True)
 class ScriptedGraspParams:
     hand: str = "leap"
@@ -77,7 +76,6 @@ class ScriptedGraspNode(Node):
 
     def tick(self, now_ns: int) -> None:
         self.io.publish("grasps", self.message(now_ns))
-
 
 
 @dataclass(frozen=True)
