@@ -1,5 +1,7 @@
 """T(R,O) training loop on a small synthetic dataset (real object set, FK-made link poses)."""
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -62,6 +64,36 @@ def test_trains_checkpoints_resumes_and_samples(synthetic_dataset, tmp_path):
     assert poses.shape == (2, 17, 4, 4) and torch.isfinite(poses).all()
 
 
+def test_writes_the_weight_average_resumes_raw_weights_and_keeps_the_best_epoch(synthetic_dataset, tmp_path):
+    from safetensors import safe_open
+    from safetensors.torch import load_file
+
+    scores = iter([0.5, 0.75, 0.25])
+    config = TrainConfig(dataset=str(synthetic_dataset), preset="tiny", epochs=3, batch_size=4, points=128,
+                         out=str(tmp_path / "run"), validate_every=1, ema_decay=0.9)
+    trainer = Trainer(config, lambda generator: {"leap_success": next(scores)})
+    last = trainer.run()
+    written, raw = load_file(str(last)), trainer.denoiser.state_dict()
+    floats = [k for k, v in raw.items() if v.is_floating_point()]
+    assert any(not torch.equal(written[k], raw[k]) for k in floats)  # the average, not the last step's weights
+    assert all(torch.equal(written[k], trainer.average.average[k]) for k in raw)
+    with safe_open(str(tmp_path / "run" / "best.safetensors"), framework="pt") as f:
+        best = f.metadata()
+    assert json.loads(best["epoch"]) == 2 and json.loads(best["validation"]) == {"leap_success": 0.75}
+    assert json.loads(best["weights"]) == "average"
+    resumed = Trainer(TrainConfig(**{**config.__dict__, "epochs": 4, "validate_every": 0}))
+    assert all(torch.equal(resumed.denoiser.state_dict()[k], raw[k]) for k in raw)  # training goes on from the raw weights
+    assert all(torch.equal(resumed.average.average[k], written[k]) for k in raw)
+    assert resumed.best_validation == 0.75 and resumed.average.updates == trainer.average.updates == 9
+    # without an average the raw weights are written, as before it existed
+    plain = Trainer(TrainConfig(**{**config.__dict__, "out": str(tmp_path / "plain"), "epochs": 1,
+                                   "validate_every": 0, "ema_decay": 0.0}))
+    written = load_file(str(plain.run()))
+    assert plain.average is None and all(torch.equal(written[k], v) for k, v in plain.denoiser.state_dict().items())
+    with pytest.raises(ValueError, match="ema_decay must be in"):
+        Trainer(TrainConfig(**{**config.__dict__, "out": str(tmp_path / "bad"), "ema_decay": 1.5}))
+
+
 def test_init_from_starts_a_new_run_from_trained_weights(synthetic_dataset, tmp_path):
     base = TrainConfig(dataset=str(synthetic_dataset), preset="tiny", epochs=1, batch_size=4, points=128,
                        out=str(tmp_path / "first"), validate_every=0)
@@ -69,7 +101,9 @@ def test_init_from_starts_a_new_run_from_trained_weights(synthetic_dataset, tmp_
     trained = first.run()
     grown = Trainer(TrainConfig(**{**base.__dict__, "out": str(tmp_path / "grown"), "init_from": str(trained)}))
     assert grown.epoch == 0 and grown.step == 0  # a new run ...
-    for name, value in first.denoiser.state_dict().items():  # ... from the trained weights
+    from safetensors.torch import load_file
+
+    for name, value in load_file(str(trained)).items():  # ... from the trained (written: averaged) weights
         assert torch.equal(grown.denoiser.state_dict()[name], value), name
     with pytest.raises(ValueError, match="'tiny' model; this run trains 'cpu'"):
         Trainer(TrainConfig(**{**base.__dict__, "preset": "cpu", "out": str(tmp_path / "x"), "init_from": str(trained)}))
@@ -87,8 +121,6 @@ def test_cli_reports_bad_configs(tmp_path, capsys):
 
 
 def test_deploy_grasp_writes_grasps_and_a_picture(synthetic_dataset, tmp_path, capsys):
-    import json
-
     config = TrainConfig(dataset=str(synthetic_dataset), preset="tiny", epochs=1, batch_size=6, points=128,
                          out=str(tmp_path / "run"))
     checkpoint = Trainer(config).run()

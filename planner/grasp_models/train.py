@@ -4,8 +4,10 @@ Single process on the CPU by default; under torchrun (WORLD_SIZE > 1) it runs
 DistributedDataParallel, each rank taking its share of every batch (gloo on
 CPU, nccl on CUDA) and rank 0 writing logs and checkpoints. Checkpoints are
 safetensors (weights, with the model config, hands and dataset version as
-metadata) plus a trainer state file (optimiser, epoch, RNG) so that an
-interrupted run resumes.
+metadata) plus a trainer state file (optimiser, epoch, RNG, the raw weights) so that an
+interrupted run resumes. The weights written are an exponential moving average of the training
+weights (planner/grasp_models/ema.py), what validation judges too; the validation's best epoch is
+kept beside the last as best.safetensors.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from tqdm import tqdm
 
 from planner.grasp_data.dataset import FORMAT_VERSION as DATASET_VERSION
 from planner.grasp_data.loader import GraspDataset
+from planner.grasp_models.ema import WeightAverage
 from planner.grasp_models.patch_vqvae import load_patch_vqvae
 from planner.grasp_models.weights import build_model, denoiser_tensors, save_checkpoint
 
@@ -46,6 +49,9 @@ class TrainConfig:
     seed: int = 0
     out: str = "runs/tro"
     device: str = "cpu"
+    ema_decay: float = 0.999
+    """Per step, of the weight average that is validated and written (0: the raw weights, as the runs
+    before it; 0.999 averages over about three epochs of the LEAP set)."""
     validate_every: int = 10  # epochs; 0 = never
     validation_objects: int = 10  # of the val split
     validation_grasps: int = 8  # per object, judged by the twin's harness
@@ -87,15 +93,23 @@ class Trainer:
             for h in config.hands
         }
         self.optimiser = torch.optim.Adam(self.model.parameters(), lr=config.learning_rate)
+        self.best_validation: float | None = None
         self.scheduler = torch.optim.lr_scheduler.StepLR(self.optimiser, config.lr_decay_every, config.lr_decay)
         self.epoch, self.step = 0, 0
         self.rng = np.random.default_rng(config.seed)  # batch order: the same on every rank
         self.sample_rng = np.random.default_rng((config.seed, self.rank))  # clouds, jitter: per rank
+        self.average: WeightAverage | None = None
         self._resume()
+        if config.ema_decay and self.average is None:
+            self.average = WeightAverage(self.denoiser, config.ema_decay)
 
     @property
     def state_path(self) -> Path:
         return self.out / "trainer_state.pt"
+
+    @property
+    def best_path(self) -> Path:
+        return self.out / "best.safetensors"
 
     def _resume(self) -> None:
         if not self.state_path.is_file():
@@ -103,7 +117,15 @@ class Trainer:
                 self._init_from(Path(self.config.init_from))
             return
         state = torch.load(self.state_path, weights_only=True)  # tensors and plain data only: a shared state file runs no code
-        self.denoiser.load_state_dict(denoiser_tensors(load_file(str(self.out / "last.safetensors"), device=self.config.device)))
+        written = denoiser_tensors(load_file(str(self.out / "last.safetensors"), device=self.config.device))
+        # last.safetensors holds the average when the run keeps one, the raw weights are in the state; a run
+        # from before the average resumes its raw weights from last.safetensors and starts averaging there
+        self.denoiser.load_state_dict(state.get("weights", written))
+        if self.config.ema_decay:
+            self.average = WeightAverage(self.denoiser, self.config.ema_decay)
+            if "average" in state:
+                self.average.load_state_dict(state["average"])
+        self.best_validation = state.get("best_validation")
         self.optimiser.load_state_dict(state["optimiser"])
         self.scheduler.load_state_dict(state["scheduler"])
         self.epoch, self.step = state["epoch"], state["step"]
@@ -158,6 +180,8 @@ class Trainer:
             loss.backward()
             torch.nn.utils.clip_grad_norm_(self.model.parameters(), 1.0)
             self.optimiser.step()
+            if self.average is not None:
+                self.average.update(self.denoiser)
             self.step += 1
             losses.append(float(loss.detach()))
         self.scheduler.step()
@@ -174,17 +198,39 @@ class Trainer:
         wrapped, self.model.denoiser = self.model.denoiser, self.denoiser  # sample without DDP hooks
         self.model.eval()
         try:
-            return self.validation(GraspGenerator(TROProposer(self.model, self.hand_models), self.hand_models, refine=None))  # the model alone
+            with self._written_weights():
+                return self.validation(GraspGenerator(TROProposer(self.model, self.hand_models), self.hand_models, refine=None))  # the model alone
         finally:
             self.model.train()
             self.model.denoiser = wrapped
 
-    def checkpoint(self) -> Path:
+    def _written_weights(self):
+        """The weights validation judges and checkpoints hold: the average when the run keeps one."""
+        return self.average.applied(self.denoiser) if self.average is not None else contextlib.nullcontext()
+
+    def checkpoint(self, metrics: dict[str, float] | None = None) -> Path:
+        """last.safetensors, the trainer state, and best.safetensors when `metrics` (this epoch's validation)
+        beat every earlier epoch's mean success over the hands."""
         meta = dict(preset=self.config.preset, hands=self.config.hands, dataset=self.config.dataset,
-                    dataset_version=DATASET_VERSION, epoch=self.epoch, step=self.step, train=asdict(self.config))
-        path = save_checkpoint(self.denoiser, self.out / "last.safetensors", meta, self.model.patch_vqvae)
-        torch.save(dict(optimiser=self.optimiser.state_dict(), scheduler=self.scheduler.state_dict(),
-                        epoch=self.epoch, step=self.step, rng=self.rng.bit_generator.state), self.state_path)
+                    dataset_version=DATASET_VERSION, epoch=self.epoch, step=self.step, train=asdict(self.config),
+                    weights="average" if self.average is not None else "raw")
+        score = None
+        if metrics:
+            score = float(np.mean([metrics[f"{h}_success"] for h in self.config.hands if f"{h}_success" in metrics] or [np.nan]))
+        improved = score is not None and np.isfinite(score) and (self.best_validation is None or score > self.best_validation)
+        with self._written_weights():
+            path = save_checkpoint(self.denoiser, self.out / "last.safetensors", meta, self.model.patch_vqvae)
+            if improved:
+                self.best_validation = score
+                save_checkpoint(self.denoiser, self.best_path, {**meta, "validation": metrics}, self.model.patch_vqvae)
+        state = dict(optimiser=self.optimiser.state_dict(), scheduler=self.scheduler.state_dict(),
+                     epoch=self.epoch, step=self.step, rng=self.rng.bit_generator.state,
+                     weights=self.denoiser.state_dict(), best_validation=self.best_validation)
+        if self.average is not None:
+            state["average"] = self.average.state_dict()
+        tmp = self.state_path.with_suffix(".tmp")
+        torch.save(state, tmp)
+        tmp.replace(self.state_path)
         return path
 
     def run(self) -> Path:
@@ -204,7 +250,7 @@ class Trainer:
                     writer.writerow([self.epoch, self.step, f"{loss:.6f}", self.scheduler.get_last_lr()[0],
                                      f"{time.monotonic() - start:.1f}", json.dumps(metrics) if metrics else ""])
                     f.flush()
-                    self.checkpoint()
+                    self.checkpoint(metrics)
                 if self.world > 1:
                     torch.distributed.barrier()  # ranks wait for rank 0's validation and checkpoint
         return self.out / "last.safetensors"
