@@ -114,6 +114,17 @@ def test_loader_gives_full_and_partial_clouds(dataset):
     assert top[:, 2].mean() > dense[:, 2].mean()  # seen from above: the upper part
 
 
+def test_a_limited_loader_keeps_nested_seeded_subsets(dataset):
+    root, _, _ = dataset
+    every = GraspDataset(root, "leap", "train", points=64)
+    small, larger = (GraspDataset(root, "leap", "train", points=64, limit=n) for n in (2, len(every) - 1))
+    assert len(small) == 2 and len(larger) == len(every) - 1
+    assert set(small._index) <= set(larger._index) <= set(every._index)  # the curve's sets are nested
+    assert small._index == GraspDataset(root, "leap", "train", points=64, limit=2)._index  # seeded
+    with pytest.raises(ValueError, match=f"limit: {len(every) + 1} grasps asked for"):
+        GraspDataset(root, "leap", "train", points=64, limit=len(every) + 1)
+
+
 def test_data_info_prints_tables_and_writes_png(dataset, capsys, tmp_path):
     root, _, _ = dataset
     png = tmp_path / "hist.png"

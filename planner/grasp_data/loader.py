@@ -91,7 +91,9 @@ class GraspDataset:
     """Indexable over all grasps of a split; deterministic per (seed, index)."""
 
     def __init__(self, root: Path, hand: str, split: str, points: int = 512, partial: bool = False,
-                 seed: int = 0, objects: ObjectSet | None = None):
+                 seed: int = 0, objects: ObjectSet | None = None, limit: int = 0):
+        """`limit` > 0 keeps that many of the split's grasps, drawn at random with `seed` from all its
+        objects; smaller limits give subsets of larger ones (the sets of a learning curve are nested)."""
         self.shards: list[ObjectGrasps] = load_split(root, hand, split)
         if not self.shards:
             raise FileNotFoundError(f"no {hand} grasps for split {split!r} under {root}")
@@ -99,6 +101,11 @@ class GraspDataset:
         self.clouds = ObjectClouds(objects or load_object_set(), points, seed)
         self.seed = seed
         self._index = [(s, g) for s, shard in enumerate(self.shards) for g in range(len(shard))]
+        if limit:
+            if not 0 < limit <= len(self._index):
+                raise ValueError(f"limit: {limit} grasps asked for, the {hand} {split} split holds {len(self._index)}")
+            keep = np.random.default_rng(seed).permutation(len(self._index))[:limit]
+            self._index = [self._index[k] for k in sorted(keep)]
 
     def __len__(self) -> int:
         return len(self._index)

@@ -44,6 +44,9 @@ class TrainConfig:
     lr_decay: float = 0.5
     lr_decay_every: int = 30  # epochs
     points: int = 512
+    train_grasps: int = 0
+    """Train on this many of each hand's train grasps (a seeded draw over all objects; nested across sizes:
+    the learning curve, bench/learning_curve.py); 0: all of them."""
     partial_fraction: float = 0.5  # share of samples seen as one camera sees them
     point_jitter: float = 0.002  # m
     seed: int = 0
@@ -88,8 +91,10 @@ class Trainer:
             # the model calls its denoiser; the wrapper synchronises gradients
             self.model.denoiser = DistributedDataParallel(self.denoiser)
         self.data = {
-            h: (GraspDataset(Path(config.dataset), h, "train", config.points, partial=False, seed=config.seed),
-                GraspDataset(Path(config.dataset), h, "train", config.points, partial=True, seed=config.seed))
+            h: (GraspDataset(Path(config.dataset), h, "train", config.points, partial=False, seed=config.seed,
+                             limit=config.train_grasps),
+                GraspDataset(Path(config.dataset), h, "train", config.points, partial=True, seed=config.seed,
+                             limit=config.train_grasps))
             for h in config.hands
         }
         self.optimiser = torch.optim.Adam(self.model.parameters(), lr=config.learning_rate)
