@@ -25,7 +25,7 @@ from core.object_set import load_object_set  # noqa: E402
 from core.object_set import named_object  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
 from planner.grasp_data.loader import object_cloud  # noqa: E402
-from planner.grasp_models import DEFAULT_CHECKPOINT  # noqa: E402
+from planner.grasp_models import model_checkpoint  # noqa: E402
 from planner.grasp_models.inference import GraspGenerator  # noqa: E402
 from sim_twin.evaluate import evaluate_grasps  # noqa: E402
 from sim_twin.harness import Grasp  # noqa: E402
@@ -46,13 +46,14 @@ def follow(generator: GraspGenerator, cloud: np.ndarray, hand: str, poses: list[
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
+    parser.add_argument("--checkpoint", type=Path, help="default: the shipped T(R,O) checkpoint for --hand")
     parser.add_argument("--hand", default="leap")
     parser.add_argument("--objects", type=int, default=30)
     parser.add_argument("--steps", type=int, default=30)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "closed_loop.json")
     args = parser.parse_args()
+    args.checkpoint = model_checkpoint("tro", args.checkpoint, args.hand)
     generator = GraspGenerator.from_checkpoint(args.checkpoint)
     names = generator.hands[args.hand].joint_names
     motions = {"5 cm/s": ConstantVelocity(steps=args.steps), "perturbation": RandomPerturbation(steps=args.steps)}

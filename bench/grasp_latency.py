@@ -19,19 +19,20 @@ import torch
 
 from core.object_set import named_object
 from core.objects import surface_points
-from planner.grasp_models import DEFAULT_CHECKPOINT
+from planner.grasp_models import model_checkpoint
 from planner.grasp_models.inference import GraspGenerator
 from planner.grasp_models.config import ABTTAConfig
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
+    parser.add_argument("--checkpoint", type=Path, help="default: the shipped T(R,O) checkpoint for --hand")
     parser.add_argument("--hand", default="leap")
     parser.add_argument("--object", default="cylinder")
     parser.add_argument("--calls", type=int, default=7)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "grasp_latency.json")
     args = parser.parse_args()
+    args.checkpoint = model_checkpoint("tro", args.checkpoint, args.hand)
     torch.set_num_threads(1)
     cloud = surface_points(named_object(args.object), 512, seed=0)[0]
     rows = {}

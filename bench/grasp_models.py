@@ -33,7 +33,7 @@ from core.object_set import named_object
 from core.objects import surface_points  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
 from planner.grasp_data.loader import object_cloud  # noqa: E402
-from planner.grasp_models import DEFAULT_CHECKPOINT  # noqa: E402
+from planner.grasp_models import model_checkpoint  # noqa: E402
 from planner.grasp_models.inference import GraspGenerator, contact_ranking  # noqa: E402
 from planner.grasp_models.config import ABTTAConfig  # noqa: E402
 from planner.metrics import MAX_PENETRATION, evaluate_quality, joint_std, occupancy_deltas  # noqa: E402
@@ -41,7 +41,7 @@ from sim_twin.evaluate import evaluate_grasps, evaluate_robust  # noqa: E402
 from sim_twin.harness import Grasp, RobustConfig  # noqa: E402
 
 
-def _rotate_palm(poses: np.ndarray, degrees: float, rng: np.random.Generator) -> np.ndarray:
+def turned_about_palm(poses: np.ndarray, degrees: float, rng: np.random.Generator) -> np.ndarray:
     """The whole hand turned about its palm by `degrees` around a random axis: a perturbed previous grasp."""
     from scipy.spatial.transform import Rotation
 
@@ -74,7 +74,7 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
         timing[modes[1]].append(free.seconds)
         rows[modes[1]].append((object_id, shape, free.take(contact_ranking(free, cloud, model)[:TOP])))
         if generator.conditioned:
-            cond = [generator.generate(cloud, hand, 1, seed=2 + k, condition=_rotate_palm(free.link_poses[k], 30.0, rng))
+            cond = [generator.generate(cloud, hand, 1, seed=2 + k, condition=turned_about_palm(free.link_poses[k], 30.0, rng))
                     for k in range(min(grasps, 4))]
             timing["conditioned"] += [c.seconds for c in cond]
             rows["conditioned"].append((object_id, shape, cond))
@@ -144,7 +144,7 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
+    parser.add_argument("--checkpoint", type=Path, help="default: the shipped T(R,O) checkpoint for --hand")
     parser.add_argument("--hand", default="leap")
     parser.add_argument("--objects", type=int, default=30)
     parser.add_argument("--grasps", type=int, default=16)
@@ -161,6 +161,7 @@ def main() -> None:
                              "joints 0.05 rad) and the physics (friction 0.6-1.2, mass x0.5-2); K x the harness's time")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "grasp_models.json")
     args = parser.parse_args()
+    args.checkpoint = model_checkpoint("tro", args.checkpoint, args.hand)
     common = (args.checkpoint, args.hand, args.objects, args.grasps, args.workers, args.big_batch)
     refine = ABTTAConfig(penetration_margin=args.penetration_margin)
     report = {"model alone": run(*common, None, args.partial, args.lift, args.robust),

@@ -135,7 +135,8 @@ def main() -> None:
     if chosen:
         model = replace(model, params={**model.params, **chosen})
         graph = replace(graph, nodes={**graph.nodes, "grasps": model})
-    checkpoint = model_checkpoint(model.params.get("model", "tro"), model.params.get("checkpoint")) \
+    checkpoint = model_checkpoint(model.params.get("model", "tro"), model.params.get("checkpoint"),
+                                  model.params.get("hand", "leap")) \
         if model is not None and model.cls == "planner.nodes.grasping.GraspModelNode" else None
     record = provenance(checkpoint, graph=str(args.graph), model=model.params.get("model", "tro") if checkpoint else None,
                         episodes=args.episodes, seed=args.seed,

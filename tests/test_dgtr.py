@@ -125,6 +125,7 @@ def test_dsmt_runs_its_three_stages_records_static_matches_and_resumes(tmp_path)
     """One epoch of each stage on three objects of the dataset: the log names the stages, every object has a
     recorded match after DMT, the checkpoint names the model and the run picks up where it stopped."""
     import csv
+    from dataclasses import replace
     from pathlib import Path
 
     from core.object_set import load_object_set
@@ -149,6 +150,12 @@ def test_dsmt_runs_its_three_stages_records_static_matches_and_resumes(tmp_path)
     assert json.loads(meta["model"]) == "dgtr" and json.loads(meta["epoch"]) == 3
     again = DSMTTrainer(config, shards, ObjectClouds(load_object_set(), points=128))
     assert again.resume() and again.epoch == 3 and again.static.as_dict() == trainer.static.as_dict()
+    # the ablation without static matching: no matches recorded, each stage matched dynamically
+    ablation = DSMTTrainer(replace(config, out=str(tmp_path / "ablation"), static_matching=False, steps_per_epoch=3),
+                           shards, ObjectClouds(load_object_set(), points=128))
+    ablation.run()
+    rows = list(csv.DictReader((tmp_path / "ablation" / "log.csv").open()))
+    assert [r["stage"] for r in rows] == ["dmt", "smw", "smpt"] and len(ablation.static) == 0  # (static.get would fail)
 
 
 def test_a_dgtr_checkpoint_generates_and_refines_like_tro(tmp_path, capsys):
@@ -195,3 +202,49 @@ def test_a_dgtr_checkpoint_generates_and_refines_like_tro(tmp_path, capsys):
     assert len(json.loads((out / "grasps.json").read_text())["grasps"]) == 4
     assert main(["grasp", "--model", "tro", "--checkpoint", str(path), "--object", "cylinder"]) == 2
     assert "holds a dgtr model, not tro" in capsys.readouterr().err
+
+
+def test_an_unconditioned_model_is_steered_to_the_approach_by_selection():
+    """DGTR takes no condition: the generator proposes `oversample` x `count` grasps and keeps those whose
+    palm is nearest the given palms; the grasp node does so with its approaches at the tracked object."""
+    from core.messages import ObjectTrack
+    from core.object_set import named_object
+    from core.objects import surface_points
+    from planner.grasp_models import SHIPPED_CHECKPOINTS
+    from planner.grasp_models.inference import GraspGenerator, palm_angles
+    from planner.nodes.grasping import GraspModelNode, GraspModelParams
+    from tests.helpers import Collector
+
+    checkpoint = SHIPPED_CHECKPOINTS["dgtr"]["leap"]
+    generator = GraspGenerator.from_checkpoint(checkpoint, refine=None)
+    hand = generator.hands["leap"]
+    palm = hand.link_names.index(hand.kinematics.assembly.palm_link)
+    cloud = surface_points(named_object("cylinder"), 512, seed=0)[0]
+    every = generator.generate(cloud, "leap", 64, seed=5)
+    preferred = every.link_poses[[7]][:, palm]
+    kept = generator.generate(cloud, "leap", 16, seed=5, palms=preferred, oversample=4)
+
+    def angles(grasps):
+        return palm_angles(torch.as_tensor(grasps.link_poses[:, palm, :3, :3], dtype=torch.float64),
+                           torch.as_tensor(preferred[:, :3, :3], dtype=torch.float64)).numpy()
+
+    assert len(kept.joints) == 16
+    np.testing.assert_allclose(np.sort(angles(kept)), np.sort(angles(every))[:16], atol=5e-4)  # the nearest 16 of 64 (arccos near 0: float32 link poses)
+    assert angles(kept)[0] < 1e-3  # the preferred grasp itself is among them
+    with pytest.raises(ValueError, match="needs palms"):
+        generator.generate(cloud, "leap", 4, oversample=2)
+
+    io = Collector()
+    node = GraspModelNode(GraspModelParams(model="dgtr", count=4), io)
+    node.start()
+    object_pose = np.eye(4)
+    object_pose[:3, 3] = [0.45, 0.0, 0.08]
+    node.on_message("track", ObjectTrack(3, "link_base", "tracking", "", object_pose, cloud))
+    (port, candidates), = io.out
+    assert port == "grasps" and candidates.joints.shape == (4, 16)
+    approach = node.approach_palm_poses(object_pose)[:, :3, :3]
+    to_approach = palm_angles(torch.as_tensor(candidates.link_poses[:, palm, :3, :3], dtype=torch.float64),
+                              torch.as_tensor(approach, dtype=torch.float64))
+    typical = palm_angles(torch.as_tensor(every.link_poses[:, palm, :3, :3], dtype=torch.float64),
+                          torch.as_tensor(approach, dtype=torch.float64))
+    assert to_approach.max() < typical.median()  # steered: nearer the approach than a typical proposal

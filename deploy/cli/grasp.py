@@ -30,7 +30,7 @@ def cmd_grasp(args) -> int:
     try:
         from planner.grasp_models.config import ABTTAConfig
 
-        generator = GraspGenerator.from_checkpoint(model_checkpoint(args.model, args.checkpoint),
+        generator = GraspGenerator.from_checkpoint(model_checkpoint(args.model, args.checkpoint, args.hand),
                                                    refine=None if args.no_refine else ABTTAConfig(), model=args.model)
         points = generator.points
         if args.cloud is not None:  # the object frame: the cloud's own axes, origin at its centroid
@@ -131,6 +131,6 @@ def add_commands(sub) -> None:
     grasp.add_argument("-n", type=int, default=16, help="grasps to generate")
     grasp.add_argument("--seed", type=int, default=0)
     grasp.add_argument("--no-refine", action="store_true", help="the model's grasps without AB-TTA refinement")
-    grasp.add_argument("--checkpoint", type=Path, help="default: the model's shipped checkpoint")
+    grasp.add_argument("--checkpoint", type=Path, help="default: the model's shipped checkpoint for the hand")
     grasp.add_argument("--out", type=Path, default=Path("runs/grasp"))
     grasp.set_defaults(func=cmd_grasp)

@@ -46,6 +46,9 @@ class DSMTConfig:
     """T2 (5)."""
     steps_per_epoch: int = 50
     """Batches per epoch (the dataset's objects are few; an epoch is a fixed number of steps)."""
+    static_matching: bool = True
+    """False: the ablation of the paper's Table 3 (DSMT without static matching): Hungarian matching every
+    step in every stage, the penetration stage included, its instability logged throughout."""
     lr: float = 1e-4
     partial_fraction: float = 0.0
     """Share of clouds from one camera view instead of the whole surface."""
@@ -131,7 +134,7 @@ class DSMTTrainer:
             ids = [self.ids[k] for k in self.rng.choice(len(self.ids), min(c.objects_per_batch, len(self.ids)), replace=False)]
             clouds, target = self._batch(ids), stack([self.targets[k] for k in ids])
             pred = self.model(clouds)
-            if stage == "dmt":
+            if stage == "dmt" or not c.static_matching:
                 matches = match(pred, target)
                 known = [k for k in ids if k in self.previous]
                 if known:
@@ -150,7 +153,7 @@ class DSMTTrainer:
             for k, v in {"loss": float(loss.detach()), **terms}.items():
                 log.setdefault(k, []).append(v)
         self.epoch += 1
-        if stage == "dmt" and self.epoch == c.dynamic_epochs:
+        if stage == "dmt" and self.epoch == c.dynamic_epochs and c.static_matching:
             self._record_static()  # Algorithm 1: the matches of the model at the end of DMT, kept from here on
         row = {k: float(np.mean(v)) for k, v in log.items()}
         row.update(epoch=self.epoch, stage=stage, matching_instability=float(np.mean(moved)) if moved else 0.0)

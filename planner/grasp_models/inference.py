@@ -54,6 +54,15 @@ class Proposals:
     joints: torch.Tensor  # (K, n), the hand model's joint order
     ik_error: torch.Tensor  # (K,) m; 0 for a model that predicts joints itself
 
+    def take(self, index: torch.Tensor) -> "Proposals":
+        return Proposals(self.wrist[index], self.joints[index], self.ik_error[index])
+
+
+def palm_angles(palms: torch.Tensor, preferred: torch.Tensor) -> torch.Tensor:
+    """(K,) the rotation angle (rad) from each of `palms` (K, 3, 3) to the nearest of `preferred` (P, 3, 3)."""
+    cosine = ((torch.einsum("kij,pij->kp", palms, preferred) - 1) / 2).clamp(-1, 1)
+    return torch.arccos(cosine).amin(1)
+
 
 class TROProposer:
     """T(R,O): DDIM sampling of the hand's link poses (unconditioned, or from an initial hand status), then
@@ -164,10 +173,13 @@ class GraspGenerator:
         return self.proposer.conditioned
 
     def generate(self, cloud: np.ndarray, hand: str, count: int, seed: int = 0,
-                 condition: np.ndarray | None = None, support: np.ndarray | None = None) -> GeneratedGrasps:
+                 condition: np.ndarray | None = None, support: np.ndarray | None = None,
+                 palms: np.ndarray | None = None, oversample: int = 1) -> GeneratedGrasps:
         """cloud (N, 3) object frame (m); condition (L, 4, 4) link poses of an initial hand status, or
         (count, L, 4, 4) one per grasp (conditioned models only); support (4,) the plane the object stands on,
-        in the object frame (normal up), which refinement keeps the hand above."""
+        in the object frame (normal up), which refinement keeps the hand above; palms (P, 4, 4) palm poses
+        (object frame) to select by, for a model that takes no condition: `oversample` x `count` grasps are
+        proposed and the `count` whose palm orientation is nearest one of them are refined and returned."""
         if hand not in self.hands:
             raise ValueError(f"this checkpoint knows hands {sorted(self.hands)}, not {hand!r}")
         if not np.isfinite(cloud).all() or len(cloud) < self.proposer.min_points:
@@ -177,9 +189,17 @@ class GraspGenerator:
             raise ValueError(f"support plane must be finite (a, b, c, d) with a unit normal, got {support}")
         start = time.perf_counter()
         cond = None if condition is None else torch.as_tensor(condition, dtype=torch.float32)
-        proposed = self.proposer(torch.as_tensor(cloud, dtype=torch.float32), hand, count,
-                                 torch.Generator().manual_seed(seed), cond)
+        if oversample < 1 or (oversample > 1 and palms is None):
+            raise ValueError(f"oversample {oversample}: needs palms to select by and must be >= 1")
         model = self.hands[hand]
+        proposed = self.proposer(torch.as_tensor(cloud, dtype=torch.float32), hand, count * oversample,
+                                 torch.Generator().manual_seed(seed), cond)
+        if palms is not None:
+            with torch.no_grad():
+                links = model.link_poses(proposed.joints.to(model.dtype), proposed.wrist.to(model.dtype))
+                palm = links[:, model.link_names.index(model.kinematics.assembly.palm_link), :3, :3]
+                angle = palm_angles(palm, torch.as_tensor(np.asarray(palms)[:, :3, :3], dtype=model.dtype))
+            proposed = proposed.take(torch.argsort(angle, stable=True)[:count])
         wrist, joints = proposed.wrist, proposed.joints
         if hand in self.refiners:
             wrist, joints = self.refiners[hand].refine(wrist, joints, torch.as_tensor(cloud), support)

@@ -91,16 +91,20 @@ class GraspModelParams:
     hand: str = "leap"
     model: str = "tro"
     """The grasp model: "tro" (T(R,O) graph diffusion, conditioned) or "dgtr" (DGTR set prediction, one pass,
-    unconditioned: no approach or closed-loop conditioning)."""
+    unconditioned: no closed-loop conditioning, its approaches by selection, `oversample`)."""
     checkpoint: str = ""
-    """Default: the model's shipped checkpoint (planner.grasp_models.SHIPPED_CHECKPOINTS)."""
+    """Default: the model's shipped checkpoint for the hand (planner.grasp_models.SHIPPED_CHECKPOINTS)."""
     count: int = 16
     closed_loop: bool = True
     """Condition each update on the previous best grasp (T(R,O) Sec. III-C): the closed-loop step."""
     approach: bool = True
     """Condition the first update (no previous grasp yet) on an approach hand status at the tracked object,
     as T(R,O) does for table-top grasping (Sec. IV-C): unconditioned samples come from every side, and for
-    an object on a table most put the arm's forearm into the table."""
+    an object on a table most put the arm's forearm into the table. A model that takes no condition keeps
+    the proposals nearest the approaches instead."""
+    oversample: int = 4
+    """For a model that takes no condition (DGTR): propose this many times `count` grasps and keep the `count`
+    whose palm is nearest an approach (a forward pass gives 16 for 65 ms, AB-TTA then refines only those kept)."""
     approaches: list[Approach] = field(default_factory=list)
     """The approach hand statuses, the batch split evenly between them (a side approach for tall objects, a
     steep one for flat ones, whose side grasps put the robot's wrist into the table); default: the hand
@@ -137,7 +141,7 @@ class GraspModelNode(Node):
 
         if self.params.threads:
             torch.set_num_threads(self.params.threads)
-        self.generator = GraspGenerator.from_checkpoint(model_checkpoint(self.params.model, self.params.checkpoint),
+        self.generator = GraspGenerator.from_checkpoint(model_checkpoint(self.params.model, self.params.checkpoint, self.params.hand),
                                                         self.params.refine, self.params.sampling, self.params.model)
         self.previous: np.ndarray | None = None
         self.updates = 0
@@ -145,7 +149,7 @@ class GraspModelNode(Node):
         self.approach_palms: list[np.ndarray] = []
         """Palm poses of the approaches relative to the object's centre, base-frame axes."""
         p = self.params
-        if p.approach and self.generator.conditioned:
+        if p.approach:
             hand = self.generator.hands[p.hand]
             default = hand.kinematics.assembly.hand.config.bringup_grasp
             if default is None and not p.approaches:
@@ -155,15 +159,19 @@ class GraspModelNode(Node):
             self.approach_palms = [pose_from_xyz_rpy(a.palm_xyz, a.palm_rpy) for a in p.approaches] or [
                 pose_from_xyz_rpy(default.palm_xyz, default.palm_rpy)]
 
-    def approach_condition(self, object_pose: np.ndarray) -> np.ndarray:
-        """Link poses (A, L, 4, 4) in the object frame of the approach hand statuses at an object at
-        `object_pose` (base <- object): approaches are set along the base frame's axes, the object's own frame
-        may be turned any way (the tracker's model frame)."""
-        hand = self.generator.hands[self.params.hand]
+    def approach_palm_poses(self, object_pose: np.ndarray) -> np.ndarray:
+        """(A, 4, 4) the approaches' palm poses in the object frame of an object at `object_pose` (base <-
+        object): approaches are set along the base frame's axes, the object's own frame may be turned any way
+        (the tracker's model frame)."""
         at_object = np.eye(4)
         at_object[:3, 3] = object_pose[:3, 3]
-        return np.stack([_hand_status(hand, np.linalg.inv(object_pose) @ at_object @ palm, self.approach_joints)[2]
-                         [: len(hand.link_names)] for palm in self.approach_palms])
+        return np.stack([np.linalg.inv(object_pose) @ at_object @ palm for palm in self.approach_palms])
+
+    def approach_condition(self, object_pose: np.ndarray) -> np.ndarray:
+        """Link poses (A, L, 4, 4) in the object frame of the approach hand statuses."""
+        hand = self.generator.hands[self.params.hand]
+        return np.stack([_hand_status(hand, palm, self.approach_joints)[2][: len(hand.link_names)]
+                         for palm in self.approach_palm_poses(object_pose)])
 
     def conditions(self, track: ObjectTrack) -> np.ndarray | None:
         """(count, L, 4, 4): the batch split evenly between the previous best grasp (closed loop) and the
@@ -197,9 +205,14 @@ class GraspModelNode(Node):
         if self.last_update_ns is not None and now - self.last_update_ns < self.params.period_s * 1e9:
             return
         self.last_update_ns = now
+        # a model that takes no approach as a condition is steered by selection: more grasps proposed, those
+        # whose palm is nearest an approach kept
+        select = not self.generator.conditioned and bool(self.approach_palms) and track.pose is not None
         try:
             grasps = self.generator.generate(track.points, self.params.hand, self.params.count, seed=self.updates,
-                                             condition=self.conditions(track), support=self.support(track))
+                                             condition=self.conditions(track), support=self.support(track),
+                                             palms=self.approach_palm_poses(track.pose) if select else None,
+                                             oversample=self.params.oversample if select else 1)
         except (ValueError, RuntimeError) as exc:  # a degenerate cloud, NaN model outputs: skip this frame
             self.io.report(Level.ERROR, "grasp_model_error", str(exc))
             return
