@@ -32,7 +32,8 @@ from core.object_set import load_object_set  # noqa: E402
 from core.object_set import named_object
 from core.objects import surface_points  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
-from planner.grasp_data.loader import object_cloud  # noqa: E402
+from perception.shape_completion import completed_points  # noqa: E402
+from planner.grasp_data.loader import object_view  # noqa: E402
 from planner.grasp_models import model_checkpoint  # noqa: E402
 from planner.grasp_models.inference import GraspGenerator, contact_ranking  # noqa: E402
 from planner.grasp_models.config import ABTTAConfig  # noqa: E402
@@ -58,7 +59,7 @@ TOP = 4
 
 
 def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, big_batch: int,
-        refine: ABTTAConfig | None, partial: bool, lift: bool = False, robust: int = 0) -> dict:
+        refine: ABTTAConfig | None, partial: bool, lift: bool = False, robust: int = 0, complete: str = "none") -> dict:
     generator = GraspGenerator.from_checkpoint(checkpoint, refine=refine)
     model = generator.hands[hand]
     ids = [r.id for r in load_object_set().recipes("test")][:objects]
@@ -67,19 +68,26 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
     rows, timing = {m: [] for m in modes}, {m: [] for m in modes}
     for i, object_id in enumerate(ids):
         shape = named_object(object_id)
-        cloud = object_cloud(shape, generator.points, np.random.default_rng(i), partial)
-        free = generator.generate(cloud, hand, grasps, seed=1)
+        view_rng = np.random.default_rng(i)
+        cloud, viewpoint = object_view(shape, generator.points, view_rng, partial)
+        refine_cloud = None
+        if complete != "none" and viewpoint is not None:  # the view mirrored behind (perception.shape_completion)
+            refine_cloud = completed_points(cloud, viewpoint, table_z=None)
+            if complete == "model":
+                cloud = refine_cloud[view_rng.choice(len(refine_cloud), generator.points, replace=False)]
+        free = generator.generate(cloud, hand, grasps, seed=1, refine_cloud=refine_cloud)
         timing["unconditioned"].append(free.seconds)
         rows["unconditioned"].append((object_id, shape, free))
         timing[modes[1]].append(free.seconds)
         rows[modes[1]].append((object_id, shape, free.take(contact_ranking(free, cloud, model)[:TOP])))
         if generator.conditioned:
-            cond = [generator.generate(cloud, hand, 1, seed=2 + k, condition=turned_about_palm(free.link_poses[k], 30.0, rng))
+            cond = [generator.generate(cloud, hand, 1, seed=2 + k, condition=turned_about_palm(free.link_poses[k], 30.0, rng),
+                                       refine_cloud=refine_cloud)
                     for k in range(min(grasps, 4))]
             timing["conditioned"] += [c.seconds for c in cond]
             rows["conditioned"].append((object_id, shape, cond))
     report = dict(hand=hand, objects=len(ids), grasps_per_object=grasps, refine=None if refine is None else asdict(refine),
-                  partial=partial)
+                  partial=partial, complete=complete)
     for mode, entries in rows.items():
         grasp_list, quality = [], []
         for object_id, shape, gen in entries:
@@ -151,6 +159,9 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--big-batch", type=int, default=128)
     parser.add_argument("--partial", action="store_true", help="each object as one camera sees it (T(R,O)'s partial setting)")
+    parser.add_argument("--complete", choices=("none", "refine", "model"), default="none",
+                        help="with --partial: the view completed behind it by mirror symmetry (perception.shape_completion) "
+                             "for AB-TTA (refine) or for the model and AB-TTA (model)")
     parser.add_argument("--penetration-margin", type=float, default=ABTTAConfig().penetration_margin,
                         help="AB-TTA's clearance margin, m (the twin pipeline's grasp node uses 0)")
     parser.add_argument("--lift", action="store_true",
@@ -164,8 +175,8 @@ def main() -> None:
     args.checkpoint = model_checkpoint("tro", args.checkpoint, args.hand)
     common = (args.checkpoint, args.hand, args.objects, args.grasps, args.workers, args.big_batch)
     refine = ABTTAConfig(penetration_margin=args.penetration_margin)
-    report = {"model alone": run(*common, None, args.partial, args.lift, args.robust),
-              "model + AB-TTA": run(*common, refine, args.partial, args.lift, args.robust)}
+    report = {"model alone": run(*common, None, args.partial, args.lift, args.robust, args.complete),
+              "model + AB-TTA": run(*common, refine, args.partial, args.lift, args.robust, args.complete)}
     print(f"{'':<16} {'mode':<14} {'success':>8} {'Q1':>6} {'pen mm':>7} {'eta_np':>6} {'eta_tb':>6} {'joint std':>9} "
           f"{'s/call':>7}")
     for name, part in report.items():
@@ -182,7 +193,7 @@ def main() -> None:
     if optimiser is not None:
         print(f"optimiser: {optimiser:.2f} s per validated grasp")
     report["provenance"] = provenance(args.checkpoint, hand=args.hand, objects=args.objects, grasps=args.grasps,
-                                      partial=args.partial, penetration_margin=args.penetration_margin, lift=args.lift,
+                                      partial=args.partial, complete=args.complete, penetration_margin=args.penetration_margin, lift=args.lift,
                                       robust=args.robust,
                                       torch=torch.__version__)
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -46,8 +46,9 @@ def view_parts(points: np.ndarray, camera: np.ndarray, table_z: float = 0.0,
     return hulls
 
 
-def completed_points(points: np.ndarray, camera: np.ndarray, table_z: float = 0.0) -> np.ndarray:
-    """The visible points, their mirror image, and both dropped onto the table. The mirror plane stands across
+def completed_points(points: np.ndarray, camera: np.ndarray, table_z: float | None = 0.0) -> np.ndarray:
+    """The visible points, their mirror image, and both dropped onto the table (`table_z` None: an object
+    with nothing under it, no drop). The mirror plane stands across
     the line of sight, behind the nearest visible point by half the object's depth, the depth taken as at
     least its width across the line of sight: a round object shows only its front half (mirrored across the
     middle of what is seen, a bottle's hidden back came out 2 cm short - the side the arm approaches from),
@@ -65,6 +66,8 @@ def completed_points(points: np.ndarray, camera: np.ndarray, table_z: float = 0.
     middle = depth.min() + 0.5 * max(np.ptp(depth), np.ptp(across))
     mirrored = points - 2.0 * (depth - middle)[:, None] * sight
     solid = np.concatenate([points, mirrored])
+    if table_z is None:
+        return solid
     dropped = solid.copy()
     dropped[:, 2] = table_z
     return np.concatenate([solid, dropped])

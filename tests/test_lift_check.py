@@ -73,6 +73,17 @@ def test_the_view_hull_completes_a_cylinder_seen_from_one_side():
         view_hull(points, np.array([0.5, 0.0, 1.0]) + [points.mean(0)[0] - 0.5, points.mean(0)[1], 0])
 
 
+def test_a_floating_view_is_completed_by_its_mirror_image_only():
+    from perception.shape_completion import completed_points
+
+    camera = np.array([0.95, 0.0, 0.65])
+    points = visible_cylinder_points((0.5, 0.0), camera)
+    solid = completed_points(points, camera, table_z=None)
+    assert len(solid) == 2 * len(points) and solid[:, 2].min() == pytest.approx(points[:, 2].min())  # nothing dropped
+    assert np.ptp(solid[:, 0]) == pytest.approx(0.06, abs=0.008)  # the hidden back half is there
+    assert len(completed_points(points, camera)) == 4 * len(points)  # on a table: both dropped onto it too
+
+
 def test_an_h_lying_down_is_completed_as_two_convex_parts_and_a_cylinder_as_one(tmp_path):
     """The one hull of an H lying on the table (two 10 cm arms, a thin crossbar) fills the notches between
     its arms; the two parts leave most of them out, and the twin builds the object from exactly those

@@ -45,10 +45,17 @@ def random_viewpoint(rng: np.random.Generator, distance: float = 0.5, min_elevat
 def object_cloud(shape, points: int, rng: np.random.Generator, partial: bool) -> np.ndarray:
     """`points` random surface points of an object, whole or as one camera at a random viewpoint on the
     upper hemisphere sees it (the T(R,O) partial setting)."""
+    return object_view(shape, points, rng, partial)[0]
+
+
+def object_view(shape, points: int, rng: np.random.Generator, partial: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    """object_cloud's points and the viewpoint they were seen from (None for the whole object)."""
     dense = surface_points(shape, DENSE_POINTS, seed=int(rng.integers(1 << 31)))[0]
+    viewpoint = None
     if partial:
-        dense = dense[visible_points(dense, random_viewpoint(rng))]
-    return _subset(dense, points, rng)
+        viewpoint = random_viewpoint(rng)
+        dense = dense[visible_points(dense, viewpoint)]
+    return _subset(dense, points, rng), viewpoint
 
 
 def _subset(dense: np.ndarray, points: int, rng: np.random.Generator) -> np.ndarray:

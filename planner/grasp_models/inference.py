@@ -174,12 +174,15 @@ class GraspGenerator:
 
     def generate(self, cloud: np.ndarray, hand: str, count: int, seed: int = 0,
                  condition: np.ndarray | None = None, support: np.ndarray | None = None,
-                 palms: np.ndarray | None = None, oversample: int = 1) -> GeneratedGrasps:
+                 palms: np.ndarray | None = None, oversample: int = 1,
+                 refine_cloud: np.ndarray | None = None) -> GeneratedGrasps:
         """cloud (N, 3) object frame (m); condition (L, 4, 4) link poses of an initial hand status, or
         (count, L, 4, 4) one per grasp (conditioned models only); support (4,) the plane the object stands on,
         in the object frame (normal up), which refinement keeps the hand above; palms (P, 4, 4) palm poses
         (object frame) to select by, for a model that takes no condition: `oversample` x `count` grasps are
-        proposed and the `count` whose palm orientation is nearest one of them are refined and returned."""
+        proposed and the `count` whose palm orientation is nearest one of them are refined and returned;
+        refine_cloud (M, 3) the points AB-TTA keeps the hand out of and in contact with, when they differ from
+        what the model sees (one camera's view completed behind, e.g. perception.shape_completion)."""
         if hand not in self.hands:
             raise ValueError(f"this checkpoint knows hands {sorted(self.hands)}, not {hand!r}")
         if not np.isfinite(cloud).all() or len(cloud) < self.proposer.min_points:
@@ -202,7 +205,10 @@ class GraspGenerator:
             proposed = proposed.take(torch.argsort(angle, stable=True)[:count])
         wrist, joints = proposed.wrist, proposed.joints
         if hand in self.refiners:
-            wrist, joints = self.refiners[hand].refine(wrist, joints, torch.as_tensor(cloud), support)
+            target = cloud if refine_cloud is None else np.asarray(refine_cloud)
+            if not np.isfinite(target).all() or target.ndim != 2 or target.shape[1] != 3:
+                raise ValueError(f"refine_cloud must be finite (M, 3) points, got {target.shape}")
+            wrist, joints = self.refiners[hand].refine(wrist, joints, torch.as_tensor(target), support)
         with torch.no_grad():
             links = model.link_poses(joints.to(model.dtype), wrist.to(model.dtype))
             clearance = None
