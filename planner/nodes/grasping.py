@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from core.messages import GraspCandidates, Level, ObjectTrack
+from core.messages import GraspCandidates, Level, ObjectTrack, Transforms
 from core.node import Node
 from core.poses import pose_from_xyz_rpy
 from planner.grasp_models.config import ABTTAConfig, SamplingConfig
@@ -123,6 +123,13 @@ class GraspModelParams:
     and with 3 mm, 4 of 8 without; docs/benchmarks.md)."""
     sampling: SamplingConfig = SamplingConfig()
     """The T(R,O) sampler's steps, noise and palm guidance (planner.grasp_models.config)."""
+    complete_view: bool = True
+    """AB-TTA keeps the hand out of, and in contact with, the view completed behind it - its mirror image,
+    both dropped onto the table (perception.shape_completion.completed_points, the solid the motion node's
+    lift prediction simulates) - rather than the visible points alone, which let fingers sink into the side
+    the camera never saw: one view of 10 test objects x 8, harness success with AB-TTA 52.5 -> 87.5 %. Needs
+    the tf input (the camera's pose in the base frame); until it arrives, the view alone."""
+    camera_frame: str = "camera_depth_optical_frame"
 
 
 class GraspModelNode(Node):
@@ -130,7 +137,7 @@ class GraspModelNode(Node):
     grasps out."""
 
     Params = GraspModelParams
-    inputs = {"track": ObjectTrack}
+    inputs = {"track": ObjectTrack, "tf": Transforms}
     outputs = {"grasps": GraspCandidates}
 
     def start(self) -> None:
@@ -144,6 +151,8 @@ class GraspModelNode(Node):
         self.generator = GraspGenerator.from_checkpoint(model_checkpoint(self.params.model, self.params.checkpoint, self.params.hand),
                                                         self.params.refine, self.params.sampling, self.params.model)
         self.previous: np.ndarray | None = None
+        self.camera: np.ndarray | None = None
+        """The camera's position in the base frame, from the tf input."""
         self.updates = 0
         self.last_update_ns: int | None = None
         self.approach_palms: list[np.ndarray] = []
@@ -196,7 +205,31 @@ class GraspModelNode(Node):
         rotation, origin = track.pose[:3, :3], track.pose[:3, 3]
         return np.append(rotation.T @ normal, normal @ origin + offset)
 
-    def on_message(self, port: str, track: ObjectTrack) -> None:
+    def completed_view(self, track: ObjectTrack) -> np.ndarray | None:
+        """The track's points completed behind (object frame), or None without a camera pose or a pose."""
+        from perception.shape_completion import completed_points
+
+        if not self.params.complete_view or self.camera is None or track.pose is None:
+            return None
+        rotation, origin = track.pose[:3, :3], track.pose[:3, 3]
+        base = track.points @ rotation.T + origin
+        table_z = base[:, 2].min()
+        if track.support_plane is not None and abs(track.support_plane[2]) > 1e-6:
+            a, b, c, d = track.support_plane
+            table_z = -(d + a * origin[0] + b * origin[1]) / c  # the table under the object's centre
+        try:
+            solid = completed_points(base, self.camera, table_z)
+        except ValueError:  # the camera straight above the object: no line of sight to mirror across
+            return None
+        return (solid - origin) @ rotation
+
+    def on_message(self, port: str, message: ObjectTrack | Transforms) -> None:
+        if port == "tf":
+            for t in message.transforms:
+                if t.child == self.params.camera_frame:
+                    self.camera = np.asarray(t.matrix)[:3, 3]
+            return
+        track = message
         if track.state not in ("initialised", "tracking", "redetected") or track.points is None:
             return
         if track.state == "initialised":  # a new object frame: the previous grasp is in the old one
@@ -212,7 +245,8 @@ class GraspModelNode(Node):
             grasps = self.generator.generate(track.points, self.params.hand, self.params.count, seed=self.updates,
                                              condition=self.conditions(track), support=self.support(track),
                                              palms=self.approach_palm_poses(track.pose) if select else None,
-                                             oversample=self.params.oversample if select else 1)
+                                             oversample=self.params.oversample if select else 1,
+                                             refine_cloud=self.completed_view(track))
         except (ValueError, RuntimeError) as exc:  # a degenerate cloud, NaN model outputs: skip this frame
             self.io.report(Level.ERROR, "grasp_model_error", str(exc))
             return
