@@ -25,8 +25,11 @@ def test_model_cards_quote_the_hash_of_the_weights_they_describe():
     import hashlib
     import re
 
+    from planner.grasp_models import SHIPPED_CHECKPOINTS
+
     cards = sorted(ROOT.glob("planner/grasp_models/checkpoints/*.md"))
-    assert cards
+    shipped = [path for hands in SHIPPED_CHECKPOINTS.values() for path in hands.values()]
+    assert sorted(p.with_suffix(".md") for p in shipped) == cards  # a card for every shipped model, no orphans
     for card in cards:
         weights = card.with_suffix(".safetensors")
         quoted = re.search(r"sha256: `([0-9a-f]{64})`", card.read_text())

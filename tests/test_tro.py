@@ -223,6 +223,40 @@ def test_grasp_model_node_first_update_asks_for_the_approach(tmp_path):
     assert np.array_equal(two.conditions(track), np.stack([two.previous] * 2 + [approaches[0]] * 2 + [approaches[1]] * 2))
 
 
+def test_grasp_model_node_completes_the_view_behind_for_refinement(tmp_path):
+    """With the camera's pose from tf, the node hands AB-TTA the track's view completed behind it (its mirror
+    image across the line of sight, both dropped onto the table), in the object frame."""
+    from scipy.spatial.transform import Rotation
+
+    from core.messages import ObjectTrack, Transform, Transforms
+    from planner.grasp_models.weights import build_model, save_checkpoint
+    from planner.nodes.grasping import GraspModelNode, GraspModelParams
+
+    model, _ = build_model("tiny", ["leap"])
+    path = save_checkpoint(model.denoiser, tmp_path / "tiny.safetensors", {"preset": "tiny", "hands": ["leap"]})
+    io = Collector()
+    node = GraspModelNode(GraspModelParams(checkpoint=str(path), count=2), io)
+    node.start()
+    pose = np.eye(4)
+    pose[:3, :3] = Rotation.from_euler("z", 0.7).as_matrix()  # the tracker's frame, turned
+    pose[:3, 3] = [0.5, 0.0, 0.06]
+    angle = np.random.default_rng(0).uniform(-0.5 * np.pi, 0.5 * np.pi, 400)  # the half of a cylinder facing +x
+    height = np.random.default_rng(1).uniform(-0.06, 0.06, 400)
+    in_base = np.column_stack([0.5 + 0.03 * np.cos(angle), 0.03 * np.sin(angle), 0.06 + height])
+    points = (in_base - pose[:3, 3]) @ pose[:3, :3]
+    track = ObjectTrack(1, "link_base", "tracking", "", pose, points, support_plane=np.array([0.0, 0.0, 1.0, 0.0]))
+    assert node.completed_view(track) is None  # no camera pose yet: the view alone
+    camera = np.eye(4)
+    camera[:3, 3] = [0.95, 0.0, 0.65]
+    node.on_message("tf", Transforms(0, (Transform("link_base", "camera_depth_optical_frame", camera),)))
+    solid = node.completed_view(track) @ pose[:3, :3].T + pose[:3, 3]
+    assert len(solid) == 4 * len(points)
+    assert solid[:, 0].min() == pytest.approx(0.47, abs=0.005)  # the hidden back, mirrored
+    assert solid[:, 2].min() == pytest.approx(0.0, abs=1e-9)  # dropped onto the table
+    node.on_message("track", track)
+    assert [port for port, _ in io.out] == ["grasps"]
+
+
 def test_grasp_model_node_maps_the_table_into_the_object_frame():
     """Every point is as high above the table in the object frame as in the base frame."""
     from scipy.spatial.transform import Rotation
@@ -269,17 +303,20 @@ def test_sampler_reproduces_an_overfit_grasp():
     assert HandIK(hand).solve(out).position_error.max() < 0.03
 
 
-def test_shipped_checkpoint_generates_grasps_for_a_procedural_object(tmp_path, capsys):
+@pytest.mark.parametrize("hand", ["leap", "allegro"])
+def test_shipped_checkpoint_generates_grasps_for_a_procedural_object(hand, tmp_path, capsys):
+    """Out of the box for each hand: `deploy grasp --hand H` finds the hand's shipped model."""
     import json
 
     from core.object_set import load_object_set
     from deploy.cli import main as deploy
-    from planner.grasp_models import DEFAULT_CHECKPOINT
+    from planner.grasp_models import SHIPPED_CHECKPOINTS
 
-    assert DEFAULT_CHECKPOINT.is_file() and DEFAULT_CHECKPOINT.stat().st_size <= 50e6
+    shipped = SHIPPED_CHECKPOINTS["tro"][hand]
+    assert shipped.is_file() and shipped.stat().st_size <= 50e6
     object_id = load_object_set().recipes("test")[0].id  # never trained on
-    assert deploy(["grasp", "--hand", "leap", "--object", object_id, "-n", "4", "--out", str(tmp_path)]) == 0
-    assert "4 leap grasps for" in capsys.readouterr().out
+    assert deploy(["grasp", "--hand", hand, "--object", object_id, "-n", "4", "--out", str(tmp_path)]) == 0
+    assert f"4 {hand} grasps for" in capsys.readouterr().out
     grasps = json.loads((tmp_path / "grasps.json").read_text())["grasps"]
     arrays = np.load(tmp_path / "grasps.npz")
     assert len(grasps) == 4 and {g["object"] for g in grasps} == {object_id}
@@ -287,3 +324,36 @@ def test_shipped_checkpoint_generates_grasps_for_a_procedural_object(tmp_path, c
     # were 5.6-11.5 mm on the first test objects (2026-12-15)
     assert np.isfinite(arrays["link_poses"]).all() and np.median(arrays["ik_error"]) < 0.015
     assert (tmp_path / "grasps.png").stat().st_size > 10_000
+
+
+def test_a_hand_without_a_shipped_model_is_named(tmp_path, capsys):
+    from deploy.cli import main as deploy
+
+    assert deploy(["grasp", "--model", "dgtr", "--hand", "allegro", "--object", "cylinder", "--out", str(tmp_path)]) == 2
+    assert "no shipped dgtr model for the 'allegro' hand (shipped for ['leap'])" in capsys.readouterr().err
+
+
+def test_refinement_keeps_the_hand_out_of_points_the_model_did_not_see():
+    """refine_cloud: the model sees one side of the cylinder, AB-TTA the whole of it (e.g. a view completed
+    behind): the refined hands go less deep into the whole cylinder than those refined on the side alone."""
+    from core.object_set import named_object
+    from core.objects import surface_points
+    from planner.grasp_models import DEFAULT_CHECKPOINT
+    from planner.grasp_models.config import ABTTAConfig
+    from planner.grasp_models.inference import GraspGenerator
+
+    generator = GraspGenerator.from_checkpoint(DEFAULT_CHECKPOINT, refine=ABTTAConfig())
+    whole, normals = surface_points(named_object("cylinder"), 1024, seed=0)
+    side = whole[normals[:, 0] > 0][:512]
+    hand = generator.hands["leap"]
+
+    def depth(grasps):
+        links = torch.as_tensor(grasps.link_poses, dtype=hand.dtype)
+        points = torch.as_tensor(whole, dtype=hand.dtype)[None].expand(len(links), -1, -1)
+        return float((-hand.signed_distance(points, links)).amax(-1).clamp(min=0).mean())
+
+    seen_only = generator.generate(side, "leap", 8, seed=0)
+    completed = generator.generate(side, "leap", 8, seed=0, refine_cloud=whole)
+    assert depth(completed) < depth(seen_only)
+    with pytest.raises(ValueError, match="refine_cloud must be finite"):
+        generator.generate(side, "leap", 2, refine_cloud=np.full((4, 3), np.nan))
