@@ -106,3 +106,42 @@ class EnvProbe(Node):
         import os
 
         Path(self.params.path).write_text(os.environ.get(self.params.variable, "<unset>"))
+
+
+# --- the hardware graph's device nodes over the client libraries' stand-ins ---------------------------------
+# (the LEAP hand needs none: its driver talks to drivers.fake_dynamixel's bus on a pty, named in its params)
+
+from drivers.nodes import XArmNode  # noqa: E402
+from perception.nodes import RealSenseNode  # noqa: E402
+
+
+class XArmNodeOnFakeController(XArmNode):
+    """The xArm driver node with drivers.fake_xarm.FakeXArmAPI in place of the SDK's XArmAPI."""
+
+    def make_driver(self):
+        from core.robots.config import load_robot_config
+        from core.robots.description import load_assembly
+        from drivers.fake_xarm import FakeXArmAPI
+        from drivers.xarm7 import XArm7Driver
+
+        p = self.params
+        self.robot = p.robot
+        return XArm7Driver(load_robot_config(p.robot, "arm"), p.driver, assembly=load_assembly(p.hand, p.robot),
+                           api_factory=lambda ip: FakeXArmAPI(ip, is_radian=True, do_not_open=True))
+
+
+class RealSenseNodeOnFakeCamera(RealSenseNode):
+    """The RealSense node with perception.fake_realsense in place of pyrealsense2, serving the ray-cast depth of
+    a 5 x 7 x 9 cm box on the table as a camera at the node's extrinsic sees it."""
+
+    def start(self) -> None:
+        from core.poses import pose_from_xyz_rpy
+        from perception.fake_realsense import FakeRealSense
+        from sim_twin.depth_camera import D435_640x480, RaycastDepthRenderer
+        from tests.helpers import TABLE, TABLE_POSE, box_at, box_mesh
+
+        camera = pose_from_xyz_rpy(self.params.extrinsic_xyz, self.params.extrinsic_rpy)
+        depth = RaycastDepthRenderer(D435_640x480).render(
+            [TABLE, box_mesh((0.05, 0.07, 0.09))], [TABLE_POSE, box_at((0.5, 0.0, 0.045))], camera)
+        self.rs = FakeRealSense(lambda: depth, D435_640x480)
+        super().start()
