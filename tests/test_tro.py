@@ -235,7 +235,7 @@ def test_grasp_model_node_completes_the_view_behind_for_refinement(tmp_path):
     model, _ = build_model("tiny", ["leap"])
     path = save_checkpoint(model.denoiser, tmp_path / "tiny.safetensors", {"preset": "tiny", "hands": ["leap"]})
     io = Collector()
-    node = GraspModelNode(GraspModelParams(checkpoint=str(path), count=2), io)
+    node = GraspModelNode(GraspModelParams(checkpoint=str(path), count=2, complete_view=True), io)
     node.start()
     pose = np.eye(4)
     pose[:3, :3] = Rotation.from_euler("z", 0.7).as_matrix()  # the tracker's frame, turned

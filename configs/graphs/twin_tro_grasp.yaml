@@ -43,7 +43,7 @@ nodes:
     params: {count: 16, closed_loop: true, approach: true, period_s: 1.0,
              approaches: [{palm_xyz: [-0.065, 0.0, 0.05], palm_rpy: [1.0472, 0.0, -1.5708]},
                           {palm_xyz: [-0.03, 0.0, 0.08], palm_rpy: [0.35, 0.0, -1.5708]}]}
-    subscribes: {tf: /tf, track: /object/track}   # tf: the camera's pose, to complete the view behind for AB-TTA
+    subscribes: {track: /object/track}
     publishes: {grasps: /grasp/candidates}
   motion:
     class: planner.nodes.motion.MotionNode   # clocked by /arm/state (120 Hz from the twin)

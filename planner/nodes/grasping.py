@@ -123,12 +123,15 @@ class GraspModelParams:
     and with 3 mm, 4 of 8 without; docs/benchmarks.md)."""
     sampling: SamplingConfig = SamplingConfig()
     """The T(R,O) sampler's steps, noise and palm guidance (planner.grasp_models.config)."""
-    complete_view: bool = True
+    complete_view: bool = False
     """AB-TTA keeps the hand out of, and in contact with, the view completed behind it - its mirror image,
     both dropped onto the table (perception.shape_completion.completed_points, the solid the motion node's
     lift prediction simulates) - rather than the visible points alone, which let fingers sink into the side
-    the camera never saw: one view of 10 test objects x 8, harness success with AB-TTA 52.5 -> 87.5 %. Needs
-    the tf input (the camera's pose in the base frame); until it arrives, the view alone."""
+    the camera never saw. Needs the tf input (the camera's pose in the base frame); until it arrives, the
+    view alone. Off by default: it lifts the harness's one-view success with AB-TTA from 52.5 to 87.5 %
+    (10 test objects x 8), but in the twin pipeline it lifted 15 of the first 18 placements where the
+    visible points alone lift all 18 - the three failures boxes, whose generous mirrored back pushes the
+    fingers off them (bench/results/pipeline_complete_view_first18.json)."""
     camera_frame: str = "camera_depth_optical_frame"
 
 
