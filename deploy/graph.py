@@ -70,7 +70,8 @@ class TLSSpec:
     root_ca: str
     """The CA certificate that signed every host's certificate."""
     certificate: str
-    """This host's certificate (its name or address in the subject alternative names)."""
+    """This host's certificate (its name or address in the subject alternative names; its common name the
+    host's name in the graph: peers' routers allow it to publish its own nodes' topics by that name)."""
     private_key: str
     """This host's private key."""
 
@@ -152,6 +153,15 @@ class GraphConfig:
     def process_env(self, process: str) -> dict[str, str]:
         """The environment variables a process group's nodes set."""
         return {k: v for name, spec in self.nodes.items() if self.process_of(name) == process for k, v in spec.env.items()}
+
+    def peer_publish_denials(self, host: str) -> dict[str, list[str]]:
+        """For `host`'s router: each other TLS host (by its certificate's common name, which is its name in the
+        graph) -> the graph's topics it may not publish: every node topic but its own nodes' (the system topics
+        - heartbeats, status, safe stops - stay open to every host)."""
+        system = {HEARTBEAT_TOPIC, STATUS_TOPIC, SAFE_STOP_TOPIC, CLOCK_TOPIC, STEP_DONE_TOPIC}
+        topics = {t for spec in self.nodes.values() for t in spec.publishes.values()} - system
+        return {peer: sorted(topics - {t for spec in self.nodes.values() if spec.host == peer for t in spec.publishes.values()})
+                for peer, spec in self.hosts.items() if peer != host and spec.tls is not None}
 
     def topic_types(self) -> dict[str, str]:
         """topic -> message type name, for every topic in the graph (system topics included)."""

@@ -321,7 +321,9 @@ class ProcessLauncher:
                            "private or loopback endpoint, or pass --insecure on a trusted, isolated network")
         listen = [resolve_endpoint(e, graph.name) for e in spec.listen]
         self.endpoint = listen[0]
-        self.bus = ZenohBus(graph.name, "router", listen, spec.connect, spec.tls)
+        # a peer host publishes its own nodes' topics only: a lab machine of the CA cannot pose as another's node
+        self.bus = ZenohBus(graph.name, "router", listen, spec.connect, spec.tls,
+                            graph.peer_publish_denials(host) if spec.tls is not None else None)
         self.supervisor = Supervisor(graph, self.bus, host)
         self.workers: list[ProcessWorker] = []
 

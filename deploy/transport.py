@@ -167,8 +167,10 @@ def free_loopback_endpoint() -> str:
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
-def zenoh_config(mode: str, listen: list[str], connect: list[str], tls=None):
-    """`tls` (deploy.graph.TLSSpec): mutual TLS on the `tls/` endpoints, peers checked against the CA."""
+def zenoh_config(mode: str, listen: list[str], connect: list[str], tls=None, denials: dict[str, list[str]] | None = None):
+    """`tls` (deploy.graph.TLSSpec): mutual TLS on the `tls/` endpoints, peers checked against the CA;
+    `denials`: peer certificate common name -> key expressions that peer's puts are dropped on (Zenoh's access
+    control, on what enters this router)."""
     import zenoh
 
     config = zenoh.Config()
@@ -182,6 +184,17 @@ def zenoh_config(mode: str, listen: list[str], connect: list[str], tls=None):
             "root_ca_certificate": files["root_ca"], "enable_mtls": True, "verify_name_on_connect": True,
             "listen_certificate": files["certificate"], "listen_private_key": files["private_key"],
             "connect_certificate": files["certificate"], "connect_private_key": files["private_key"],
+        }))
+    if denials:
+        # allow by default (this host's own clients, on its private socket, carry no certificate); a deny rule
+        # wins over any allow, so each peer's forbidden keys are listed rather than its permitted ones
+        peers = sorted(p for p, keys in denials.items() if keys)
+        config.insert_json5("access_control", json.dumps({
+            "enabled": True, "default_permission": "allow",
+            "rules": [{"id": f"not {p}'s topics", "permission": "deny", "flows": ["ingress"],
+                       "messages": ["put", "delete"], "key_exprs": denials[p]} for p in peers],
+            "subjects": [{"id": p, "cert_common_names": [p]} for p in peers],
+            "policies": [{"rules": [f"not {p}'s topics"], "subjects": [p]} for p in peers],
         }))
     return config
 
@@ -207,12 +220,15 @@ class ZenohBus:
     different hosts connect by the endpoints in the graph's hosts section.
     Key expressions are `tro/<graph>/<topic>`."""
 
-    def __init__(self, graph: str, mode: str, listen: list[str], connect: list[str], tls=None):
+    def __init__(self, graph: str, mode: str, listen: list[str], connect: list[str], tls=None,
+                 peer_denials: dict[str, list[str]] | None = None):
+        """`peer_denials`: peer host (its certificate's common name) -> topics its puts are dropped on."""
         import zenoh
 
         self._zenoh = zenoh
         self.prefix = f"tro/{graph}"
-        config = zenoh_config(mode, listen, connect, tls)
+        denials = {peer: [self.key(t) for t in topics] for peer, topics in (peer_denials or {}).items()}
+        config = zenoh_config(mode, listen, connect, tls, denials)
         try:
             self.session = zenoh.open(config)
         except zenoh.ZError as exc:

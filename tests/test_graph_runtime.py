@@ -197,6 +197,44 @@ def test_hosts_with_the_labs_certificates_talk_over_mutual_tls_and_a_stranger_he
         ZenohBus("g", "router", [endpoint], [], TLSSpec(**lab["arm_pc"]))
 
 
+def test_a_lab_host_may_publish_only_its_own_nodes_topics(tmp_path):
+    """Per-host publish permissions: a host's router drops what a peer (named by its certificate) puts on a
+    topic that node of another host publishes; the peer's own topics, the system topics and this host's own
+    clients pass."""
+    from deploy.graph import TLSSpec
+    from deploy.transport import ZenohBus, free_loopback_endpoint
+
+    from tests.helpers import lab_certificates
+
+    lab = lab_certificates(tmp_path / "lab", ("arm_pc", "gpu_pc"))
+    data = chain(tmp_path / "unused")
+    data["hosts"] = {"arm_pc": {"listen": ["tls/127.0.0.1:1"], "tls": lab["arm_pc"]},
+                     "gpu_pc": {"connect": ["tls/127.0.0.1:1"], "tls": lab["gpu_pc"]}}
+    for name in ("src", "sink"):
+        data["nodes"][name]["host"] = "arm_pc"
+    data["nodes"]["dbl"]["host"] = "gpu_pc"
+    graph = graph_from_dict(data)
+    assert graph.peer_publish_denials("arm_pc") == {"gpu_pc": ["/a"]}  # src's topic; dbl's own /b stays open
+    assert graph.peer_publish_denials("gpu_pc") == {"arm_pc": ["/b"]}
+    endpoint = "tls/" + free_loopback_endpoint().split("/", 1)[1]
+    arm = ZenohBus("g", "router", [endpoint], [], TLSSpec(**lab["arm_pc"]), graph.peer_publish_denials("arm_pc"))
+    heard: list[str] = []
+    arm.subscribe("/**", lambda env: heard.append(env.topic))
+    gpu = ZenohBus("g", "router", [], [endpoint], TLSSpec(**lab["gpu_pc"]))
+    try:
+        publishers = [gpu.publisher(t) for t in ("/a", "/b", "/status")]
+        wait_for(lambda: all(p.matched() for p in publishers), 5.0)
+        for _ in range(10):
+            for publisher in publishers:
+                publisher.put(b"x")
+            time.sleep(0.05)
+        assert wait_for(lambda: heard.count("/b") >= 5 and heard.count("/status") >= 5, 3.0), heard
+        assert "/a" not in heard  # gpu_pc posing as src: dropped at arm_pc's router
+    finally:
+        gpu.close()
+        arm.close()
+
+
 def test_only_an_authenticated_endpoint_may_face_the_network_unasked(tmp_path):
     from deploy.transport import BusError
 
