@@ -28,6 +28,7 @@ from tqdm import tqdm  # noqa: E402
 from bench.grasp_models import turned_about_palm  # noqa: E402
 from core.object_set import load_object_set, named_object  # noqa: E402
 from core.objects import surface_points  # noqa: E402
+from bench.figures import pyplot, write  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
 from planner.grasp_models import model_checkpoint  # noqa: E402
 from planner.grasp_models.config import ABTTAConfig, SamplingConfig  # noqa: E402
@@ -73,10 +74,7 @@ def measure(checkpoint: Path, hand: str, ids: list[str], grasps: int, sampling: 
 
 
 def plot(path: Path, rows: list[dict], title: str) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
     for ax, mode, key in ((axes[0], "unconditioned", "noise_scale"), (axes[1], "conditioned", "guidance_strength")):
@@ -92,11 +90,7 @@ def plot(path: Path, rows: list[dict], title: str) -> Path:
         ax.grid(alpha=0.3)
         ax.legend()
     axes[0].set_ylabel("harness success (%)")
-    fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return write(fig, path, title)
 
 
 def main() -> None:

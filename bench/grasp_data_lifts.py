@@ -21,6 +21,7 @@ from tqdm import tqdm  # noqa: E402
 
 from core.object_set import named_object  # noqa: E402
 from core.robots.description import load_assembly  # noqa: E402
+from bench.figures import pyplot, write  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
 from planner.grasp_data.dataset import ObjectGrasps, list_shards  # noqa: E402
 from planner.motion.lift_check import LiftCheck  # noqa: E402
@@ -30,10 +31,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def plot(path: Path, families: dict[str, Counter], title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     names = sorted(families)
     outcomes = sorted({o for c in families.values() for o in c})
@@ -46,9 +44,7 @@ def plot(path: Path, families: dict[str, Counter], title: str) -> None:
     ax.set_ylabel("grasps")
     ax.set_title(title)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    write(fig, path)
 
 
 def main() -> None:

@@ -24,6 +24,7 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's code, not an installed one
 
 from core.config_loader import from_dict, load_yaml  # noqa: E402
+from bench.figures import pyplot, write  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
 from planner.grasp_models.train import TrainConfig, Trainer  # noqa: E402
 from sim_twin.evaluate import HarnessValidation  # noqa: E402
@@ -54,10 +55,7 @@ def validations(run: Path, hand: str) -> list[dict]:
 
 
 def plot(path: Path, curve: list[dict], title: str) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, (steps_ax, size_ax) = plt.subplots(1, 2, figsize=(11, 4.2))
     for run in curve:
@@ -75,11 +73,7 @@ def plot(path: Path, curve: list[dict], title: str) -> Path:
     size_ax.legend()
     for ax in (steps_ax, size_ax):
         ax.grid(alpha=0.3)
-    fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return write(fig, path, title)
 
 
 def main() -> None:

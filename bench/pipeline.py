@@ -34,6 +34,7 @@ from core.object_set import load_object_set  # noqa: E402
 from deploy.episodes import run_episode  # noqa: E402
 from deploy.graph import load_graph  # noqa: E402
 from deploy.mcap_log import read_log  # noqa: E402
+from bench.figures import pyplot, write  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
 from planner.grasp_models import SHIPPED_CHECKPOINTS, model_checkpoint  # noqa: E402
 
@@ -81,10 +82,7 @@ def reason_class(verdict: str, rise_m: float) -> str:
 
 
 def plot_reasons(path: Path, counts: Counter, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     labels = sorted(counts, key=lambda k: (k != "lifted", -counts[k], k))
     fig, ax = plt.subplots(figsize=(7, 0.5 + 0.45 * len(labels)))
@@ -93,9 +91,7 @@ def plot_reasons(path: Path, counts: Counter, title: str) -> None:
     ax.invert_yaxis()
     ax.set_xlabel("episodes")
     ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    write(fig, path, dpi=110)
 
 
 def report(out: Path, record: dict, rows: list[dict], title: str) -> None:

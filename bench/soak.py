@@ -24,6 +24,7 @@ import psutil  # noqa: E402
 from deploy.episodes import run_episode  # noqa: E402
 from deploy.graph import load_graph  # noqa: E402
 from deploy.mcap_log import read_log, summarise  # noqa: E402
+from bench.figures import pyplot, write  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -63,10 +64,7 @@ class MemorySampler:
 
 
 def plot(path: Path, rows: list[dict]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     names = sorted({n for r in rows for n in r["peak_rss_mib"]})
     fig, ax = plt.subplots(figsize=(8, 4))
@@ -76,9 +74,7 @@ def plot(path: Path, rows: list[dict]) -> None:
     ax.set_ylabel("peak RSS (MiB)")
     ax.set_title("soak: memory per episode")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    write(fig, path)
 
 
 def main() -> None:
