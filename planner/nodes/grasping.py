@@ -133,6 +133,7 @@ class GraspModelParams:
     visible points alone lift all 18 - the three failures boxes, whose generous mirrored back pushes the
     fingers off them (bench/results/pipeline_complete_view_first18.json)."""
     camera_frame: str = "camera_depth_optical_frame"
+    """The camera's frame in the tf input (complete_view mirrors the view across its line of sight)."""
 
 
 class GraspModelNode(Node):
