@@ -505,3 +505,35 @@ def test_the_bus_is_private_by_default_and_refuses_the_network_unasked(tmp_path,
     data["hosts"] = {"local": {"listen": ["tcp/0.0.0.0:7999"]}}
     with pytest.raises(BusError, match="authenticates nobody"):
         ProcessLauncher(graph_from_dict(data))
+
+
+def test_a_router_outlives_clients_that_come_and_go_without_growing(tmp_path):
+    """Node processes publishing depth-sized frames (600 kB) connect to one router and leave, four rounds of three:
+    the router's memory stays flat and no process maps a shared-memory segment (/dev/shm, which outlived them).
+    (With Zenoh's implicit shared memory on, each client's 16 MiB pool stayed mapped in the router: +19 MiB per
+    client.)"""
+    import psutil
+
+    from deploy.transport import ZenohBus, resolve_endpoint
+
+    client = ("import sys, time\nsys.path.insert(0, sys.argv[2])\nfrom deploy.transport import ZenohBus\n"
+              "bus = ZenohBus('g', 'client', [], [sys.argv[1]])\npub = bus.publisher('/camera/depth')\n"
+              "for _ in range(20):\n    pub.put(bytes(614400)); time.sleep(0.01)\ntime.sleep(0.3)\n"
+              "shared = '/dev/shm/' in open('/proc/self/maps').read()\nbus.close(); sys.exit(3 if shared else 0)\n")
+    endpoint = resolve_endpoint("private", "g")
+    router = ZenohBus("g", "router", [endpoint], [])
+    heard: list[int] = []
+    router.subscribe("/camera/depth", lambda env: heard.append(len(env.payload)))
+    me, rss = psutil.Process(), []
+    try:
+        for _ in range(4):
+            clients = [subprocess.Popen([sys.executable, "-c", client, endpoint, str(REPO)]) for _ in range(3)]
+            assert all(c.wait(60) == 0 for c in clients)
+            rss.append(me.memory_info().rss)
+            assert "/dev/shm/" not in Path("/proc/self/maps").read_text()
+    finally:
+        router.close()
+    assert len(heard) >= 200 and set(heard) == {614400}
+    # the first round settles the router's own buffers; nine clients more may not add a third of one old pool
+    assert rss[-1] - rss[0] < 6 * 2**20, [f"{r / 2**20:.0f} MiB" for r in rss]
+    assert "/dev/shm/" not in Path("/proc/self/maps").read_text()
