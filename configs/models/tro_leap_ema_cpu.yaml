@@ -2,6 +2,8 @@
 # average (planner/grasp_models/ema.py), as the Allegro model was (whose model-alone test success went to
 # 40 % that way, the LEAP model's is 11 %): the whole LEAP train split, the fine-tune's last learning rate.
 # Resume: deploy train grasp --config data/checkpoints/tro_leap_ema_cpu_wip/train.yaml
+# Its best epoch is the shipped tro_leap.safetensors since 2026-12-18; the weights it started from (sha256
+# fde212ee...) are that file at commit 3e94901: `git show 3e94901:planner/grasp_models/checkpoints/tro_leap.safetensors`.
 dataset: data/grasps
 hands: [leap]
 preset: cpu
