@@ -519,7 +519,10 @@ def test_a_router_outlives_clients_that_come_and_go_without_growing(tmp_path):
     client = ("import sys, time\nsys.path.insert(0, sys.argv[2])\nfrom deploy.transport import ZenohBus\n"
               "bus = ZenohBus('g', 'client', [], [sys.argv[1]])\npub = bus.publisher('/camera/depth')\n"
               "for _ in range(20):\n    pub.put(bytes(614400)); time.sleep(0.01)\ntime.sleep(0.3)\n"
-              "shared = '/dev/shm/' in open('/proc/self/maps').read()\nbus.close(); sys.exit(3 if shared else 0)\n")
+              "shared = '.zenoh' in open('/proc/self/maps').read()\nbus.close(); sys.exit(3 if shared else 0)\n")
+    def zenoh_segments() -> list[str]:  # Zenoh's shared-memory files (other /dev/shm users, e.g. semaphores, aside)
+        return [line for line in Path("/proc/self/maps").read_text().splitlines() if "/dev/shm/" in line and ".zenoh" in line]
+
     endpoint = resolve_endpoint("private", "g")
     router = ZenohBus("g", "router", [endpoint], [])
     heard: list[int] = []
@@ -530,10 +533,10 @@ def test_a_router_outlives_clients_that_come_and_go_without_growing(tmp_path):
             clients = [subprocess.Popen([sys.executable, "-c", client, endpoint, str(REPO)]) for _ in range(3)]
             assert all(c.wait(60) == 0 for c in clients)
             rss.append(me.memory_info().rss)
-            assert "/dev/shm/" not in Path("/proc/self/maps").read_text()
+            assert not zenoh_segments()
     finally:
         router.close()
     assert len(heard) >= 200 and set(heard) == {614400}
     # the first round settles the router's own buffers; nine clients more may not add a third of one old pool
     assert rss[-1] - rss[0] < 6 * 2**20, [f"{r / 2**20:.0f} MiB" for r in rss]
-    assert "/dev/shm/" not in Path("/proc/self/maps").read_text()
+    assert not zenoh_segments()
