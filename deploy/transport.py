@@ -178,7 +178,7 @@ def zenoh_config(mode: str, listen: list[str], connect: list[str], tls=None, den
     config.insert_json5("scouting/multicast/enabled", "false")
     # no shared memory: every session's implicit-SHM pool (16 MiB in /dev/shm) stayed mapped in the router after
     # its client left (+19 MiB per node process, for good) and its file stayed in /dev/shm; our frames (<= 1 MB
-    # at <= 30 Hz) cost nothing measurable to copy over the socket (bench/soak.py)
+    # at <= 30 Hz) cost nothing measurable to copy over the socket (bench/results/bus_shared_memory.json)
     config.insert_json5("transport/shared_memory/enabled", "false")
     config.insert_json5("listen/endpoints", json.dumps(listen))
     config.insert_json5("connect/endpoints", json.dumps(connect))

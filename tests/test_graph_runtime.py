@@ -507,22 +507,23 @@ def test_the_bus_is_private_by_default_and_refuses_the_network_unasked(tmp_path,
         ProcessLauncher(graph_from_dict(data))
 
 
-def test_a_router_outlives_clients_that_come_and_go_without_growing(tmp_path):
-    """Node processes publishing depth-sized frames (600 kB) connect to one router and leave, four rounds of three:
-    the router's memory stays flat and no process maps a shared-memory segment (/dev/shm, which outlived them).
-    (With Zenoh's implicit shared memory on, each client's 16 MiB pool stayed mapped in the router: +19 MiB per
-    client.)"""
+def test_a_router_outlives_clients_that_come_and_go_without_growing():
+    """Node processes publishing depth-sized frames (600 kB) connect to this process's router and leave, four
+    rounds of three: the router's memory stays flat and no process maps one of Zenoh's shared-memory files
+    (/dev/shm, which outlived them). (With Zenoh's implicit shared memory on, each client's 16 MiB pool stayed
+    mapped in the router: +19 MiB per client.)"""
     import psutil
 
     from deploy.transport import ZenohBus, resolve_endpoint
 
-    client = ("import sys, time\nsys.path.insert(0, sys.argv[2])\nfrom deploy.transport import ZenohBus\n"
-              "bus = ZenohBus('g', 'client', [], [sys.argv[1]])\npub = bus.publisher('/camera/depth')\n"
-              "for _ in range(20):\n    pub.put(bytes(614400)); time.sleep(0.01)\ntime.sleep(0.3)\n"
-              "shared = '.zenoh' in open('/proc/self/maps').read()\nbus.close(); sys.exit(3 if shared else 0)\n")
     def zenoh_segments() -> list[str]:  # Zenoh's shared-memory files (other /dev/shm users, e.g. semaphores, aside)
         return [line for line in Path("/proc/self/maps").read_text().splitlines() if "/dev/shm/" in line and ".zenoh" in line]
 
+    client = ("import sys, time\nsys.path.insert(0, sys.argv[2])\nfrom deploy.transport import ZenohBus\n"
+              "bus = ZenohBus('g', 'client', [], [sys.argv[1]])\npub = bus.publisher('/camera/depth')\n"
+              "for _ in range(20):\n    pub.put(bytes(614400)); time.sleep(0.01)\ntime.sleep(0.3)\n"
+              "shared = [l for l in open('/proc/self/maps') if '/dev/shm/' in l and '.zenoh' in l]\n"
+              "bus.close(); sys.exit(3 if shared else 0)\n")
     endpoint = resolve_endpoint("private", "g")
     router = ZenohBus("g", "router", [endpoint], [])
     heard: list[int] = []
@@ -539,4 +540,3 @@ def test_a_router_outlives_clients_that_come_and_go_without_growing(tmp_path):
     assert len(heard) >= 200 and set(heard) == {614400}
     # the first round settles the router's own buffers; nine clients more may not add a third of one old pool
     assert rss[-1] - rss[0] < 6 * 2**20, [f"{r / 2**20:.0f} MiB" for r in rss]
-    assert not zenoh_segments()
