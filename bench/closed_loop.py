@@ -3,8 +3,10 @@
 sim_twin/object_motion.py) and the model re-generates the grasp conditioned on the previous one, carried
 into the object's new frame (closed loop); open loop keeps the first grasp where it was in the world. The
 final grasp, in the object's final frame, is judged by the twin's success harness. The 30 test objects.
+Beside success, how far the grasp target jumps in the world from one update to the next (the palm's turn and
+the wrist's shift): what an arm following the updates has to track.
 
-    python bench/closed_loop.py [--objects 30] [--steps 30] [--workers 2]
+    python bench/closed_loop.py [--objects 30] [--steps 30] [--workers 2] [--guidance 0.5] [--candidates 1]
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import argparse
 import json
 import os
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
@@ -26,22 +29,45 @@ from core.object_set import named_object  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
 from planner.grasp_data.loader import object_cloud  # noqa: E402
 from planner.grasp_models import model_checkpoint  # noqa: E402
-from planner.grasp_models.inference import GraspGenerator  # noqa: E402
+from planner.grasp_models.config import SamplingConfig  # noqa: E402
+from planner.grasp_models.inference import GraspGenerator, contact_ranking  # noqa: E402
 from sim_twin.evaluate import evaluate_grasps  # noqa: E402
 from sim_twin.harness import Grasp  # noqa: E402
 from sim_twin.object_motion import ConstantVelocity, RandomPerturbation  # noqa: E402
 
 
-def follow(generator: GraspGenerator, cloud: np.ndarray, hand: str, poses: list[np.ndarray], seed: int):
-    """(closed-loop final grasp, open-loop final grasp), each (wrist 4x4, joints) in the final object frame."""
-    first = generator.generate(cloud, hand, 1, seed=seed)
+def best_of(generator: GraspGenerator, cloud: np.ndarray, hand: str, candidates: int, seed: int,
+            condition: np.ndarray | None):
+    """One grasp: the best of `candidates` proposals by contacts and penetration on the cloud (DGTR*'s ranking)."""
+    cond = None if condition is None else np.repeat(condition[None], candidates, 0)
+    grasps = generator.generate(cloud, hand, candidates, seed=seed, condition=cond)
+    return grasps.take(contact_ranking(grasps, cloud, generator.hands[hand])[:1])
+
+
+def jump(before: np.ndarray, after: np.ndarray) -> tuple[float, float]:
+    """(deg, mm) between two 4x4 poses."""
+    turn = before[:3, :3].T @ after[:3, :3]
+    angle = np.degrees(np.arccos(np.clip((np.trace(turn) - 1) / 2, -1.0, 1.0)))
+    return float(angle), float(1e3 * np.linalg.norm(after[:3, 3] - before[:3, 3]))
+
+
+def follow(generator: GraspGenerator, cloud: np.ndarray, hand: str, poses: list[np.ndarray], seed: int,
+           candidates: int):
+    """(closed-loop final grasp, open-loop final grasp, the closed loop's target jumps per update): each grasp
+    (wrist 4x4, joints) in the final object frame, each jump (palm deg, wrist mm) in the world."""
+    palm = generator.hands[hand].link_names.index(generator.hands[hand].kinematics.assembly.palm_link)
+    first = best_of(generator, cloud, hand, candidates, seed, None)
     links, wrist, joints = first.link_poses[0], first.wrist_pose[0], first.joints[0]
+    jumps = []
     for k in range(1, len(poses)):
         carried = np.linalg.inv(poses[k]) @ poses[k - 1]  # the previous object frame in the new one
-        update = generator.generate(cloud, hand, 1, seed=seed + k, condition=carried @ links)
+        update = best_of(generator, cloud, hand, candidates, seed + k, carried @ links)
+        turn, _ = jump(poses[k - 1] @ links[palm], poses[k] @ update.link_poses[0, palm])
+        _, shift = jump(poses[k - 1] @ wrist, poses[k] @ update.wrist_pose[0])
+        jumps.append((turn, shift))
         links, wrist, joints = update.link_poses[0], update.wrist_pose[0], update.joints[0]
     open_wrist = np.linalg.inv(poses[-1]) @ poses[0] @ first.wrist_pose[0]
-    return (wrist, joints), (open_wrist, first.joints[0])
+    return (wrist, joints), (open_wrist, first.joints[0]), jumps
 
 
 def main() -> None:
@@ -51,18 +77,28 @@ def main() -> None:
     parser.add_argument("--objects", type=int, default=30)
     parser.add_argument("--steps", type=int, default=30)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--split", default="test", help="the object split (tune on val, report on test)")
+    parser.add_argument("--guidance", type=float, default=SamplingConfig().guidance_strength,
+                        help="palm-orientation guidance g_s of the conditioned updates")
+    parser.add_argument("--condition-t", type=int, default=SamplingConfig().condition_t,
+                        help="t*, the noise level the previous grasp is raised to")
+    parser.add_argument("--candidates", type=int, default=1,
+                        help="grasps proposed per update, the best by contacts and penetration kept")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "closed_loop.json")
     args = parser.parse_args()
     args.checkpoint = model_checkpoint("tro", args.checkpoint, args.hand)
-    generator = GraspGenerator.from_checkpoint(args.checkpoint)
+    sampling = SamplingConfig(guidance_strength=args.guidance, condition_t=args.condition_t)
+    generator = GraspGenerator.from_checkpoint(args.checkpoint, sampling=sampling)
     names = generator.hands[args.hand].joint_names
     motions = {"5 cm/s": ConstantVelocity(steps=args.steps), "perturbation": RandomPerturbation(steps=args.steps)}
-    ids = [r.id for r in load_object_set().recipes("test")][:args.objects]
-    grasps, keys = [], []
+    ids = [r.id for r in load_object_set().recipes(args.split)][:args.objects]
+    grasps, keys, jumps = [], [], {m: [] for m in motions}
     for i, object_id in enumerate(tqdm(ids, desc="objects")):
         cloud = object_cloud(named_object(object_id), generator.points, np.random.default_rng(i), False)
         for motion, script in motions.items():
-            closed, opened = follow(generator, cloud, args.hand, script.poses(np.eye(4), seed=i), seed=100 * i)
+            closed, opened, steps = follow(generator, cloud, args.hand, script.poses(np.eye(4), seed=i), seed=100 * i,
+                                           candidates=args.candidates)
+            jumps[motion] += steps
             for loop, (wrist, joints) in (("closed", closed), ("open", opened)):
                 grasps.append(Grasp(object_id, wrist, dict(zip(names, map(float, joints)))))
                 keys.append((object_id, motion, loop))
@@ -70,14 +106,21 @@ def main() -> None:
     rows = [dict(object=o, motion=m, loop=l, success=bool(r.success)) for (o, m, l), r in zip(keys, results)]
     table = {f"{m} {l}": float(np.mean([r["success"] for r in rows if r["motion"] == m and r["loop"] == l]))
              for m in motions for l in ("closed", "open")}
-    print(f"{'motion':<14} {'closed loop':>11} {'open loop':>9}   ({len(ids)} test objects, {args.steps} steps)")
+    continuity = {m: dict(palm_deg_median=float(np.median([j[0] for j in js])), palm_deg_p90=float(np.percentile([j[0] for j in js], 90)),
+                          wrist_mm_median=float(np.median([j[1] for j in js])), wrist_mm_p90=float(np.percentile([j[1] for j in js], 90)))
+                  for m, js in jumps.items()}
+    print(f"{'motion':<14} {'closed loop':>11} {'open loop':>9} {'palm jump deg p50/p90':>22} {'wrist jump mm p50/p90':>22}"
+          f"   ({len(ids)} {args.split} objects, {args.steps} steps)")
     for m in motions:
-        print(f"{m:<14} {table[f'{m} closed']:>11.1%} {table[f'{m} open']:>9.1%}")
+        c = continuity[m]
+        print(f"{m:<14} {table[f'{m} closed']:>11.1%} {table[f'{m} open']:>9.1%} "
+              f"{c['palm_deg_median']:>11.1f} / {c['palm_deg_p90']:<8.1f} {c['wrist_mm_median']:>11.1f} / {c['wrist_mm_p90']:<8.1f}")
     mean_closed = float(np.mean([table[f"{m} closed"] for m in motions]))
     print(f"closed loop averaged over both motions: {mean_closed:.1%}")
-    record = provenance(args.checkpoint, hand=args.hand, objects=len(ids), steps=args.steps)
+    record = provenance(args.checkpoint, hand=args.hand, split=args.split, objects=len(ids), steps=args.steps,
+                        sampling=asdict(sampling), candidates=args.candidates)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(dict(record, table=table, closed_mean=mean_closed, grasps=rows), indent=1))
+    args.out.write_text(json.dumps(dict(record, table=table, closed_mean=mean_closed, continuity=continuity, grasps=rows), indent=1))
     print(f"wrote {args.out}")
 
 
