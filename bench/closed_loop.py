@@ -38,10 +38,19 @@ from sim_twin.object_motion import ConstantVelocity, RandomPerturbation  # noqa:
 
 def best_of(generator: GraspGenerator, cloud: np.ndarray, hand: str, candidates: int, seed: int,
             condition: np.ndarray | None):
-    """One grasp: the best of `candidates` proposals by contacts and penetration on the cloud (DGTR*'s ranking)."""
+    """One grasp of `candidates` proposals: unconditioned, the best by contacts and penetration on the cloud
+    (DGTR*'s ranking); conditioned, of those the ranking puts first (clear of the cloud, then most contacts) the
+    one whose palm is nearest the condition's, so that the target moves no more than it must."""
     cond = None if condition is None else np.repeat(condition[None], candidates, 0)
     grasps = generator.generate(cloud, hand, candidates, seed=seed, condition=cond)
-    return grasps.take(contact_ranking(grasps, cloud, generator.hands[hand])[:1])
+    model = generator.hands[hand]
+    order = contact_ranking(grasps, cloud, model)
+    if condition is None or candidates == 1:
+        return grasps.take(order[:1])
+    good = order[: max(1, (candidates + 1) // 2)]
+    palm = model.link_names.index(model.kinematics.assembly.palm_link)
+    distance = [jump(condition[palm], grasps.link_poses[i, palm]) for i in good]
+    return grasps.take(good[[int(np.argmin([turn / 30.0 + shift / 30.0 for turn, shift in distance]))]])
 
 
 def jump(before: np.ndarray, after: np.ndarray) -> tuple[float, float]:
