@@ -36,7 +36,7 @@ from perception.shape_completion import completed_points  # noqa: E402
 from planner.grasp_data.loader import object_view  # noqa: E402
 from planner.grasp_models import model_checkpoint  # noqa: E402
 from planner.grasp_models.inference import GraspGenerator, contact_ranking  # noqa: E402
-from planner.grasp_models.config import ABTTAConfig  # noqa: E402
+from planner.grasp_models.config import ABTTAConfig, SamplingConfig  # noqa: E402
 from planner.metrics import MAX_PENETRATION, evaluate_quality, joint_std, occupancy_deltas  # noqa: E402
 from sim_twin.evaluate import evaluate_grasps, evaluate_robust  # noqa: E402
 from sim_twin.harness import Grasp, RobustConfig  # noqa: E402
@@ -194,7 +194,7 @@ def main() -> None:
         print(f"optimiser: {optimiser:.2f} s per validated grasp")
     report["provenance"] = provenance(args.checkpoint, hand=args.hand, objects=args.objects, grasps=args.grasps,
                                       partial=args.partial, complete=args.complete, penetration_margin=args.penetration_margin, lift=args.lift,
-                                      robust=args.robust,
+                                      robust=args.robust, sampling=asdict(SamplingConfig()),
                                       torch=torch.__version__)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))
