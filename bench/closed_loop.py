@@ -6,7 +6,7 @@ final grasp, in the object's final frame, is judged by the twin's success harnes
 Beside success, how far the grasp target jumps in the world from one update to the next (the palm's turn and
 the wrist's shift): what an arm following the updates has to track.
 
-    python bench/closed_loop.py [--objects 30] [--steps 30] [--workers 2] [--guidance 0.5] [--candidates 1]
+    python bench/closed_loop.py [--objects 30] [--steps 30] [--workers 2] [--guidance 0.2] [--candidates 4]
 """
 
 from __future__ import annotations
@@ -87,11 +87,11 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=30)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--split", default="test", help="the object split (tune on val, report on test)")
-    parser.add_argument("--guidance", type=float, default=SamplingConfig().guidance_strength,
-                        help="palm-orientation guidance g_s of the conditioned updates")
+    parser.add_argument("--guidance", type=float, default=0.2,
+                        help="palm-orientation guidance g_s of the conditioned updates (planner/grasp_models/config.py)")
     parser.add_argument("--condition-t", type=int, default=SamplingConfig().condition_t,
                         help="t*, the noise level the previous grasp is raised to")
-    parser.add_argument("--candidates", type=int, default=1,
+    parser.add_argument("--candidates", type=int, default=4,
                         help="grasps proposed per update, the best by contacts and penetration kept")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "closed_loop.json")
     args = parser.parse_args()

@@ -12,13 +12,16 @@ class SamplingConfig:
     """DDIM steps M over the whole schedule (a conditioned run starts part-way, at t*)."""
     noise_scale: float = 0.2
     """lambda: the share of DDPM's noise each step injects (0: deterministic DDIM)."""
-    guidance_strength: float = 0.2
-    """g_s: the palm-orientation guidance step, ramped up over the run (the paper gives no value). On the
-    validation objects with AB-TTA (20 x 4 grasps, each started from a good grasp turned 30 deg about its palm):
-    g_s 0.5 keeps the palm 18 deg from the start but succeeds in 29 %; 0.2: 23 deg, 75 %; 0.1: 31 deg, 83 %;
-    0: 41 deg, 86 %. In the closed loop (bench/closed_loop.py, 10 validation objects x 2 motions) 0.5 held 60 %,
-    0.2 85 %, 0.1 70 %, with the target jumping as far between updates with 0.2 as with 0.5 (median ~20 deg,
-    ~50 mm): the strong pull held the palm where no grasp was."""
+    guidance_strength: float = 0.5
+    """g_s: the palm-orientation guidance step, ramped up over the run (the paper gives no value). It trades
+    following the condition for success. On the validation objects with AB-TTA (20 x 4 grasps, each started
+    from a good grasp turned 30 deg about its palm): g_s 0.5 keeps the palm 18 deg from the start and succeeds
+    in 29 %; 0.2: 23 deg, 75 %; 0.1: 31 deg, 83 %; 0: 41 deg, 86 %. In the hand-only closed loop
+    (bench/closed_loop.py, 10 validation objects x 2 motions) 0.5 held 60 %, 0.2 85 %. But the twin pipeline
+    steers its grasps to the robot's side by conditioning on approach hand statuses, and there 0.2 lifted 27
+    of the first 34 placements where 0.5 lifts 32 (`bench/results/pipeline_guidance_0.2_first34.json`; three of
+    the five more failures had no executable candidate). So 0.5 is the default and a closed loop that follows a
+    moving object sets 0.2 (`bench/closed_loop.py --guidance`, a graph's `sampling` param)."""
     condition_t: int = 583
     """t*: the noise an initial hand status is raised to (matching a ~90 deg rotation error)."""
 
