@@ -1,6 +1,7 @@
 """Latency of the grasp generator against issue 5's targets: 16 unconditioned
 grasps including IK (<= 1.5 s) and one conditioned update, the closed-loop step
-(<= 200 ms, 5 Hz), for the model alone and with AB-TTA; medians of repeated
+(<= 200 ms, 5 Hz), for the model alone and with AB-TTA, and the update
+bench/closed_loop.py runs (4 candidates, palm guidance 0.2); medians of repeated
 calls on one object cloud, one torch thread (as the graph's grasp node runs).
 
     python bench/grasp_latency.py [--checkpoint CKPT] [--hand leap] [--calls 7]
@@ -11,17 +12,25 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
+from dataclasses import asdict
+import sys
 from pathlib import Path
 
-import numpy as np
-import torch
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's code, not an installed one
 
-from core.object_set import named_object
-from core.objects import surface_points
-from planner.grasp_models import model_checkpoint
-from planner.grasp_models.inference import GraspGenerator
-from planner.grasp_models.config import ABTTAConfig
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from core.object_set import named_object  # noqa: E402
+from core.objects import surface_points  # noqa: E402
+from deploy.provenance import provenance  # noqa: E402
+from planner.grasp_models import model_checkpoint  # noqa: E402
+from planner.grasp_models.inference import GraspGenerator  # noqa: E402
+from planner.grasp_models.config import ABTTAConfig, SamplingConfig  # noqa: E402
+
+CLOSED_LOOP = dict(candidates=4, sampling=SamplingConfig(guidance_strength=0.2))
+"""The update bench/closed_loop.py runs by default."""
 
 
 def main() -> None:
@@ -36,24 +45,28 @@ def main() -> None:
     torch.set_num_threads(1)
     cloud = surface_points(named_object(args.object), 512, seed=0)[0]
     rows = {}
-    print(f"{'':<16} {'16 grasps (s)':>14} {'conditioned update (ms)':>24}")
+    print(f"{'':<16} {'16 grasps (s)':>14} {'conditioned update (ms)':>24} {'closed-loop update, 4 (ms)':>28}")
     for name, refine in (("model alone", None), ("model + AB-TTA", ABTTAConfig())):
         generator = GraspGenerator.from_checkpoint(args.checkpoint, refine=refine)
         previous = generator.generate(cloud, args.hand, 1, seed=0).link_poses[0]  # also warms up
         batch = [generator.generate(cloud, args.hand, 16, seed=k).seconds for k in range(args.calls)]
         update = [generator.generate(cloud, args.hand, 1, seed=k, condition=previous).seconds for k in range(args.calls)]
+        follower = GraspGenerator.from_checkpoint(args.checkpoint, refine=refine, sampling=CLOSED_LOOP["sampling"])
+        several = np.repeat(previous[None], CLOSED_LOOP["candidates"], 0)
+        loop = [follower.generate(cloud, args.hand, len(several), seed=k, condition=several).seconds
+                for k in range(args.calls)]
         rows[name] = dict(grasps16_s=float(np.median(batch)), grasps16_min_s=float(np.min(batch)),
                           conditioned_update_ms=float(np.median(update) * 1e3),
-                          conditioned_update_min_ms=float(np.min(update) * 1e3))
+                          conditioned_update_min_ms=float(np.min(update) * 1e3),
+                          closed_loop_update_ms=float(np.median(loop) * 1e3))
         r = rows[name]
-        print(f"{name:<16} {r['grasps16_s']:>14.2f} {r['conditioned_update_ms']:>24.0f}")
+        print(f"{name:<16} {r['grasps16_s']:>14.2f} {r['conditioned_update_ms']:>24.0f} {r['closed_loop_update_ms']:>28.0f}")
     load = os.getloadavg()[0]
     print(f"targets: 16 grasps <= 1.5 s, conditioned update <= 200 ms; load average {load:.1f} on {os.cpu_count()} cores")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(dict(hand=args.hand, object=args.object, calls=args.calls, rows=rows,
-                                        machine=dict(platform=platform.platform(), cpus=os.cpu_count(),
-                                                     load_average=load, torch=torch.__version__,
-                                                     checkpoint=str(args.checkpoint))), indent=2))
+    record = provenance(args.checkpoint, hand=args.hand, object=args.object, calls=args.calls, torch=torch.__version__,
+                        closed_loop=dict(candidates=CLOSED_LOOP["candidates"], sampling=asdict(CLOSED_LOOP["sampling"])))
+    args.out.write_text(json.dumps(dict(record, load_average=load, rows=rows), indent=2))
     print(f"wrote {args.out}")
 
 
