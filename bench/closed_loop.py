@@ -6,7 +6,7 @@ final grasp, in the object's final frame, is judged by the twin's success harnes
 Beside success, how far the grasp target jumps in the world from one update to the next (the palm's turn and
 the wrist's shift): what an arm following the updates has to track.
 
-    python bench/closed_loop.py [--objects 30] [--steps 30] [--workers 2] [--guidance 0.2] [--candidates 4]
+    python bench/closed_loop.py [--objects 30] [--steps 30] [--workers 2] [--guidance 0.2] [--condition-steps 10] [--candidates 4]
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import argparse
 import json
 import os
 import sys
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
@@ -29,11 +29,15 @@ from core.object_set import named_object  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
 from planner.grasp_data.loader import object_cloud  # noqa: E402
 from planner.grasp_models import model_checkpoint  # noqa: E402
-from planner.grasp_models.config import SamplingConfig  # noqa: E402
+from planner.grasp_models.config import FOLLOWING  # noqa: E402
 from planner.grasp_models.inference import GraspGenerator, contact_ranking  # noqa: E402
 from sim_twin.evaluate import evaluate_grasps  # noqa: E402
 from sim_twin.harness import Grasp  # noqa: E402
 from sim_twin.object_motion import ConstantVelocity, RandomPerturbation  # noqa: E402
+
+
+CANDIDATES = 4
+"""Grasps proposed per update (validation: 4 with g_s 0.2 held 95 % of the closed loops, 1 held 85 %)."""
 
 
 def best_of(generator: GraspGenerator, cloud: np.ndarray, hand: str, candidates: int, seed: int,
@@ -87,16 +91,19 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=30)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--split", default="test", help="the object split (tune on val, report on test)")
-    parser.add_argument("--guidance", type=float, default=0.2,
+    parser.add_argument("--guidance", type=float, default=FOLLOWING.guidance_strength,
                         help="palm-orientation guidance g_s of the conditioned updates (planner/grasp_models/config.py)")
-    parser.add_argument("--condition-t", type=int, default=SamplingConfig().condition_t,
+    parser.add_argument("--condition-t", type=int, default=FOLLOWING.condition_t,
                         help="t*, the noise level the previous grasp is raised to")
-    parser.add_argument("--candidates", type=int, default=4,
+    parser.add_argument("--condition-steps", type=int, default=FOLLOWING.condition_steps,
+                        help="DDIM steps over the whole schedule for an update (those at or below t* run)")
+    parser.add_argument("--candidates", type=int, default=CANDIDATES,
                         help="grasps proposed per update, the best by contacts and penetration kept")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "closed_loop.json")
     args = parser.parse_args()
     args.checkpoint = model_checkpoint("tro", args.checkpoint, args.hand)
-    sampling = SamplingConfig(guidance_strength=args.guidance, condition_t=args.condition_t)
+    sampling = replace(FOLLOWING, guidance_strength=args.guidance, condition_t=args.condition_t,
+                       condition_steps=args.condition_steps)
     generator = GraspGenerator.from_checkpoint(args.checkpoint, sampling=sampling)
     names = generator.hands[args.hand].joint_names
     motions = {"5 cm/s": ConstantVelocity(steps=args.steps), "perturbation": RandomPerturbation(steps=args.steps)}

@@ -1,7 +1,7 @@
 """Latency of the grasp generator against issue 5's targets: 16 unconditioned
 grasps including IK (<= 1.5 s) and one conditioned update, the closed-loop step
 (<= 200 ms, 5 Hz), for the model alone and with AB-TTA, and the update
-bench/closed_loop.py runs (4 candidates, palm guidance 0.2); medians of repeated
+bench/closed_loop.py runs (4 candidates, the FOLLOWING sampler); medians of repeated
 calls on one object cloud, one torch thread (as the graph's grasp node runs).
 
     python bench/grasp_latency.py [--checkpoint CKPT] [--hand leap] [--calls 7]
@@ -27,10 +27,8 @@ from core.objects import surface_points  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
 from planner.grasp_models import model_checkpoint  # noqa: E402
 from planner.grasp_models.inference import GraspGenerator  # noqa: E402
-from planner.grasp_models.config import ABTTAConfig, SamplingConfig  # noqa: E402
-
-CLOSED_LOOP = dict(candidates=4, sampling=SamplingConfig(guidance_strength=0.2))
-"""The update bench/closed_loop.py runs by default."""
+from planner.grasp_models.config import FOLLOWING, ABTTAConfig  # noqa: E402
+from bench.closed_loop import CANDIDATES  # noqa: E402
 
 
 def main() -> None:
@@ -51,8 +49,8 @@ def main() -> None:
         previous = generator.generate(cloud, args.hand, 1, seed=0).link_poses[0]  # also warms up
         batch = [generator.generate(cloud, args.hand, 16, seed=k).seconds for k in range(args.calls)]
         update = [generator.generate(cloud, args.hand, 1, seed=k, condition=previous).seconds for k in range(args.calls)]
-        follower = GraspGenerator.from_checkpoint(args.checkpoint, refine=refine, sampling=CLOSED_LOOP["sampling"])
-        several = np.repeat(previous[None], CLOSED_LOOP["candidates"], 0)
+        follower = GraspGenerator.from_checkpoint(args.checkpoint, refine=refine, sampling=FOLLOWING)
+        several = np.repeat(previous[None], CANDIDATES, 0)
         loop = [follower.generate(cloud, args.hand, len(several), seed=k, condition=several).seconds
                 for k in range(args.calls)]
         rows[name] = dict(grasps16_s=float(np.median(batch)), grasps16_min_s=float(np.min(batch)),
@@ -65,7 +63,7 @@ def main() -> None:
     print(f"targets: 16 grasps <= 1.5 s, conditioned update <= 200 ms; load average {load:.1f} on {os.cpu_count()} cores")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     record = provenance(args.checkpoint, hand=args.hand, object=args.object, calls=args.calls, torch=torch.__version__,
-                        closed_loop=dict(candidates=CLOSED_LOOP["candidates"], sampling=asdict(CLOSED_LOOP["sampling"])))
+                        closed_loop=dict(candidates=CANDIDATES, sampling=asdict(FOLLOWING)))
     args.out.write_text(json.dumps(dict(record, load_average=load, rows=rows), indent=2))
     print(f"wrote {args.out}")
 

@@ -159,6 +159,25 @@ def test_sampling_shapes_and_palm_guidance(leap_model):
     assert palm_error(guided).mean() < palm_error(free).mean()
 
 
+def test_a_conditioned_run_denoises_from_t_star_on_its_own_grid(leap_model, monkeypatch):
+    """Unconditioned sampling walks `steps`; a conditioned one the steps of `condition_steps`'s grid at or
+    below t* (20 -> 550, 500, ..., 0: 12; 10 -> 500, ..., 0: 6)."""
+    hand, model = leap_model
+    cloud, poses = random_grasps(hand, 2, 5)
+    nodes = model.object_nodes(cloud)
+    calls = []
+    real = model.predict_noise
+    monkeypatch.setattr(model, "predict_noise", lambda x, t, *a: calls.append(int(t[0])) or real(x, t, *a))
+    for condition_steps, expected in ((20, 12), (10, 6)):
+        calls.clear()
+        sample = TROSampler(model, SamplingConfig(steps=20, condition_t=583, condition_steps=condition_steps))
+        assert torch.isfinite(sample(nodes, "leap", torch.Generator().manual_seed(0), condition=poses)).all()
+        assert len(calls) == expected and calls[0] <= 583 and calls[-1] == 0
+        calls.clear()
+        sample(nodes, "leap", torch.Generator().manual_seed(0))
+        assert len(calls) == 20
+
+
 def test_grasp_model_node_closes_the_loop(tmp_path):
     """Wiring: a (tiny, untrained) checkpoint behind the node; object points in, ranked candidates out,
     each update conditioned on the previous best; bad input is a status event, not a crash."""

@@ -24,6 +24,16 @@ class SamplingConfig:
     moving object sets 0.2 (`bench/closed_loop.py --guidance`, a graph's `sampling` param)."""
     condition_t: int = 583
     """t*: the noise an initial hand status is raised to (matching a ~90 deg rotation error)."""
+    condition_steps: int = 20
+    """DDIM steps over the whole schedule for a conditioned run, which runs those at or below t* (20: 12 of them).
+    On the validation objects (conditioned from a good grasp turned 30 deg, g_s 0.2, with AB-TTA) 10 (6 from
+    t*) succeed as often as 20 (73.8 vs 75.0 %, 80 grasps) in 25 % less time; the closed loop runs 10."""
+
+
+FOLLOWING = SamplingConfig(guidance_strength=0.2, condition_steps=10)
+"""The sampler of a closed loop that follows a moving object (bench/closed_loop.py, bench/grasp_latency.py; a
+graph's `sampling` param): the weaker palm guidance, as many conditioned grasps succeed and the target jumps no
+further between updates (see `guidance_strength`), and 6 denoising steps from t* (see `condition_steps`)."""
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ class TROSampler:
     def __init__(self, model: TROGraspModel, config: SamplingConfig = SamplingConfig()):
         self.model, self.config = model, config
         self.scheduler = DDIMScheduler(model.config.diffusion, config.steps, config.noise_scale)
+        self.condition_scheduler = DDIMScheduler(model.config.diffusion, config.condition_steps, config.noise_scale)
 
     @torch.no_grad()
     def __call__(self, nodes: ObjectNodes, hand: str, generator: torch.Generator | None = None,
@@ -27,7 +28,8 @@ class TROSampler:
 
         `condition` (B, L_hand, 4, 4): an initial hand status (e.g. the previous grasp in closed loop):
         sampling starts from it noised to t* and the palm orientation is guided towards it."""
-        cfg, ddim, model = self.config, self.scheduler, self.model
+        cfg, model = self.config, self.model
+        ddim = self.scheduler if condition is None else self.condition_scheduler
         spec, palm = model.hands[hand], model.palm_links[hand]
         shape = (nodes.centres.shape[0], len(spec.link_names), 6)
         start, palm_target = 0, None
