@@ -1,7 +1,8 @@
 """Latency of the grasp generator against issue 5's targets: 16 unconditioned
 grasps including IK (<= 1.5 s) and one conditioned update, the closed-loop step
 (<= 200 ms, 5 Hz), for the model alone and with AB-TTA, and the update
-bench/closed_loop.py runs (4 candidates, the FOLLOWING sampler); medians of repeated
+bench/closed_loop.py runs (the FOLLOWING sampler, with 1 and 4 candidates; the
+speed-up is against today's default path, measured in the same run); medians of repeated
 calls on one object cloud, one torch thread (as the graph's grasp node runs).
 
     python bench/grasp_latency.py [--checkpoint CKPT] [--hand leap] [--calls 7]
@@ -43,22 +44,27 @@ def main() -> None:
     torch.set_num_threads(1)
     cloud = surface_points(named_object(args.object), 512, seed=0)[0]
     rows = {}
-    print(f"{'':<16} {'16 grasps (s)':>14} {'conditioned update (ms)':>24} {'closed-loop update, 4 (ms)':>28}")
+    print(f"{'':<16} {'16 grasps (s)':>14} {'conditioned update (ms)':>24} {'FOLLOWING, 1 (ms)':>18} "
+          f"{'FOLLOWING, 4 (ms)':>14}")
     for name, refine in (("model alone", None), ("model + AB-TTA", ABTTAConfig())):
         generator = GraspGenerator.from_checkpoint(args.checkpoint, refine=refine)
         previous = generator.generate(cloud, args.hand, 1, seed=0).link_poses[0]  # also warms up
         batch = [generator.generate(cloud, args.hand, 16, seed=k).seconds for k in range(args.calls)]
         update = [generator.generate(cloud, args.hand, 1, seed=k, condition=previous).seconds for k in range(args.calls)]
         follower = GraspGenerator.from_checkpoint(args.checkpoint, refine=refine, sampling=FOLLOWING)
+        one = [follower.generate(cloud, args.hand, 1, seed=k, condition=previous).seconds for k in range(args.calls)]
         several = np.repeat(previous[None], CANDIDATES, 0)
         loop = [follower.generate(cloud, args.hand, len(several), seed=k, condition=several).seconds
                 for k in range(args.calls)]
         rows[name] = dict(grasps16_s=float(np.median(batch)), grasps16_min_s=float(np.min(batch)),
                           conditioned_update_ms=float(np.median(update) * 1e3),
                           conditioned_update_min_ms=float(np.min(update) * 1e3),
+                          following_update_ms=float(np.median(one) * 1e3),
                           closed_loop_update_ms=float(np.median(loop) * 1e3))
         r = rows[name]
-        print(f"{name:<16} {r['grasps16_s']:>14.2f} {r['conditioned_update_ms']:>24.0f} {r['closed_loop_update_ms']:>28.0f}")
+        r["following_speedup"] = r["conditioned_update_ms"] / r["following_update_ms"]
+        print(f"{name:<16} {r['grasps16_s']:>14.2f} {r['conditioned_update_ms']:>24.0f} "
+              f"{r['following_update_ms']:>10.0f} ({r['following_speedup']:.2f}x) {r['closed_loop_update_ms']:>14.0f}")
     load = os.getloadavg()[0]
     print(f"targets: 16 grasps <= 1.5 s, conditioned update <= 200 ms; load average {load:.1f} on {os.cpu_count()} cores")
     args.out.parent.mkdir(parents=True, exist_ok=True)
