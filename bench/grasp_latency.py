@@ -1,6 +1,7 @@
 """Latency of the grasp generator against issue 5's targets: 16 unconditioned
 grasps including IK (<= 1.5 s) and one conditioned update, the closed-loop step
-(<= 200 ms, 5 Hz), for the model alone and with AB-TTA, and the update
+(<= 200 ms, 5 Hz), for the model alone and with AB-TTA, the shipped DGTR's 16
+grasps in one pass beside it (alone and refined), and the update
 bench/closed_loop.py runs (the FOLLOWING sampler, with 1 and 4 candidates; the
 speed-up is against today's default path, measured in the same run); medians of repeated
 calls on one object cloud, one torch thread (as the graph's grasp node runs).
@@ -26,7 +27,7 @@ import torch  # noqa: E402
 from core.object_set import named_object  # noqa: E402
 from core.objects import surface_points  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
-from planner.grasp_models import model_checkpoint  # noqa: E402
+from planner.grasp_models import SHIPPED_CHECKPOINTS, model_checkpoint  # noqa: E402
 from planner.grasp_models.inference import GraspGenerator  # noqa: E402
 from planner.grasp_models.config import FOLLOWING, ABTTAConfig  # noqa: E402
 from bench.closed_loop import CANDIDATES  # noqa: E402
@@ -65,11 +66,23 @@ def main() -> None:
         r["following_speedup"] = r["conditioned_update_ms"] / r["following_update_ms"]
         print(f"{name:<16} {r['grasps16_s']:>14.2f} {r['conditioned_update_ms']:>24.0f} "
               f"{r['following_update_ms']:>10.0f} ({r['following_speedup']:.2f}x) {r['closed_loop_update_ms']:>14.0f}")
+    dgtr = None
+    if args.hand in SHIPPED_CHECKPOINTS["dgtr"]:  # DGTR beside it: 16 grasps in one pass, no IK
+        dgtr = model_checkpoint("dgtr", None, args.hand)
+        for name, refine in (("DGTR alone", None), ("DGTR + AB-TTA", ABTTAConfig())):
+            generator = GraspGenerator.from_checkpoint(dgtr, refine=refine)
+            generator.generate(cloud, args.hand, 16, seed=0)  # warm-up
+            batch = [generator.generate(cloud, args.hand, 16, seed=k).seconds for k in range(args.calls)]
+            rows[name] = dict(grasps16_s=float(np.median(batch)), grasps16_min_s=float(np.min(batch)))
+            print(f"{name:<16} {rows[name]['grasps16_s']:>14.3f}")
     load = os.getloadavg()[0]
-    print(f"targets: 16 grasps <= 1.5 s, conditioned update <= 200 ms; load average {load:.1f} on {os.cpu_count()} cores")
+    print(f"targets: 16 grasps <= 1.5 s (DGTR: 50 ms alone, 0.5 s refined), conditioned update <= 200 ms; "
+          f"load average {load:.1f} on {os.cpu_count()} cores")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     record = provenance(args.checkpoint, hand=args.hand, object=args.object, calls=args.calls, torch=torch.__version__,
                         closed_loop=dict(candidates=CANDIDATES, sampling=asdict(FOLLOWING)))
+    if dgtr is not None:
+        record["dgtr"] = provenance(dgtr)["checkpoint"]
     args.out.write_text(json.dumps(dict(record, load_average=load, rows=rows), indent=2))
     print(f"wrote {args.out}")
 
