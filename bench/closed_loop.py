@@ -54,7 +54,8 @@ def best_of(generator: GraspGenerator, cloud: np.ndarray, hand: str, candidates:
     good = order[: max(1, (candidates + 1) // 2)]
     palm = model.link_names.index(model.kinematics.assembly.palm_link)
     distance = [jump(condition[palm], grasps.link_poses[i, palm]) for i in good]
-    return grasps.take(good[[int(np.argmin([turn / 30.0 + shift / 30.0 for turn, shift in distance]))]])
+    # a 30 deg turn of the palm weighs as much as a 30 mm shift
+    return grasps.take(good[[int(np.argmin([turn + shift for turn, shift in distance]))]])
 
 
 def jump(before: np.ndarray, after: np.ndarray) -> tuple[float, float]:

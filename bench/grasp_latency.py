@@ -14,8 +14,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
-from dataclasses import asdict
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
@@ -26,7 +26,7 @@ import torch  # noqa: E402
 
 from core.object_set import named_object  # noqa: E402
 from core.objects import surface_points  # noqa: E402
-from deploy.provenance import provenance  # noqa: E402
+from deploy.provenance import file_sha256, provenance  # noqa: E402
 from planner.grasp_models import SHIPPED_CHECKPOINTS, model_checkpoint  # noqa: E402
 from planner.grasp_models.inference import GraspGenerator  # noqa: E402
 from planner.grasp_models.config import FOLLOWING, ABTTAConfig  # noqa: E402
@@ -82,7 +82,7 @@ def main() -> None:
     record = provenance(args.checkpoint, hand=args.hand, object=args.object, calls=args.calls, torch=torch.__version__,
                         closed_loop=dict(candidates=CANDIDATES, sampling=asdict(FOLLOWING)))
     if dgtr is not None:
-        record["dgtr"] = provenance(dgtr)["checkpoint"]
+        record["dgtr"] = dict(path=str(dgtr), sha256=file_sha256(dgtr))
     args.out.write_text(json.dumps(dict(record, load_average=load, rows=rows), indent=2))
     print(f"wrote {args.out}")
 
