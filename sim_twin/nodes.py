@@ -18,6 +18,7 @@ from core.messages import (
 )
 from core.node import Node
 from core.poses import pose_from_xyz_rpy
+from sim_twin.object_motion import Conveyor
 
 
 @dataclass(frozen=True)
@@ -27,6 +28,8 @@ class TwinObject:
     x: float = 0.5
     y: float = 0.0
     yaw: float = 0.0
+    conveyor: Conveyor | None = None
+    """Carried by a conveyor's tray at its velocity (a moving object); None: it rests on the table."""
 
 
 @dataclass(frozen=True)
@@ -60,6 +63,8 @@ class TwinNode(Node):
         shapes = [named_object(obj.name) for obj in p.objects]
         for obj, shape in zip(p.objects, shapes):
             self.scene.add_object(shape, (obj.x, obj.y), obj.yaw)
+            if obj.conveyor is not None:
+                self.scene.add_conveyor(shape.name, obj.conveyor)
         self.arm = SimJointDriver(self.scene, self.assembly.arm.config)
         self.hand = SimJointDriver(self.scene, self.assembly.hand.config)
         self.camera = TwinCamera(self.scene, TwinCameraConfig(noise=DepthNoise(enabled=p.camera_noise)))

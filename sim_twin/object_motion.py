@@ -1,6 +1,7 @@
-"""Object motion scripts for closed-loop grasping tests (T(R,O) Sec. IV-E):
-every `interval` seconds for `steps` steps the object either moves at a
-constant velocity or takes a random perturbation step."""
+"""Object motion for closed-loop grasping tests (T(R,O) Sec. IV-E): scripts
+for the floating hand (every `interval` seconds for `steps` steps the object
+either moves at a constant velocity or takes a random perturbation step), and
+the whole twin's conveyor (sim_twin.scene.TwinScene.add_conveyor)."""
 
 from __future__ import annotations
 
@@ -51,3 +52,17 @@ class RandomPerturbation:
             pose[:3, 3] += shift
             out.append(pose)
         return out
+
+
+@dataclass(frozen=True)
+class Conveyor:
+    """A kinematic tray under an object that moves at a constant velocity from `start_s` on (simulated time),
+    carrying the object by friction until the hand lifts it off: the moving object of T(R,O)'s closed-loop
+    test (Sec. IV-E, 5 cm/s) on the whole twin. The tray never stops: an object not picked is carried on
+    out of the arm's reach."""
+
+    velocity: tuple[float, float] = (0.0, 0.05)
+    """m/s along the base frame's x and y (the tray stays on the table)."""
+    start_s: float = 0.0
+    size: tuple[float, float] = (0.3, 0.3)
+    """m: the tray's footprint (x, y), centred under the object."""

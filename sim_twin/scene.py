@@ -20,11 +20,15 @@ from core.objects import ObjectShape
 from core.robots.description import Assembly
 from core.robots.workcell import Table
 from sim_twin.clock import Clock, LockstepClock
+from sim_twin.object_motion import Conveyor
 from sim_twin.objects import ObjectPhysics, build_object
 
 
 ROBOT_IGNORE_BIT = 1
 ROBOT_COLLISION_ID = 1
+TRAY_TOP = 0.002
+"""m: a conveyor's tray stands this far above the table top (within the depth noise: the table to perception)."""
+TRAY_THICKNESS = 0.01
 
 
 @dataclass(frozen=True)
@@ -53,6 +57,8 @@ class TwinScene:
         self.assembly, self.config = assembly, config
         self.clock = clock if clock is not None else LockstepClock()
         self.objects: dict[str, sapien.Entity] = {}
+        self.conveyors: list[tuple[Conveyor, np.ndarray, sapien.physx.PhysxRigidDynamicComponent]] = []
+        """(conveyor, the tray's start position, its body)."""
         self.scene = sapien.Scene([sapien.physx.PhysxCpuSystem()])
         self.scene.set_timestep(config.timestep)
         self._add_table()
@@ -119,6 +125,20 @@ class TwinScene:
         self.objects[shape.name] = build_object(self.scene, shape, pose, physics, kinematic=scripted)
         return self.objects[shape.name]
 
+    def add_conveyor(self, name: str, conveyor: Conveyor) -> None:
+        """Put object `name` (resting on the table) on a conveyor's tray, raised onto its top."""
+        entity = self.objects[name]
+        pose = entity.pose
+        entity.set_pose(sapien.Pose([pose.p[0], pose.p[1], pose.p[2] + TRAY_TOP], pose.q))
+        start = np.array([pose.p[0], pose.p[1], TRAY_TOP - TRAY_THICKNESS / 2])
+        builder = self.scene.create_actor_builder()
+        builder.add_box_collision(half_size=[conveyor.size[0] / 2, conveyor.size[1] / 2, TRAY_THICKNESS / 2],
+                                  material=sapien.physx.PhysxMaterial(1.0, 1.0, 0.0))
+        builder.set_initial_pose(sapien.Pose(start))
+        builder.set_physx_body_type("kinematic")
+        tray = builder.build(name=f"conveyor:{name}")
+        self.conveyors.append((conveyor, start, tray.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)))
+
     def object_pose(self, name: str) -> np.ndarray:
         """4x4 pose of an object in the base frame."""
         return self.objects[name].pose.to_transformation_matrix()
@@ -168,6 +188,9 @@ class TwinScene:
 
     def step(self, n: int = 1) -> None:
         """n physics steps; a real-time clock sleeps so the twin never runs ahead of the wall clock."""
-        for _ in range(n):
+        for k in range(n):
+            for conveyor, start, body in self.conveyors:  # where the tray is at the end of this physics step
+                moving = max(0.0, self.time + (k + 1) * self.config.timestep - conveyor.start_s)
+                body.kinematic_target = sapien.Pose(start + moving * np.array([*conveyor.velocity, 0.0]))
             self.scene.step()
         self.clock.advance(n * self.config.timestep)

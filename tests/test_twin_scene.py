@@ -132,3 +132,21 @@ def test_a_mesh_is_decomposed_once_and_kept_on_disk(tmp_path, monkeypatch):
     again = convex_decomposition(mesh)
     assert np.array_equal(again[0][0], 2.0 * parts[0][0]) and np.array_equal(again[1][1], parts[1][1])
     convex_decomposition.cache_clear()
+
+
+def test_a_conveyor_carries_its_object_at_its_velocity_from_its_start(assembly):
+    from core.object_set import named_object
+    from sim_twin.object_motion import Conveyor
+
+    scene = TwinScene(assembly)
+    scene.add_object(named_object("cylinder"), (0.5, -0.1))
+    scene.add_object(named_object("sphere"), (0.4, 0.2))  # beside it, on the table: stays put
+    scene.add_conveyor("cylinder", Conveyor(velocity=(0.02, 0.05), start_s=0.5))
+    start = scene.object_pose("cylinder")[:3, 3].copy()
+    rest = scene.object_pose("sphere")[:3, 3].copy()
+    scene.step(int(0.5 / scene.config.timestep))
+    assert np.linalg.norm(scene.object_pose("cylinder")[:3, 3] - start) < 1e-3  # not before its start
+    scene.step(int(2.0 / scene.config.timestep))
+    moved = scene.object_pose("cylinder")[:3, 3] - start
+    assert np.allclose(moved[:2], [0.04, 0.10], atol=3e-3) and abs(moved[2]) < 1e-3  # 2 s at (2, 5) cm/s, upright
+    assert np.linalg.norm(scene.object_pose("sphere")[:3, 3] - rest) < 1e-3
