@@ -14,6 +14,7 @@ from planner.motion.config import GraspPlanConfig
 from planner.motion.grasp_execution import (
     TERMINAL, GraspExecutor, Phase, approach_direction, finger_of_joints, hand_target, plan_grasp,
 )
+from planner.motion.moving_target import FollowedPlan, ObjectFollower, ObjectMotion
 from planner.motion.trajectory import OnlineTrajectory, TrajectoryError, plan
 from planner.motion.whole_body_ik import IKTarget, WholeBodyIK, rank_grasps
 
@@ -186,10 +187,12 @@ def test_fingers_of_the_joints(ik):
     assert len({fingers[names.index(j)] for j in ("1", "5", "9", "12")}) == 4  # index, middle, ring, thumb
 
 
-def run_in_twin(assembly, ik, xy, object_xy=None, scripted=False, until=30.0, each_cycle=None):
+def run_in_twin(assembly, ik, xy, object_xy=None, scripted=False, until=30.0, each_cycle=None, conveyor=None,
+                follow=False):
     """The executor on the twin's arm and hand drivers, cycle by cycle, for a side grasp of a cylinder
-    standing at `xy` (the cylinder put at `object_xy`, default there too); returns (executor, scene, the
-    cylinder's start height)."""
+    standing at `xy` (the cylinder put at `object_xy`, default there too; on a `conveyor`'s tray if one is
+    given, and with `follow` the plan kept on it by FollowedPlan from its true position, seen at 5 Hz);
+    returns (executor, scene, the cylinder's start height)."""
     from sim_twin.drivers import SimJointDriver
     from sim_twin.scene import TwinScene
 
@@ -198,6 +201,11 @@ def run_in_twin(assembly, ik, xy, object_xy=None, scripted=False, until=30.0, ea
     assert all(r.converged for r in plan_.solves.values())
     scene = TwinScene(assembly)
     scene.add_object(named_object("cylinder"), xy if object_xy is None else object_xy, scripted=scripted)
+    if conveyor is not None:
+        scene.add_conveyor("cylinder", conveyor)
+    follower = ObjectFollower(ik) if follow else None
+    if follow:
+        follower.start(plan_, scene.object_pose("cylinder")[:3, 3])
     arm, hand = SimJointDriver(scene, assembly.arm.config), SimJointDriver(scene, assembly.hand.config)
     arm.connect()
     hand.connect()
@@ -206,11 +214,15 @@ def run_in_twin(assembly, ik, xy, object_xy=None, scripted=False, until=30.0, ea
     tips = assembly.hand.config
     executor = GraspExecutor(plan_, OnlineTrajectory(JointLimits.from_joints(assembly.joints), control_dt, scene.qpos()),
                              7, finger_of_joints(ik), finger_names=tuple(tips.fingertip_links),
-                             thumb=tips.thumb_tip)
+                             thumb=tips.thumb_tip, following=follow)
     z0 = scene.object_pose("cylinder")[2, 3]
     executor.start(0.0, z0)
     names, t = assembly.joint_names, 0.0
     while executor.phase not in TERMINAL and t < until:
+        if follow:
+            if round(t * 120) % 24 == 0:  # a camera frame
+                follower.seen(scene.clock.now_ns(), scene.object_pose("cylinder")[:3, 3])
+            follower.update(executor, scene.clock.now_ns())
         q = executor.update(t, scene.qpos(), scene.object_pose("cylinder")[2, 3])
         arm.command(JointTargets(scene.clock.now_ns(), "base", tuple(names[:7]), q[:7]))
         hand.command(JointTargets(scene.clock.now_ns(), "base", tuple(names[7:]), q[7:]))
@@ -301,3 +313,44 @@ def test_a_palm_blocked_short_of_the_grasp_closes_where_it_is(assembly, ik):
     assert blocked.time_s - grasp_at > executor.config.blocked_reach_seconds
     arm_short = np.abs(executor.trajectory.target[:7] - executor.plan.reach[:7]).max()
     assert arm_short > executor.config.arm_tolerance  # the arm's target is where it stopped, not the grasp pose
+
+
+def test_the_object_motion_fits_its_velocity_extrapolates_and_freezes():
+    rng = np.random.default_rng(0)
+    motion = ObjectMotion()
+    v = np.array([0.0, 0.05, 0.0])
+    assert motion.velocity() is None and motion.predict(0) is None
+    for k in range(10):  # 5 Hz, 1 mm of tracking noise
+        motion.add(k * 200_000_000, np.array([0.5, -0.1, 0.06]) + v * 0.2 * k + rng.normal(0, 0.001, 3))
+    assert np.linalg.norm(motion.velocity() - v) < 0.005
+    expected = np.array([0.5, -0.1, 0.06]) + v * 2.5
+    assert np.linalg.norm(motion.predict(2_500_000_000) - expected) < 0.004
+    motion.freeze()
+    motion.add(2_000_000_000, np.array([9.0, 9.0, 9.0]))  # the hand hides it: what the tracker says is ignored
+    assert np.linalg.norm(motion.predict(2_500_000_000) - expected) < 0.004
+
+
+def test_a_followed_plan_moves_every_palm_with_the_object_and_keeps_its_orientation(ik):
+    plan_ = plan_grasp(ik, side_grasp(ik, (0.5, -0.1)), ik.home, GraspPlanConfig(lift_height=0.10))
+    followed = FollowedPlan(ik, plan_, np.array([0.5, -0.1, 0.06]))
+    moved = followed.at(np.array([0.5, 0.05, 0.06]))  # 15 cm along the conveyor: linearised anew on the way
+    palm = ik.assembly.palm_link
+    for name in ("pregrasp", "reach", "closed", "lift", "retreat"):
+        before = ik.forward(getattr(plan_, name), [palm])[palm]
+        after = ik.forward(getattr(moved, name), [palm])[palm]
+        assert np.linalg.norm(after[:3, 3] - before[:3, 3] - [0.0, 0.15, 0.0]) < 0.01, name
+        turn = np.degrees(np.arccos(np.clip((np.trace(after[:3, :3] @ before[:3, :3].T) - 1) / 2, -1, 1)))
+        assert turn < 2.0, name
+    assert np.array_equal(moved.start, plan_.start)  # a failed attempt returns where it began
+
+
+def test_a_cylinder_riding_a_conveyor_is_picked_when_the_plan_follows_it_and_missed_when_not(assembly, ik):
+    from sim_twin.object_motion import Conveyor
+
+    conveyor = Conveyor(velocity=(0.0, 0.05))
+    executor, scene, z0 = run_in_twin(assembly, ik, (0.5, -0.1), conveyor=conveyor, follow=True)
+    assert executor.outcome.verdict == "lifted", executor.transitions
+    assert scene.object_pose("cylinder")[1, 3] > 0.0  # it was carried 10 cm and more before it left the tray
+    assert scene.object_pose("cylinder")[2, 3] - z0 > 0.08
+    executor, scene, z0 = run_in_twin(assembly, ik, (0.5, -0.1), conveyor=conveyor, until=20.0)
+    assert executor.outcome.verdict != "lifted", executor.transitions  # the plan where the object was: open loop

@@ -48,3 +48,19 @@ class ExecutionConfig:
     this long after the motion ended is blocked (by the object pinned against the table, or the table): the
     arm stops where it is and the hand closes there - a guarded move - instead of pushing on."""
     phase_timeout: float = 15.0
+    follow_settle_seconds: float = 0.2
+    """Following a moving object (the plan re-targeted every cycle, so the trajectory never finishes): a motion
+    phase ends once the arm has stayed within arm_tolerance of its moving target this long."""
+
+
+@dataclass(frozen=True)
+class FollowConfig:
+    """Grasping an object that moves (a conveyor: T(R,O)'s closed-loop test on the whole twin): plan without
+    waiting for it to rest and keep the plan on it as it moves (planner.motion.moving_target)."""
+
+    window_s: float = 1.0
+    """s of tracked positions (capture times) the object's velocity is fitted over."""
+    min_poses: int = 3
+    """Tracked poses in the window before there is a velocity (and a plan)."""
+    relinearise: float = 0.01
+    """m of object travel after which the differential IK that moves the plan is linearised anew."""

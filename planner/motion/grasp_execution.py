@@ -206,6 +206,8 @@ class Phase(str, Enum):
 
 
 TERMINAL = (Phase.DONE, Phase.FAILED, Phase.ABORTED)
+FOLLOWED_PHASES = (Phase.APPROACH, Phase.GRASP, Phase.CLOSE, Phase.LIFT)
+"""The phases that follow a moving object (`GraspExecutor.retarget`)."""
 
 
 @dataclass(frozen=True)
@@ -231,11 +233,12 @@ class GraspExecutor:
 
     def __init__(self, plan: GraspPlan, trajectory: OnlineTrajectory, arm_joints: int, fingers: np.ndarray,
                  config: ExecutionConfig = ExecutionConfig(), finger_names: tuple[str, ...] = (),
-                 thumb: str = ""):
+                 thumb: str = "", following: bool = False):
         """Joints in whole-body order, the arm's first; fingers: `finger_of_joints` (which joints tell contact),
         finger_names: their fingertip links, for the reasons it gives; thumb: the opposing finger's fingertip
-        link, which must be among the blocked ones before the lift (none given: any fingers will do)."""
-        self.plan, self.trajectory, self.config = plan, trajectory, config
+        link, which must be among the blocked ones before the lift (none given: any fingers will do);
+        following: the object moves and the plan is re-targeted every cycle (`retarget`)."""
+        self.plan, self.trajectory, self.config, self.following = plan, trajectory, config, following
         self.arm, self.hand = slice(0, arm_joints), slice(arm_joints, None)
         self.fingers = np.asarray(fingers)
         self.finger_names = finger_names
@@ -254,6 +257,11 @@ class GraspExecutor:
         self._slipping_since: float | None = None
         self._object_start: float | None = None
         self._reported = 0
+        self._via = False
+        """Heading for the plan's approach_via (then down to the pre-grasp)."""
+        self._within_since: float | None = None
+        """Following: since when the arm has been within arm_tolerance of its moving target."""
+        self._blocked_reach = False
 
     @property
     def outcome(self) -> Outcome | None:
@@ -275,7 +283,7 @@ class GraspExecutor:
 
     def _go(self, now: float, phase: Phase, reason: str, target: np.ndarray | None = None, speed: float = 1.0) -> None:
         self.transitions.append(Transition(now, self.phase, phase, reason))
-        self.phase, self._entered = phase, now
+        self.phase, self._entered, self._within_since = phase, now, None
         if target is not None:
             self.trajectory.set_target(target, speed)
         elif phase in (Phase.ABORTED,):
@@ -289,14 +297,40 @@ class GraspExecutor:
     def start(self, now: float, object_height: float | None = None) -> None:
         self._object_start = object_height
         if self.plan.approach_via is not None:
+            self._via = True
             self._go(now, Phase.APPROACH, "start: above the pre-grasp (the straight path is blocked or brushes the object)",
                      self.plan.approach_via)
         else:
             self._go(now, Phase.APPROACH, "start: to the pre-grasp", self.plan.pregrasp)
 
-    def _arrived(self, measured: np.ndarray) -> bool:
+    def retarget(self, plan: GraspPlan) -> None:
+        """The plan moved with the object (planner.motion.moving_target.FollowedPlan): the trajectory heads for
+        the moved configuration of the phase it is in - the approach, the reach, the close and the lift (the
+        object's foot rides the conveyor until the lift has raised it off; a hand that stopped there would tip it
+        out of the fingers); in the hold the object is in the hand."""
+        self.plan = plan
+        speed = 1.0
+        if self.phase == Phase.APPROACH:
+            target = plan.approach_via if self._via else plan.pregrasp
+        elif self.phase == Phase.GRASP:
+            target = plan.reach
+        elif self.phase == Phase.CLOSE and not self._blocked_reach:
+            self._closing[self.arm] = plan.closed[self.arm]
+            target = self._closing
+        elif self.phase == Phase.LIFT:
+            target, speed = self._lift_target(), self.config.lift_speed
+        else:
+            return
+        self.trajectory.set_target(target, speed)
+
+    def _arrived(self, measured: np.ndarray, now: float = 0.0) -> bool:
         s = self.trajectory.state
-        return s.finished and float(np.abs(measured[self.arm] - self.trajectory.target[self.arm]).max()) < self.config.arm_tolerance
+        close = float(np.abs(measured[self.arm] - self.trajectory.target[self.arm]).max()) < self.config.arm_tolerance
+        if not (self.following and self.phase in FOLLOWED_PHASES):
+            return s.finished and close
+        # a moving target: the trajectory never finishes; arrived once the arm has kept up for a while
+        self._within_since = (now if self._within_since is None else self._within_since) if close else None
+        return close and now - self._within_since >= self.config.follow_settle_seconds
 
     def blocked_fingers(self, measured: np.ndarray) -> set[int]:
         """Fingers with a flexing joint held short of its commanded position by more than blocked_error."""
@@ -331,19 +365,22 @@ class GraspExecutor:
             else:
                 self._fail(now, "timeout", f"{self.phase.value} timed out after {elapsed:.1f} s")
             return state.position
-        if self.phase == Phase.APPROACH and self._arrived(measured):
-            if self.plan.approach_via is not None and np.array_equal(self.trajectory.target, self.plan.approach_via):
+        if self.phase == Phase.APPROACH and self._arrived(measured, now):
+            if self._via:
+                self._via = False
                 self._go(now, Phase.APPROACH, "above the pre-grasp: down to it", self.plan.pregrasp)
             else:
                 self._go(now, Phase.GRASP, "at the pre-grasp", self.plan.reach)
-        elif self.phase == Phase.GRASP and self._arrived(measured):
+        elif self.phase == Phase.GRASP and self._arrived(measured, now):
+            self._closing[self.arm] = self.plan.closed[self.arm]
             self._go(now, Phase.CLOSE, "at the grasp pose: closing", self._closing)
-        elif self.phase == Phase.GRASP and state.finished and elapsed > c.blocked_reach_seconds:
+        elif self.phase == Phase.GRASP and (state.finished or self.following) and elapsed > c.blocked_reach_seconds:
             short = float(np.abs(measured[self.arm] - self.trajectory.target[self.arm]).max())
             self._closing[self.arm] = measured[self.arm]
+            self._blocked_reach = True
             self._go(now, Phase.CLOSE, f"palm blocked {short:.3f} rad short of the grasp pose: closing there",
                      self._closing)
-        elif self.phase == Phase.CLOSE and state.finished and elapsed >= c.settle_seconds:
+        elif self.phase == Phase.CLOSE and self._hand_settled(state) and elapsed >= c.settle_seconds:
             self._close_step(now, measured)
         elif self.phase in (Phase.LIFT, Phase.HOLD):
             blocked = self.blocked_fingers(measured)
@@ -355,16 +392,23 @@ class GraspExecutor:
                     return self.trajectory.state.position
             else:
                 self._slipping_since = None
-            if self.phase == Phase.LIFT and self._arrived(measured):
+            if self.phase == Phase.LIFT and self._arrived(measured, now):
                 self._go(now, Phase.HOLD, f"lifted {100 * self.plan.lift_height:.0f} cm: holding")
             elif self.phase == Phase.HOLD and elapsed >= c.hold_seconds:
                 self.held_with = self._names(blocked)
                 self._go(now, Phase.DONE, f"held {elapsed:.1f} s, {self._named(blocked)}{self._rise(object_height)}")
-        elif self.phase == Phase.RETREAT and self._arrived(measured):
+        elif self.phase == Phase.RETREAT and self._arrived(measured, now):
             self._go(now, Phase.RETURN, "clear of the object: back to the start", self.plan.start)
-        elif self.phase == Phase.RETURN and self._arrived(measured):
+        elif self.phase == Phase.RETURN and self._arrived(measured, now):
             self._go(now, Phase.FAILED, f"back at the start ({self.failure})")
         return self.trajectory.state.position
+
+    def _hand_settled(self, state) -> bool:
+        """The trajectory has brought the hand to its closing target (the whole trajectory has, unless the arm
+        follows a moving object)."""
+        if not self.following:
+            return state.finished
+        return float(np.abs(state.position[self.hand] - self.trajectory.target[self.hand]).max()) < 1e-3
 
     def _close_step(self, now: float, measured: np.ndarray) -> None:
         """Contact-seeking close: fingers that nothing blocks close further, a step at a time, until enough

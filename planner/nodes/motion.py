@@ -13,7 +13,7 @@ import numpy as np
 
 from core.messages import GraspCandidates, JointState, JointTargets, Level, PointCloud, Transforms
 from core.node import END_OF_INPUT, Node
-from planner.motion.config import ExecutionConfig, GraspPlanConfig
+from planner.motion.config import ExecutionConfig, FollowConfig, GraspPlanConfig
 
 
 @dataclass(frozen=True)
@@ -68,6 +68,11 @@ class MotionParams:
     sampling; an attempt predicted to fail knocks the object over as often as not)."""
     camera_frame: str = "camera_depth_optical_frame"
     """The camera's frame in the tf input: the completion mirrors the cloud across its line of sight."""
+    follow: FollowConfig | None = None
+    """The object may be moving (a conveyor): plan once its velocity is known instead of waiting for it to
+    rest, and re-target the trajectory every cycle to the plan moved with the object's predicted position
+    (planner.motion.moving_target) through the approach, the reach, the close and the lift; the velocity is
+    frozen once the reach begins (the hand then hides the object). None: plan only on an object at rest."""
 
 
 PREDICTED_NEARNESS = {"lifted": 4, "dropped": 3, "slipped": 2, "timeout": 1}
@@ -116,6 +121,12 @@ class MotionNode(Node):
         self.camera: np.ndarray | None = None
         self.unpredicted = 0
         """Candidate sets in a row of which no candidate was predicted to lift."""
+        self.follower = None
+        """planner.motion.moving_target.ObjectFollower, when the object may move."""
+        if p.follow is not None:
+            from planner.motion.moving_target import ObjectFollower
+
+            self.follower = ObjectFollower(self.ik, p.follow)
         self.predictor = None
         if p.predict_lift:
             from planner.motion.lift_check import LiftCheckConfig, LiftPrediction
@@ -152,6 +163,8 @@ class MotionNode(Node):
                 if t.child == self.params.object_frame:
                     self.object_pose, self.object_stamp_ns = np.asarray(t.matrix), message.stamp_ns
                     where = self.object_pose[:3, 3]
+                    if self.follower is not None:
+                        self.follower.seen(message.stamp_ns, where)
                     if self.rest is None or np.linalg.norm(where - self.rest[1]) > self.params.rest_tolerance:
                         self.rest = (message.stamp_ns, where.copy())
 
@@ -174,6 +187,8 @@ class MotionNode(Node):
         idle = self.executor is None or self.executor.phase == Phase.FAILED
         if self.verdict is not None or not idle or self.grasps is None or self.rest is None:
             return False
+        if self.follower is not None:  # moving or not: once its velocity is known
+            return self.follower.ready() and self.grasps.stamp_ns >= self.fresh_after_ns
         at_rest = self.object_stamp_ns - self.rest[0] >= self.params.rest_s * 1e9
         return at_rest and self.grasps.stamp_ns >= max(self.fresh_after_ns, self.rest[0])
 
@@ -207,7 +222,9 @@ class MotionNode(Node):
             trajectory = OnlineTrajectory(self.limits, 1.0 / p.control_hz, q)
             self.executor = GraspExecutor(plan, trajectory, len(self.arm_names), self.fingers, p.execution,
                                           finger_names=tuple(self.assembly.hand.config.fingertip_links),
-                                          thumb=self.assembly.hand.config.thumb_tip)
+                                          thumb=self.assembly.hand.config.thumb_tip, following=self.follower is not None)
+            if self.follower is not None:
+                self.follower.start(plan, self.object_pose[:3, 3])
             self.executor.start(now, float(self.object_pose[2, 3]))
             self.stamp0, self.cycle = self.io.now_ns(), 0
             self.guard.reset(self.arm_names + self.hand_names, q, self.stamp0 / 1e9)
@@ -355,12 +372,15 @@ class MotionNode(Node):
         if self.verdict is None and idle:
             self.waiting_since = now if self.waiting_since is None else self.waiting_since
             if now - self.waiting_since > self.params.wait_s:
-                self._final("object_lost", f"no object at rest in view to plan on for {self.params.wait_s:.0f} s")
+                seen = "no tracked object" if self.follower is not None else "no object at rest in view"
+                self._final("object_lost", f"{seen} to plan on for {self.params.wait_s:.0f} s")
         else:
             self.waiting_since = None
         if self.executor is None:
             return
         height = float(self.object_pose[2, 3]) if self.object_pose is not None else None
+        if self.follower is not None:
+            self.follower.update(self.executor, self.io.now_ns())
         ended = self.executor.outcome
         target = self.executor.update(now, q, height)
         self.cycle += 1
@@ -395,6 +415,8 @@ class MotionNode(Node):
             self._final(outcome.verdict, f"{outcome.reason} (attempt {self.attempts} of {self.params.attempts})")
         else:
             self.fresh_after_ns = self.io.now_ns()  # candidates from a frame taken after the attempt
+            if self.follower is not None:  # and the object's motion as seen after it
+                self.follower.reset()
 
     def on_safe_stop(self, reason: str) -> None:
         if self.executor is not None:

@@ -1,0 +1,67 @@
+# The full pipeline on the twin with a moving object (T(R,O) Sec. IV-E's
+# constant-velocity case on the whole robot): the object rides a conveyor's
+# tray across the table at 5 cm/s; the grasp model streams conditioned updates,
+# the motion node plans once it knows the object's velocity and keeps
+# re-targeting the arm to the plan moved with the object until the hand has
+# closed on it (planner.motion.moving_target); then lift and hold, off the tray.
+# Otherwise as configs/graphs/twin_tro_grasp.yaml.
+#   deploy run --graph configs/graphs/twin_tro_conveyor.yaml --duration 60
+name: twin_tro_conveyor
+robot: xarm7   # set once: every node with a robot or hand param gets these
+hand: leap
+heartbeat_timeout_s: 3.0
+startup_timeout_s: 90.0   # a scanned mesh's convex decomposition, the first time (then cached on disk)
+# simulated time, in lockstep (deploy/lockstep.py): the same episode on any machine, however loaded
+clock: {mode: lockstep, step_hz: 120}
+nodes:
+  twin:
+    class: sim_twin.nodes.TwinNode
+    rate_hz: 120
+    params: {tick_hz: 120, camera_hz: 5,
+             objects: [{name: cylinder, x: 0.5, y: -0.15, conveyor: {velocity: [0.0, 0.05]}}]}
+    subscribes: {arm_targets: /arm/targets, hand_targets: /hand/targets}
+    publishes: {arm_state: /arm/state, hand_state: /hand/state, depth: /camera/depth,
+                camera_info: /camera/camera_info, transforms: /tf, object_truth: /twin/object_truth}
+  perception:
+    class: perception.nodes.PerceptionNode
+    env: {OMP_NUM_THREADS: "1"}   # open3d on a few hundred points: one thread 26 ms/frame, two 49 (bench/perception.py)
+    rate_hz: 2   # only watches for a silent camera; frames are processed as they arrive
+    heartbeat_timeout_s: 15.0   # with object_model, the first registration of the mesh takes seconds
+    subscribes:
+      depth: /camera/depth
+      camera_info: /camera/camera_info
+      tf: /tf
+      arm_state: /arm/state
+      hand_state: /hand/state
+    publishes: {track: /object/track, object_pose: /object/pose, object_cloud: /object/cloud}
+  grasps:
+    class: planner.nodes.grasping.GraspModelNode
+    heartbeat_timeout_s: 30.0   # a sampling run on a CPU takes seconds
+    # every update is conditioned on approaches from the robot's side, so the forearm stays clear of the table -
+    # the bringup grasp's side approach pitched 30 deg down, and a steep one that gives flat objects (the
+    # composites) executable grasps - and on the previous best grasp (the closed loop), the batch split between
+    # them. With the motion node's lift prediction filtering the steep approach's bad grasps, two approaches
+    # lift more than one (docs/benchmarks.md)
+    params: {count: 16, closed_loop: true, approach: true, period_s: 1.0,
+             approaches: [{palm_xyz: [-0.065, 0.0, 0.05], palm_rpy: [1.0472, 0.0, -1.5708]},
+                          {palm_xyz: [-0.03, 0.0, 0.08], palm_rpy: [0.35, 0.0, -1.5708]}]}
+    subscribes: {track: /object/track}
+    publishes: {grasps: /grasp/candidates}
+  motion:
+    class: planner.nodes.motion.MotionNode   # clocked by /arm/state (120 Hz from the twin)
+    # ranking solves IK for every candidate, and predicting lifts simulates up to predict_limit of them in the
+    # same callback: seconds each on a loaded core (30 s was overrun once with three benchmarks sharing 2 cores)
+    heartbeat_timeout_s: 120.0
+    # predict_lift: a candidate is executed only if its lift, simulated on the solid completed from the cloud,
+    # holds (docs/motion.md)
+    params: {control_hz: 120, object_frame: object, attempts: 3, predict_lift: true, predict_sets: 3,
+             follow: {},   # the object moves: follow it (defaults of planner.motion.config.FollowConfig)
+             end_run: true}   # the run ends at the verdict
+    subscribes:   # in lockstep a step's messages are dispatched in this order: the clock (arm state) last
+      hand_state: /hand/state
+      tf: /tf
+      object_cloud: /object/cloud
+      grasps: /grasp/candidates
+      object_pose: /object/pose
+      arm_state: {topic: /arm/state, queue: fifo, depth: 10}   # every state is a control cycle
+    publishes: {arm_targets: /arm/targets, hand_targets: /hand/targets}

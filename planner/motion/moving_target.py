@@ -1,0 +1,161 @@
+"""Keeping a grasp plan on a moving object: the object's velocity fitted to its tracked positions, and the
+plan's configurations moved with it by differential IK, cheap enough to re-target the trajectory every
+control cycle.
+
+The model is a translating object (a conveyor, T(R,O) Sec. IV-E's constant-velocity case): the grasp, planned
+on the object where it was seen, keeps its place and orientation relative to the object while the object
+slides on the table, so each configuration's palm is translated by the object's displacement and keeps its
+orientation. Between the camera's frames (and once the hand hides the object) the position is extrapolated
+at the fitted velocity.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import replace
+
+import numpy as np
+
+from planner.motion.config import FollowConfig
+from planner.motion.grasp_execution import FOLLOWED_PHASES, GraspExecutor, GraspPlan, Phase
+from planner.motion.whole_body_ik import WholeBodyIK
+
+FOLLOWED = ("approach_via", "pregrasp", "reach", "closed", "lift", "retreat")
+"""The plan's configurations that move with the object (the start, where a failed attempt returns, does not)."""
+
+
+class ObjectMotion:
+    """The tracked object's position and velocity: a least-squares line through its positions of the last
+    `window_s` seconds (capture times on the graph's clock)."""
+
+    def __init__(self, config: FollowConfig = FollowConfig()):
+        self.config = config
+        self._seen: deque[tuple[int, np.ndarray]] = deque()
+        self._frozen: tuple[int, np.ndarray, np.ndarray] | None = None
+
+    def add(self, stamp_ns: int, position: np.ndarray) -> None:
+        if self._seen and stamp_ns <= self._seen[-1][0]:
+            return
+        self._seen.append((stamp_ns, np.asarray(position, dtype=float).copy()))
+        while self._seen and (stamp_ns - self._seen[0][0]) > self.config.window_s * 1e9:
+            self._seen.popleft()
+
+    def velocity(self) -> np.ndarray | None:
+        """m/s in the base frame; None until min_poses positions span the window's fit."""
+        if self._frozen is not None:
+            return self._frozen[2]
+        if len(self._seen) < max(2, self.config.min_poses):
+            return None
+        t = np.array([s for s, _ in self._seen], dtype=float) / 1e9
+        x = np.stack([p for _, p in self._seen])
+        t -= t.mean()
+        return (t[:, None] * (x - x.mean(0))).sum(0) / (t**2).sum()
+
+    def predict(self, now_ns: int) -> np.ndarray | None:
+        """The object's position at `now_ns`, extrapolated from the newest fitted position at the velocity."""
+        v = self.velocity()
+        if v is None:
+            return None
+        stamp, position = (self._frozen[0], self._frozen[1]) if self._frozen is not None else self._fitted()
+        return position + v * (now_ns - stamp) / 1e9
+
+    def _fitted(self) -> tuple[int, np.ndarray]:
+        """The line's position at the newest capture time (less noisy than the newest position itself)."""
+        t = np.array([s for s, _ in self._seen], dtype=float) / 1e9
+        x = np.stack([p for _, p in self._seen])
+        return self._seen[-1][0], x.mean(0) + self.velocity() * (t[-1] - t.mean())
+
+    def freeze(self) -> None:
+        """Extrapolate from here on, ignoring what the tracker reports (the hand hides the object as it closes:
+        the tracked pose then follows the fingers)."""
+        if self._frozen is None and self.velocity() is not None:
+            self._frozen = (*self._fitted(), self.velocity())
+
+
+class FollowedPlan:
+    """A grasp plan moved with a translating object: each followed configuration's arm joints shifted by the
+    damped pseudo-inverse of its palm Jacobian applied to (displacement, no rotation), linearised anew each
+    `relinearise` metres of travel, the hand joints as planned."""
+
+    def __init__(self, ik: WholeBodyIK, plan: GraspPlan, anchor: np.ndarray, config: FollowConfig = FollowConfig()):
+        """anchor: the object's position (base frame) the plan was made for."""
+        self.ik, self.config = ik, config
+        self.arm = np.array([ik.joint_names.index(n) for n in ik.arm_joints])
+        self._linearised(plan, np.asarray(anchor, dtype=float))
+
+    def _linearised(self, plan: GraspPlan, position: np.ndarray) -> None:
+        self._base, self._position = plan, position.copy()
+        self._gains = {name: self._inverse_jacobian(getattr(plan, name)) for name in FOLLOWED
+                       if getattr(plan, name) is not None}
+
+    def _inverse_jacobian(self, q: np.ndarray, eps: float = 1e-5, damping: float = 1e-4) -> np.ndarray:
+        """(arm joints, 6) damped least-squares inverse of the palm's (linear, angular) Jacobian at q."""
+        from scipy.spatial.transform import Rotation
+
+        palm = self.ik.assembly.palm_link
+        here = self.ik.forward(q, [palm])[palm]
+        columns = []
+        for i in self.arm:
+            moved = q.copy()
+            moved[i] += eps
+            there = self.ik.forward(moved, [palm])[palm]
+            turn = Rotation.from_matrix(there[:3, :3] @ here[:3, :3].T).as_rotvec()
+            columns.append(np.concatenate([there[:3, 3] - here[:3, 3], turn]) / eps)
+        jacobian = np.stack(columns, axis=1)
+        return jacobian.T @ np.linalg.inv(jacobian @ jacobian.T + damping * np.eye(6))
+
+    def _shifted(self, base: GraspPlan, displacement: np.ndarray) -> GraspPlan:
+        twist = np.concatenate([displacement, np.zeros(3)])
+        moved = {}
+        for name, gain in self._gains.items():
+            q = getattr(base, name).copy()
+            q[self.arm] = np.clip(q[self.arm] + gain @ twist, self.ik.lower[self.arm], self.ik.upper[self.arm])
+            moved[name] = q
+        return replace(base, **moved)
+
+    def at(self, position: np.ndarray) -> GraspPlan:
+        """The plan for the object at `position` (base frame)."""
+        displacement = np.asarray(position, dtype=float) - self._position
+        while (distance := np.linalg.norm(displacement)) > self.config.relinearise:  # small steps: the model is linear
+            step = displacement * self.config.relinearise / distance
+            self._linearised(self._shifted(self._base, step), self._position + step)
+            displacement = displacement - step
+        return self._shifted(self._base, displacement)
+
+
+class ObjectFollower:
+    """Keeps an executing grasp on a moving object: the object's motion from its tracked positions, and once an
+    attempt starts, its plan moved to the object's predicted position every control cycle through the followed
+    phases. From the reach on the velocity is frozen: the closing hand hides the object, and once lifted the
+    tracked object is the hand's own motion (followed, it would lift itself without end)."""
+
+    def __init__(self, ik: WholeBodyIK, config: FollowConfig = FollowConfig()):
+        self.ik, self.config = ik, config
+        self.motion = ObjectMotion(config)
+        self.plan: FollowedPlan | None = None
+
+    def seen(self, stamp_ns: int, position: np.ndarray) -> None:
+        self.motion.add(stamp_ns, position)
+
+    def ready(self) -> bool:
+        """Whether the object's motion is known (a plan may start)."""
+        return self.motion.velocity() is not None
+
+    def start(self, plan: GraspPlan, anchor: np.ndarray) -> None:
+        """An attempt on `plan`, made for the object at `anchor` (base frame)."""
+        self.plan = FollowedPlan(self.ik, plan, anchor, self.config)
+
+    def reset(self) -> None:
+        """After a failed attempt: the object's motion as seen from now on."""
+        self.motion, self.plan = ObjectMotion(self.config), None
+
+    def update(self, executor: GraspExecutor, now_ns: int) -> None:
+        """Once per control cycle, before the executor's update."""
+        if self.plan is None or executor.phase not in FOLLOWED_PHASES:
+            return
+        if executor.phase != Phase.APPROACH:
+            self.motion.freeze()
+        where = self.motion.predict(now_ns)
+        if where is not None:
+            executor.retarget(self.plan.at(where))
+
