@@ -10,7 +10,12 @@ from the first depth frame to the lift, the wall time it cost, the feasible
 share of the first ranking and how far the object rose and stayed up; then the
 lift rate and the failure reasons (table, bar chart PNG).
 
+With `--conveyor SPEED` each object rides a conveyor's tray at SPEED m/s across the robot's front (along y,
+towards the far side from where it was put), and the graph is the one that follows a moving object
+(configs/graphs/twin_tro_conveyor.yaml): T(R,O) Sec. IV-E's constant-velocity case on the whole twin.
+
     python bench/pipeline.py --episodes 50 [--seed 0] [--graph configs/graphs/twin_tro_grasp.yaml] [--model tro|dgtr] [--checkpoint F]
+    python bench/pipeline.py --episodes 20 --conveyor 0.05 --out bench/results/pipeline_conveyor.json
 """
 
 from __future__ import annotations
@@ -43,13 +48,18 @@ PLACEMENT = dict(x=(0.40, 0.60), y=(-0.15, 0.15))
 """Where objects are put (m, base frame); yaw is uniform over the circle."""
 
 
-def episode_objects(count: int, seed: int) -> list[dict]:
-    """The cylinder, then the test objects in a seeded order, repeated as needed; one placement each."""
+def episode_objects(count: int, seed: int, conveyor: float = 0.0) -> list[dict]:
+    """The cylinder, then the test objects in a seeded order, repeated as needed; one placement each (the same
+    with and without a conveyor), on a conveyor moving at `conveyor` m/s towards the far side in y."""
     rng = np.random.default_rng(seed)
     test = [r.id for r in load_object_set().recipes("test")]
     names = ["cylinder"] + [str(n) for n in rng.permutation(test)]
-    return [dict(name=names[k % len(names)], x=float(rng.uniform(*PLACEMENT["x"])),
-                 y=float(rng.uniform(*PLACEMENT["y"])), yaw=float(rng.uniform(-np.pi, np.pi))) for k in range(count)]
+    objects = [dict(name=names[k % len(names)], x=float(rng.uniform(*PLACEMENT["x"])),
+                    y=float(rng.uniform(*PLACEMENT["y"])), yaw=float(rng.uniform(-np.pi, np.pi))) for k in range(count)]
+    if conveyor:
+        for obj in objects:
+            obj["conveyor"] = dict(velocity=[0.0, -conveyor if obj["y"] > 0 else conveyor])
+    return objects
 
 
 def measure(log_path: Path) -> dict:
@@ -110,7 +120,10 @@ def report(out: Path, record: dict, rows: list[dict], title: str) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--graph", type=Path, default=REPO / "configs" / "graphs" / "twin_tro_grasp.yaml")
+    parser.add_argument("--graph", type=Path, help="default: configs/graphs/twin_tro_grasp.yaml, with --conveyor "
+                        "twin_tro_conveyor.yaml")
+    parser.add_argument("--conveyor", type=float, default=0.0, metavar="SPEED",
+                        help="m/s: each object rides a conveyor across the robot's front (0: it rests on the table)")
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--resume", action="store_true", help="keep the episodes already in --out, run the rest")
@@ -125,6 +138,8 @@ def main() -> None:
     parser.add_argument("--keep-logs", type=Path, help="keep each episode's MCAP log in this folder")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "pipeline.json")
     args = parser.parse_args()
+    if args.graph is None:
+        args.graph = REPO / "configs" / "graphs" / ("twin_tro_conveyor.yaml" if args.conveyor else "twin_tro_grasp.yaml")
     graph = load_graph(args.graph)
     model = graph.nodes.get("grasps")
     chosen = {k: v for k, v in (("model", args.model), ("checkpoint", args.checkpoint and str(args.checkpoint))) if v}
@@ -136,15 +151,16 @@ def main() -> None:
         if model is not None and model.cls == "planner.nodes.grasping.GraspModelNode" else None
     record = provenance(checkpoint, graph=str(args.graph), model=model.params.get("model", "tro") if checkpoint else None,
                         episodes=args.episodes, seed=args.seed,
-                        placement=PLACEMENT, clock=graph.clock.mode, known_mesh=args.known_mesh)
-    title = f"{args.graph.name}{' (known mesh)' if args.known_mesh else ''}, seed {args.seed}"
+                        placement=PLACEMENT, clock=graph.clock.mode, known_mesh=args.known_mesh, conveyor=args.conveyor)
+    title = (f"{args.graph.name}{' (known mesh)' if args.known_mesh else ''}"
+             f"{f', conveyor {100 * args.conveyor:.0f} cm/s' if args.conveyor else ''}, seed {args.seed}")
     rows = json.loads(args.out.read_text())["episodes"] if args.resume and args.out.is_file() else []
     print(f"{'#':>2} {'object':<16} {'x':>5} {'y':>6} {'yaw':>6} {'outcome':<24} {'tries':>5} {'lift s':>6} "
           f"{'wall s':>6} {'feasible':>8} {'rise cm':>7}")
     with tempfile.TemporaryDirectory() as tmp:
         logs = args.keep_logs or Path(tmp)
         logs.mkdir(parents=True, exist_ok=True)
-        for k, obj in list(enumerate(episode_objects(args.episodes, args.seed)))[len(rows):]:
+        for k, obj in list(enumerate(episode_objects(args.episodes, args.seed, args.conveyor)))[len(rows):]:
             if args.only is not None and k not in args.only:
                 continue
             twin, perception = graph.nodes["twin"], graph.nodes["perception"]
@@ -153,6 +169,9 @@ def main() -> None:
                 nodes["perception"] = replace(perception, params={**perception.params, "object_model": obj["name"]})
             log_path = logs / f"episode_{k:03d}.mcap"
             episode = run_episode(replace(graph, nodes=nodes), log_path)
+            if episode.result.signal is not None:  # Ctrl-C: the episode was cut short, not a result
+                print(f"interrupted in episode {k}: not counted; --resume runs the rest", flush=True)
+                break
             row = dict(obj, episode=k, verdict=episode.verdict, reason=episode.reason, attempts=episode.attempts,
                        seconds=episode.seconds, wall_seconds=episode.wall_seconds, graph_ok=episode.result.ok,
                        **measure(log_path))
@@ -165,6 +184,8 @@ def main() -> None:
             if row["reason_class"] != "lifted":
                 print(f"   {episode.verdict}: {episode.reason}", flush=True)
             report(args.out, record, rows, title)
+    if not rows:
+        return
     lifted = sum(r["reason_class"] == "lifted" for r in rows)
     print(f"lifted and held: {lifted} of {len(rows)} ({lifted / len(rows):.0%}); "
           f"outcomes: {dict(Counter(r['reason_class'] for r in rows))}")

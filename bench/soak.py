@@ -115,11 +115,17 @@ def main() -> None:
             k = len(rows)
             log_path = Path(tmp) / f"episode_{k:03d}.mcap"
             with MemorySampler(me) as memory:
-                if args.launch == "in-process":
-                    episode = run_episode(graph, log_path)
-                    verdict, ok, reason, wall = episode.verdict, episode.result.ok, episode.result.reason, episode.wall_seconds
-                else:
-                    verdict, ok, reason, wall = deploy_run(args.graph, log_path)
+                try:
+                    if args.launch == "in-process":
+                        episode = run_episode(graph, log_path)
+                        if episode.result.signal is not None:
+                            raise KeyboardInterrupt
+                        verdict, ok, reason, wall = episode.verdict, episode.result.ok, episode.result.reason, episode.wall_seconds
+                    else:
+                        verdict, ok, reason, wall = deploy_run(args.graph, log_path)
+                except KeyboardInterrupt:  # the episode cut short is not counted; the report covers the rest
+                    print(f"interrupted in episode {k}: not counted", flush=True)
+                    break
             log = read_log(log_path)
             lost = sum(s.lost for s in summarise(log)) + (log.lost_messages or 0) + len(log.errors)
             rows.append(dict(episode=k, verdict=verdict, graph_ok=ok, graph_reason=reason, lost_messages=lost,
@@ -128,6 +134,8 @@ def main() -> None:
             print(f"{k:>3} {verdict:<18} {reason:<10} {lost:>5} "
                   f"{memory.peaks.get(me, 0):>12.0f} {largest[0]:>14} {largest[1]:>7.0f}", flush=True)
             log_path.unlink()
+    if not rows:
+        return
     first = rows[: max(1, min(3, len(rows)))]
     growth = {}
     for name in sorted({n for r in rows for n in r["peak_rss_mib"]}):

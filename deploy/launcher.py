@@ -23,7 +23,7 @@ import sys
 import tempfile
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Protocol
 
@@ -43,6 +43,9 @@ class GraphResult:
     reason: str
     """"requested" (signal, duration, stop()), or what failed: node_died, heartbeat_lost, node_failed, startup_timeout."""
     events: list[Status] = field(default_factory=list)
+    signal: int | None = None
+    """The signal (SIGINT, SIGTERM) that asked for the stop, if one did: a caller that runs graph after graph
+    (a benchmark) stops too, rather than count the cut-short run."""
 
     @property
     def ok(self) -> bool:
@@ -292,11 +295,16 @@ class _SignalStop:
     def __init__(self, supervisor: Supervisor):
         self.supervisor = supervisor
         self.previous = {}
+        self.received: int | None = None
+
+    def _stop(self, signum: int, _frame) -> None:
+        self.received = signum
+        self.supervisor.request_stop()
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
-                self.previous[sig] = signal.signal(sig, lambda *_: self.supervisor.request_stop())
+                self.previous[sig] = signal.signal(sig, self._stop)
         return self
 
     def __exit__(self, *exc):
@@ -329,7 +337,7 @@ class ProcessLauncher:
 
     def run(self, duration_s: float | None = None) -> GraphResult:
         groups = self.graph.processes(self.host)
-        with tempfile.TemporaryDirectory(prefix="tro-graph-") as tmp, _SignalStop(self.supervisor):
+        with tempfile.TemporaryDirectory(prefix="tro-graph-") as tmp, _SignalStop(self.supervisor) as signals:
             graph_file = Path(tmp) / "graph.json"
             graph_file.write_text(graph_to_json(self.graph))
             workers = self.workers
@@ -337,7 +345,7 @@ class ProcessLauncher:
                 for name in start_order(self.graph, groups):
                     workers.append(ProcessWorker(name, groups[name], graph_file, self.host, self.endpoint,
                                                  self.graph.process_env(name)))
-                return self.supervisor.supervise(workers, duration_s)
+                return replace(self.supervisor.supervise(workers, duration_s), signal=signals.received)
             finally:
                 self.supervisor.stop(workers)  # also on an exception here: never leave children behind
                 self.bus.close()

@@ -352,6 +352,7 @@ def test_node_process_gets_its_environment(tmp_path):
     nodes = {"a": probe(tmp_path / "a.txt", {"TRO_TEST_VALUE": "1"}), "b": probe(tmp_path / "b.txt", {})}
     result = ProcessLauncher(graph_from_dict({"name": f"t{os.getpid()}", "nodes": nodes})).run(duration_s=1.0)
     assert result.ok and (tmp_path / "a.txt").read_text() == "1" and (tmp_path / "b.txt").read_text() == "<unset>"
+    assert result.signal is None  # stopped by its duration
     clash = {"a": probe(tmp_path / "a.txt", {"TRO_TEST_VALUE": "1"}, "p"), "b": probe(tmp_path / "b.txt", {"TRO_TEST_VALUE": "2"}, "p")}
     with pytest.raises(ConfigError, match=r"nodes\.b\.env\.TRO_TEST_VALUE.*conflicts with '1' from node a"):
         graph_from_dict({"name": "t", "nodes": clash})
@@ -399,6 +400,25 @@ def test_sigint_stops_everything_quickly(tmp_path):
     assert proc.returncode == 0
     assert elapsed < 5.0
     assert not [c for c in children if _alive(c)]
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs /proc to find child processes")
+def test_the_signal_that_stopped_a_graph_is_told_to_its_caller(tmp_path):
+    """A caller that runs graph after graph (a benchmark) stops at Ctrl-C instead of counting the run it cut."""
+    sink = tmp_path / "sink.txt"
+    graph_file = tmp_path / "graph.yaml"
+    graph_file.write_text(yaml.safe_dump(chain(sink, count=100_000, rate=50.0)))
+    script = ("import sys; from deploy.graph import load_graph; from deploy.launcher import ProcessLauncher; "
+              "r = ProcessLauncher(load_graph(sys.argv[1])).run(); print(r.reason, r.signal)")
+    proc = subprocess.Popen([sys.executable, "-c", script, str(graph_file)], cwd=REPO, stdout=subprocess.PIPE, text=True)
+    try:
+        assert wait_for(lambda: len(values(sink)) >= 5, 90.0), "graph did not come up"
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert out.split() == ["requested", str(int(signal.SIGTERM))]
 
 
 def test_grouped_nodes_share_a_process(tmp_path):
