@@ -137,3 +137,20 @@ def test_the_model_pipeline_gives_the_same_episode_twice(tmp_path):
     for topic in ("/object/pose", "/grasp/candidates", "/arm/targets", "/twin/object_truth"):
         a, b = ([m.payload for m in log.topic(topic)] for log in logs)
         assert a and a == b, topic
+
+
+def test_the_conveyor_graph_moves_its_object_and_follows_it():
+    from deploy.cli.common import GRAPHS
+    from deploy.graph import node_class, validate
+    from planner.motion.config import FollowConfig
+    from sim_twin.object_motion import Conveyor
+
+    graph = load_graph(GRAPHS / "twin_tro_conveyor.yaml")
+    validate(graph, "twin_tro_conveyor.yaml")
+    params = {n: node_class(graph.nodes[n].cls).make_params(graph.node_params(n, node_class(graph.nodes[n].cls)))
+              for n in ("twin", "motion")}
+    assert params["twin"].objects[0].conveyor == Conveyor(velocity=(0.0, 0.05))
+    assert params["motion"].follow == FollowConfig()
+    still = load_graph(GRAPHS / "twin_tro_grasp.yaml")  # the resting-object graph waits for rest
+    motion = node_class(still.nodes["motion"].cls)
+    assert motion.make_params(still.node_params("motion", motion)).follow is None
