@@ -9,7 +9,8 @@ from core.messages import JointTargets
 from core.object_set import named_object
 from core.robots.description import load_assembly
 from core.robots.limits import JointLimits
-from core.safety import CommandError, CommandGuard, SafetyConfig
+from core.robots.workcell import Workspace
+from core.safety import CommandError, CommandGuard, SafetyConfig, palm_workspace_check
 from planner.motion.config import GraspPlanConfig
 from planner.motion.grasp_execution import (
     TERMINAL, GraspExecutor, Phase, approach_direction, finger_of_joints, hand_target, plan_grasp,
@@ -188,7 +189,7 @@ def test_fingers_of_the_joints(ik):
 
 
 def run_in_twin(assembly, ik, xy, object_xy=None, scripted=False, until=30.0, each_cycle=None, conveyor=None,
-                follow=False):
+                follow=False, workspace=Workspace()):
     """The executor on the twin's arm and hand drivers, cycle by cycle, for a side grasp of a cylinder
     standing at `xy` (the cylinder put at `object_xy`, default there too; on a `conveyor`'s tray if one is
     given, and with `follow` the plan kept on it by FollowedPlan from its true position, seen at 5 Hz);
@@ -204,6 +205,7 @@ def run_in_twin(assembly, ik, xy, object_xy=None, scripted=False, until=30.0, ea
     if conveyor is not None:
         scene.add_conveyor("cylinder", conveyor)
     follower = ObjectFollower(ik) if follow else None
+    box = palm_workspace_check(assembly, workspace)
     if follow:
         follower.start(plan_, scene.object_pose("cylinder")[:3, 3])
     arm, hand = SimJointDriver(scene, assembly.arm.config), SimJointDriver(scene, assembly.hand.config)
@@ -222,7 +224,7 @@ def run_in_twin(assembly, ik, xy, object_xy=None, scripted=False, until=30.0, ea
         if follow:
             if round(t * 120) % 24 == 0:  # a camera frame
                 follower.seen(scene.clock.now_ns(), scene.object_pose("cylinder")[:3, 3])
-            follower.update(executor, scene.clock.now_ns())
+            follower.update(executor, scene.clock.now_ns(), t, box)
         q = executor.update(t, scene.qpos(), scene.object_pose("cylinder")[2, 3])
         arm.command(JointTargets(scene.clock.now_ns(), "base", tuple(names[:7]), q[:7]))
         hand.command(JointTargets(scene.clock.now_ns(), "base", tuple(names[7:]), q[7:]))
@@ -237,8 +239,6 @@ def run_in_twin(assembly, ik, xy, object_xy=None, scripted=False, until=30.0, ea
 def test_a_path_the_guards_would_refuse_is_found_before_execution(assembly, ik):
     """The drivers refuse a palm outside the workspace box, and the table is solid: a plan whose straight legs
     go there is found before execution, and a blocked approach goes via the raised pre-grasp instead."""
-    from core.robots.workcell import Workspace
-    from core.safety import palm_workspace_check
     from planner.motion.grasp_execution import blocked_leg, with_clear_path
 
     plan_ = plan_grasp(ik, side_grasp(ik, (0.5, 0.0)), ik.home, GraspPlanConfig(lift_height=0.10))
@@ -354,3 +354,14 @@ def test_a_cylinder_riding_a_conveyor_is_picked_when_the_plan_follows_it_and_mis
     assert scene.object_pose("cylinder")[2, 3] - z0 > 0.08
     executor, scene, z0 = run_in_twin(assembly, ik, (0.5, -0.1), conveyor=conveyor, until=20.0)
     assert executor.outcome.verdict != "lifted", executor.transitions  # the plan where the object was: open loop
+
+
+def test_an_object_carried_out_of_reach_ends_the_attempt_before_a_command_is_refused(assembly, ik):
+    from sim_twin.object_motion import Conveyor
+
+    narrow = Workspace(upper=(0.85, -0.05, 0.8))  # the palm may not pass y = -5 cm; the cylinder rides +y
+    executor, scene, _ = run_in_twin(assembly, ik, (0.5, -0.1), conveyor=Conveyor(velocity=(0.0, 0.05)), follow=True,
+                                     workspace=narrow)
+    assert executor.outcome.verdict == "out_of_reach", executor.transitions
+    assert "the object moved out of reach" in executor.outcome.reason and "outside the workspace box" in executor.outcome.reason
+    assert [t.target for t in executor.transitions][-3:] == [Phase.RETREAT, Phase.RETURN, Phase.FAILED]

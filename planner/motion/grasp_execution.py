@@ -246,7 +246,8 @@ class GraspExecutor:
         self.phase = Phase.IDLE
         self.transitions: list[Transition] = []
         self.failure = ""
-        """Why the attempt failed, one of: timeout, no_contact, slipped, fault; empty while it has not."""
+        """Why the attempt failed, one of: timeout, no_contact, slipped, fault, out_of_reach (`give_up`); empty
+        while it has not."""
         self.lifted_with: tuple[str, ...] = ()
         """The fingertip links of the fingers blocked when the lift began (empty until it does)."""
         self.held_with: tuple[str, ...] = ()
@@ -288,6 +289,12 @@ class GraspExecutor:
             self.trajectory.set_target(target, speed)
         elif phase in (Phase.ABORTED,):
             self.trajectory.stop()
+
+    def give_up(self, now: float, cause: str, reason: str) -> None:
+        """End a running attempt from outside (the object moved out of reach): as a failure of `cause` with the
+        fingers on or near the object, backed off to the retreat."""
+        if self.phase not in TERMINAL and self.phase not in (Phase.IDLE, Phase.RETREAT, Phase.RETURN):
+            self._fail(now, cause, reason)
 
     def _fail(self, now: float, cause: str, reason: str) -> None:
         """A failure with the fingers on or near the object: open the hand away from it, then go back."""

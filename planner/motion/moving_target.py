@@ -22,6 +22,9 @@ from planner.motion.whole_body_ik import WholeBodyIK
 
 FOLLOWED = ("approach_via", "pregrasp", "reach", "closed", "lift", "retreat")
 """The plan's configurations that move with the object (the start, where a failed attempt returns, does not)."""
+AHEAD = {Phase.APPROACH: ("pregrasp", "reach", "lift", "retreat"), Phase.GRASP: ("reach", "lift", "retreat"),
+         Phase.CLOSE: ("closed", "lift", "retreat"), Phase.LIFT: ("lift", "retreat")}
+"""Per followed phase, the configurations the attempt may still go to (a failure backs off to the retreat)."""
 
 
 class ObjectMotion:
@@ -81,6 +84,7 @@ class FollowedPlan:
         """anchor: the object's position (base frame) the plan was made for."""
         self.ik, self.config = ik, config
         self.arm = np.array([ik.joint_names.index(n) for n in ik.arm_joints])
+        self.limited = ""
         self._linearised(plan, np.asarray(anchor, dtype=float))
 
     def _linearised(self, plan: GraspPlan, position: np.ndarray) -> None:
@@ -107,14 +111,19 @@ class FollowedPlan:
     def _shifted(self, base: GraspPlan, displacement: np.ndarray) -> GraspPlan:
         twist = np.concatenate([displacement, np.zeros(3)])
         moved = {}
+        self.limited = ""
         for name, gain in self._gains.items():
             q = getattr(base, name).copy()
-            q[self.arm] = np.clip(q[self.arm] + gain @ twist, self.ik.lower[self.arm], self.ik.upper[self.arm])
+            wanted = q[self.arm] + gain @ twist
+            q[self.arm] = np.clip(wanted, self.ik.lower[self.arm], self.ik.upper[self.arm])
+            if not self.limited and not np.allclose(q[self.arm], wanted, rtol=0.0, atol=1e-9):
+                self.limited = name
             moved[name] = q
         return replace(base, **moved)
 
     def at(self, position: np.ndarray) -> GraspPlan:
-        """The plan for the object at `position` (base frame)."""
+        """The plan for the object at `position` (base frame); `limited` then names the first configuration
+        whose arm joints hit a limit on the way there ("" if none did)."""
         displacement = np.asarray(position, dtype=float) - self._position
         while (distance := np.linalg.norm(displacement)) > self.config.relinearise:  # small steps: the model is linear
             step = displacement * self.config.relinearise / distance
@@ -149,13 +158,28 @@ class ObjectFollower:
         """After a failed attempt: the object's motion as seen from now on."""
         self.motion, self.plan = ObjectMotion(self.config), None
 
-    def update(self, executor: GraspExecutor, now_ns: int) -> None:
-        """Once per control cycle, before the executor's update."""
+    def update(self, executor: GraspExecutor, now_ns: int, now: float, check=None) -> None:
+        """Once per control cycle, before the executor's update (`now`: the executor's clock). `check`: the
+        drivers' workspace check (joint name -> position -> "" or why; core.safety.palm_workspace_check). An
+        object carried where the arm cannot follow - a joint at its limit, or a palm the drivers would refuse,
+        on a configuration still ahead - ends the attempt (`out_of_reach`, the hand backed off from the last
+        plan that could be followed) instead of a refused command."""
         if self.plan is None or executor.phase not in FOLLOWED_PHASES:
             return
         if executor.phase != Phase.APPROACH:
             self.motion.freeze()
         where = self.motion.predict(now_ns)
-        if where is not None:
-            executor.retarget(self.plan.at(where))
+        if where is None:
+            return
+        moved = self.plan.at(where)
+        ahead = AHEAD[executor.phase]
+        why = f"the {self.plan.limited} has a joint at its limit" if self.plan.limited in ahead else ""
+        for name in ahead if check is not None and not why else ():
+            if (outside := check(dict(zip(self.ik.joint_names, map(float, getattr(moved, name)))))):
+                why = f"the {name} would put the {outside}"
+                break
+        if why:
+            executor.give_up(now, "out_of_reach", f"the object moved out of reach: {why}")
+        else:
+            executor.retarget(moved)
 

@@ -83,7 +83,7 @@ it over leaves the next one a harder object)."""
 
 class MotionNode(Node):
     """The final verdict goes to /status as event `verdict`, "<outcome>: <why>", outcome one of lifted,
-    no_feasible_grasp, no_contact, slipped, timeout, fault, object_lost."""
+    no_feasible_grasp, no_contact, slipped, timeout, fault, object_lost, out_of_reach (a moving object)."""
 
     Params = MotionParams
     inputs = {"arm_state": JointState, "hand_state": JointState, "grasps": GraspCandidates, "object_pose": Transforms,
@@ -380,7 +380,7 @@ class MotionNode(Node):
             return
         height = float(self.object_pose[2, 3]) if self.object_pose is not None else None
         if self.follower is not None:
-            self.follower.update(self.executor, self.io.now_ns())
+            self.follower.update(self.executor, self.io.now_ns(), now, self.guard.workspace)
         ended = self.executor.outcome
         target = self.executor.update(now, q, height)
         self.cycle += 1
