@@ -365,3 +365,24 @@ def test_an_object_carried_out_of_reach_ends_the_attempt_before_a_command_is_ref
     assert executor.outcome.verdict == "out_of_reach", executor.transitions
     assert "the object moved out of reach" in executor.outcome.reason and "outside the workspace box" in executor.outcome.reason
     assert [t.target for t in executor.transitions][-3:] == [Phase.RETREAT, Phase.RETURN, Phase.FAILED]
+
+
+def test_a_moving_target_given_its_velocity_is_trailed_far_less_than_one_approached_to_rest(assembly):
+    limits = JointLimits.from_joints(assembly.joints)
+    start = np.array(assembly.home(), dtype=float)
+    velocity = np.zeros(len(start))
+    velocity[0] = 0.1  # rad/s, the shoulder following a conveyor
+    lag = {}
+    for given in (False, True):
+        trajectory = OnlineTrajectory(limits, 1.0 / 120.0, start)
+        for k in range(1, 361):  # 3 s, re-targeted every cycle
+            target = start + velocity * k / 120.0
+            trajectory.set_target(target, velocity=velocity if given else None, synchronised=False)
+            state = trajectory.step()
+            assert (np.abs(state.velocity) <= limits.velocity + 1e-9).all()
+        lag[given] = float(target[0] - state.position[0])
+    assert lag[False] > 0.002 and abs(lag[True]) < lag[False] / 4, lag
+    trajectory.come_to_rest()  # the target stops moving: arrive there at rest
+    for _ in range(240):
+        state = trajectory.step()
+    assert state.finished and np.allclose(state.velocity, 0.0) and np.allclose(state.position, target, atol=1e-6)

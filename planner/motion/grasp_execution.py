@@ -289,6 +289,8 @@ class GraspExecutor:
             self.trajectory.set_target(target, speed)
         elif phase in (Phase.ABORTED,):
             self.trajectory.stop()
+        else:  # the hold: where the lift went, no longer moving with a followed object
+            self.trajectory.come_to_rest()
 
     def give_up(self, now: float, cause: str, reason: str) -> None:
         """End a running attempt from outside (the object moved out of reach): as a failure of `cause` with the
@@ -310,25 +312,29 @@ class GraspExecutor:
         else:
             self._go(now, Phase.APPROACH, "start: to the pre-grasp", self.plan.pregrasp)
 
-    def retarget(self, plan: GraspPlan) -> None:
+    def retarget(self, plan: GraspPlan, rates: dict[str, np.ndarray] | None = None) -> None:
         """The plan moved with the object (planner.motion.moving_target.FollowedPlan): the trajectory heads for
         the moved configuration of the phase it is in - the approach, the reach, the close and the lift (the
         object's foot rides the conveyor until the lift has raised it off; a hand that stopped there would tip it
-        out of the fingers); in the hold the object is in the hand."""
+        out of the fingers); in the hold the object is in the hand. `rates`: per configuration of the plan, its
+        joint velocity while it moves with the object, for the trajectory to arrive moving with it."""
         self.plan = plan
         speed = 1.0
         if self.phase == Phase.APPROACH:
-            target = plan.approach_via if self._via else plan.pregrasp
+            name = "approach_via" if self._via else "pregrasp"
+            target = getattr(plan, name)
         elif self.phase == Phase.GRASP:
-            target = plan.reach
+            name, target = "reach", plan.reach
         elif self.phase == Phase.CLOSE and not self._blocked_reach:
             self._closing[self.arm] = plan.closed[self.arm]
-            target = self._closing
+            name, target = "closed", self._closing
         elif self.phase == Phase.LIFT:
-            target, speed = self._lift_target(), self.config.lift_speed
+            name, target, speed = "lift", self._lift_target(), self.config.lift_speed
         else:
             return
-        self.trajectory.set_target(target, speed)
+        # the approach and the reach keep their straight lines; the fingers' close and the lift need not
+        self.trajectory.set_target(target, speed, None if rates is None else rates.get(name),
+                                   synchronised=self.phase in (Phase.APPROACH, Phase.GRASP))
 
     def _arrived(self, measured: np.ndarray, now: float = 0.0) -> bool:
         s = self.trajectory.state

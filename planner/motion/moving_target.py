@@ -1,6 +1,6 @@
 """Keeping a grasp plan on a moving object: the object's velocity fitted to its tracked positions, and the
 plan's configurations moved with it by differential IK, cheap enough to re-target the trajectory every
-control cycle.
+control cycle, with the joint velocities that move with the object as the trajectory's target velocity.
 
 The model is a translating object (a conveyor, T(R,O) Sec. IV-E's constant-velocity case): the grasp, planned
 on the object where it was seen, keeps its place and orientation relative to the object while the object
@@ -121,6 +121,16 @@ class FollowedPlan:
             moved[name] = q
         return replace(base, **moved)
 
+    def rates(self, velocity: np.ndarray) -> dict[str, np.ndarray]:
+        """Per followed configuration, its joint velocity (all joints) while the object moves at `velocity`."""
+        twist = np.concatenate([velocity, np.zeros(3)])
+        out = {}
+        for name, gain in self._gains.items():
+            rate = np.zeros(len(self.ik.joint_names))
+            rate[self.arm] = gain @ twist
+            out[name] = rate
+        return out
+
     def at(self, position: np.ndarray) -> GraspPlan:
         """The plan for the object at `position` (base frame); `limited` then names the first configuration
         whose arm joints hit a limit on the way there ("" if none did)."""
@@ -181,5 +191,5 @@ class ObjectFollower:
         if why:
             executor.give_up(now, "out_of_reach", f"the object moved out of reach: {why}")
         else:
-            executor.retarget(moved)
+            executor.retarget(moved, self.plan.rates(self.motion.velocity()))
 

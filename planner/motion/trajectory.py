@@ -92,14 +92,30 @@ class OnlineTrajectory:
     def state(self) -> TrajectoryState:
         return self._state
 
-    def set_target(self, target: np.ndarray, speed: float = 1.0) -> None:
+    def set_target(self, target: np.ndarray, speed: float = 1.0, velocity: np.ndarray | None = None,
+                   synchronised: bool = True) -> None:
         """Re-plan towards `target` from the current motion state (continuous in position, velocity, acceleration),
-        at `speed` (0-1] of the velocity limits (a slow lift)."""
+        at `speed` (0-1] of the velocity limits (a slow lift), arriving at rest or, for a target that moves (a
+        plan following a moving object, re-targeted every cycle), at its `velocity` (capped at 90 % of the
+        speed's limits): a target approached to rest is trailed by the distance it takes to brake. Not
+        `synchronised`, each joint goes on its own time-optimal way: an arm following a moving object while
+        the fingers close is not held back to the fingers' pace."""
         if not 0.0 < speed <= 1.0:
             raise TrajectoryError(f"speed must be in (0, 1], got {speed}")
         self.target = _check_target(self.limits, target).copy()
         self._input.target_position = self.target.tolist()
         self._input.max_velocity = (speed * self.limits.velocity).tolist()
+        self._input.synchronization = Synchronization.Phase if synchronised else Synchronization.No
+        if velocity is None:
+            self._input.target_velocity = [0.0] * len(self.target)
+        else:
+            cap = 0.9 * speed * self.limits.velocity
+            self._input.target_velocity = np.clip(np.asarray(velocity, dtype=float), -cap, cap).tolist()
+
+    def come_to_rest(self) -> None:
+        """Keep the target, but arrive there at rest, all joints together (a target that stopped moving)."""
+        self._input.target_velocity = [0.0] * len(self.target)
+        self._input.synchronization = Synchronization.Phase
 
     def step(self) -> TrajectoryState:
         """Advance one control period."""
