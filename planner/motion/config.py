@@ -64,3 +64,6 @@ class FollowConfig:
     """Tracked poses in the window before there is a velocity (and a plan)."""
     relinearise: float = 0.01
     """m of object travel after which the differential IK that moves the plan is linearised anew."""
+    lookahead_s: float = 0.5
+    """An attempt whose plan would leave the drivers' workspace where the object will be this far ahead ends
+    (out of reach) while the arm still has the time to turn away."""

@@ -131,6 +131,11 @@ class FollowedPlan:
             out[name] = rate
         return out
 
+    def ahead(self, position: np.ndarray) -> GraspPlan:
+        """The plan for the object at `position` by the current linearisation alone (a look ahead, which leaves
+        the linearisation where `at` put it)."""
+        return self._shifted(self._base, np.asarray(position, dtype=float) - self._position)
+
     def at(self, position: np.ndarray) -> GraspPlan:
         """The plan for the object at `position` (base frame); `limited` then names the first configuration
         whose arm joints hit a limit on the way there ("" if none did)."""
@@ -172,8 +177,9 @@ class ObjectFollower:
         """Once per control cycle, before the executor's update (`now`: the executor's clock). `check`: the
         drivers' workspace check (joint name -> position -> "" or why; core.safety.palm_workspace_check). An
         object carried where the arm cannot follow - a joint at its limit, or a palm the drivers would refuse,
-        on a configuration still ahead - ends the attempt (`out_of_reach`, the hand backed off from the last
-        plan that could be followed) instead of a refused command."""
+        on a configuration still ahead, now or where the object will be `lookahead_s` from now (the trajectory
+        needs the time to turn away) - ends the attempt (`out_of_reach`, the hand backed off from the last plan
+        that could be followed) instead of a refused command."""
         if self.plan is None or executor.phase not in FOLLOWED_PHASES:
             return
         if executor.phase != Phase.APPROACH:
@@ -184,10 +190,12 @@ class ObjectFollower:
         moved = self.plan.at(where)
         ahead = AHEAD[executor.phase]
         why = f"the {self.plan.limited} has a joint at its limit" if self.plan.limited in ahead else ""
-        for name in ahead if check is not None and not why else ():
-            if (outside := check(dict(zip(self.ik.joint_names, map(float, getattr(moved, name)))))):
-                why = f"the {name} would put the {outside}"
-                break
+        if check is not None and not why:
+            later = self.plan.ahead(where + self.motion.velocity() * self.config.lookahead_s)
+            why = next((f"the {name} would put the {outside}{soon}"
+                        for plan, soon in ((moved, ""), (later, f" in {self.config.lookahead_s:.1f} s"))
+                        for name in ahead
+                        if (outside := check(dict(zip(self.ik.joint_names, map(float, getattr(plan, name))))))), "")
         if why:
             executor.give_up(now, "out_of_reach", f"the object moved out of reach: {why}")
         else:
