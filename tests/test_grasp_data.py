@@ -13,7 +13,7 @@ from planner.grasp_data.dataset import DatasetError, ObjectGrasps, list_shards, 
 from planner.grasp_data.loader import GraspDataset, visible_points
 from planner.grasp_data.object_field import ObjectField
 from planner.grasp_data.pipeline import generate
-from planner.grasp_data.synthesis import GraspSynthesizer, SynthesisConfig
+from planner.grasp_data.synthesis import GraspSynthesizer, SynthesisConfig, net_wrench_energy
 from sim_twin.evaluate import RefiningValidator
 
 SMALL = SynthesisConfig(batch=6, iterations=60)
@@ -55,17 +55,12 @@ def test_energy_decreases_and_hands_start_facing_the_object(hand):
 def test_force_closure_energy_is_zero_for_a_balanced_grip(hand):
     """Four contacts at tetrahedron vertices of a sphere, pushing to its centre: no net wrench."""
     shape = named_object("sphere")
-    synth = GraspSynthesizer(hand, SMALL)
     field = ObjectField(shape)
     r = shape.size[0]
     x = torch.tensor([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], dtype=torch.float32) / np.sqrt(3) * r
-    n = field.normals(x)
-    force = -n
-    wrench = torch.cat([force.sum(0), torch.cross(x, force, dim=-1).sum(0)])
-    assert wrench.norm() < 1e-5
+    assert net_wrench_energy(x, field.normals(x)) < 1e-10
     one_sided = x.abs()  # all on one octant: a net push remains
-    force = -field.normals(one_sided)
-    assert force.sum(0).norm() > 1.0
+    assert net_wrench_energy(one_sided, field.normals(one_sided)) > 1.0
 
 
 def test_pipeline_writes_resumable_consistent_shards(dataset, hand):

@@ -85,6 +85,14 @@ class SynthesisResult:
     terms: dict[str, torch.Tensor]  # (B,) each, unweighted
 
 
+def net_wrench_energy(points: torch.Tensor, normals: torch.Tensor) -> torch.Tensor:
+    """E_fc for contacts (..., K, 3) with outward unit normals: the squared net wrench of unit forces pushing
+    into the object at each contact (torques about the object frame's origin); 0 for a balanced grip."""
+    force = -normals
+    wrench = torch.cat([force.sum(-2), torch.cross(points, force, dim=-1).sum(-2)], dim=-1)
+    return wrench.square().sum(-1)
+
+
 class GraspSynthesizer:
     def __init__(self, hand: HandModel, config: SynthesisConfig = SynthesisConfig()):
         self.hand, self.config = hand, config
@@ -161,10 +169,7 @@ class GraspSynthesizer:
         candidates = self.hand.contact_candidates(poses)  # (B, C, 3)
         x = gather_points(candidates, contacts)  # (B, K, 3)
         d = field.sdf(x)
-        n = field.normals(x).detach()
-        force = -n  # unit normal forces pushing into the object
-        wrench = torch.cat([force.sum(1), torch.cross(x, force, dim=-1).sum(1)], dim=-1)
-        e_fc = wrench.square().sum(-1)
+        e_fc = net_wrench_energy(x, field.normals(x).detach())
         e_dis = d.abs().sum(-1)
         e_pen_obj = (-self.hand.signed_distance(object_points.expand(q.shape[0], -1, -1), poses)).clamp(min=0).sum(-1)
         surface = self.hand.surface_points(poses)
