@@ -338,10 +338,13 @@ def test_a_followed_plan_moves_every_palm_with_the_object_and_keeps_its_orientat
     for name in ("pregrasp", "reach", "closed", "lift", "retreat"):
         before = ik.forward(getattr(plan_, name), [palm])[palm]
         after = ik.forward(getattr(moved, name), [palm])[palm]
-        assert np.linalg.norm(after[:3, 3] - before[:3, 3] - [0.0, 0.15, 0.0]) < 0.01, name
+        assert np.linalg.norm(after[:3, 3] - before[:3, 3] - [0.0, 0.15, 0.0]) < 0.003, name
         turn = np.degrees(np.arccos(np.clip((np.trace(after[:3, :3] @ before[:3, :3].T) - 1) / 2, -1, 1)))
-        assert turn < 2.0, name
+        assert turn < 1.0, name
     assert np.array_equal(moved.start, plan_.start)  # a failed attempt returns where it began
+    assert followed.strayed == {}
+    followed.at(np.array([0.5, 0.45, 0.06]))  # past the arm's reach for this grasp: said, not silently wrong
+    assert "reach" in followed.strayed and followed.strayed["reach"] > 0.005
 
 
 def test_a_cylinder_riding_a_conveyor_is_picked_when_the_plan_follows_it_and_missed_when_not(assembly, ik):

@@ -64,6 +64,12 @@ class FollowConfig:
     """Tracked poses in the window before there is a velocity (and a plan)."""
     relinearise: float = 0.01
     """m of object travel after which the differential IK that moves the plan is linearised anew."""
+    follow_tolerance: float = 0.005
+    """m: a configuration still ahead whose palm the differential IK no longer keeps this close to where the
+    moving plan wants it (the arm at the edge of its reach) ends the attempt (out of reach)."""
+    lift_follow_s: float = 0.5
+    """s the lift keeps following the object (its foot rides the conveyor until the lift has raised it off);
+    then it heads, at rest, for where the lift target was (the object in the hand moves no further)."""
     lookahead_s: float = 0.5
     """An attempt whose plan would leave the drivers' workspace where the object will be this far ahead ends
     (out of reach) while the arm still has the time to turn away."""

@@ -265,6 +265,11 @@ class GraspExecutor:
         self._blocked_reach = False
 
     @property
+    def entered(self) -> float:
+        """When the current phase began (the executor's clock)."""
+        return self._entered
+
+    @property
     def outcome(self) -> Outcome | None:
         """How the attempt ended; None while it runs (returning to the start after a failure included)."""
         if self.phase not in TERMINAL:

@@ -78,22 +78,45 @@ class ObjectMotion:
 class FollowedPlan:
     """A grasp plan moved with a translating object: each followed configuration's arm joints shifted by the
     damped pseudo-inverse of its palm Jacobian applied to (displacement, no rotation), linearised anew each
-    `relinearise` metres of travel, the hand joints as planned."""
+    `relinearise` metres of travel, the hand joints as planned. At each linearisation the palm's true pose is
+    checked against where the plan wants it: near the edge of the arm's reach the damped steps stop moving the
+    palm there (`strayed`)."""
 
     def __init__(self, ik: WholeBodyIK, plan: GraspPlan, anchor: np.ndarray, config: FollowConfig = FollowConfig()):
         """anchor: the object's position (base frame) the plan was made for."""
         self.ik, self.config = ik, config
         self.arm = np.array([ik.joint_names.index(n) for n in ik.arm_joints])
         self.limited = ""
-        self._linearised(plan, np.asarray(anchor, dtype=float))
+        self.strayed: dict[str, float] = {}
+        """Followed configurations whose palm is off where the plan wants it by more than `follow_tolerance`
+        (m, position; a rotation counts 1 cm a 0.1 rad), at the last linearisation."""
+        self._anchor = np.asarray(anchor, dtype=float).copy()
+        palm = ik.assembly.palm_link
+        self._wanted = {name: ik.forward(getattr(plan, name), [palm])[palm] for name in FOLLOWED
+                        if getattr(plan, name) is not None}
+        self._linearised(plan, self._anchor)
 
     def _linearised(self, plan: GraspPlan, position: np.ndarray) -> None:
-        self._base, self._position = plan, position.copy()
-        self._gains = {name: self._inverse_jacobian(getattr(plan, name)) for name in FOLLOWED
-                       if getattr(plan, name) is not None}
+        """Linearise at `plan` for the object at `position`, each configuration first stepped back (one Newton
+        step) onto the palm pose the plan wants there: the linear steps' small errors do not pile up."""
+        from scipy.spatial.transform import Rotation
 
-    def _inverse_jacobian(self, q: np.ndarray, eps: float = 1e-5, damping: float = 1e-4) -> np.ndarray:
-        """(arm joints, 6) damped least-squares inverse of the palm's (linear, angular) Jacobian at q."""
+        moved, self._gains, self.strayed = {}, {}, {}
+        for name, wanted in self._wanted.items():
+            q = getattr(plan, name).copy()
+            gain, here = self._inverse_jacobian(q)
+            error = np.concatenate([wanted[:3, 3] + (position - self._anchor) - here[:3, 3],
+                                    Rotation.from_matrix(wanted[:3, :3] @ here[:3, :3].T).as_rotvec()])
+            off = float(np.linalg.norm(error[:3]) + 0.1 * np.linalg.norm(error[3:]))
+            if off > self.config.follow_tolerance:
+                self.strayed[name] = off
+            q[self.arm] = np.clip(q[self.arm] + gain @ error, self.ik.lower[self.arm], self.ik.upper[self.arm])
+            moved[name], self._gains[name] = q, gain
+        self._base, self._position = replace(plan, **moved), position.copy()
+
+    def _inverse_jacobian(self, q: np.ndarray, eps: float = 1e-5, damping: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
+        """(arm joints, 6) damped least-squares inverse of the palm's (linear, angular) Jacobian at q, and the
+        palm's pose there."""
         from scipy.spatial.transform import Rotation
 
         palm = self.ik.assembly.palm_link
@@ -106,7 +129,7 @@ class FollowedPlan:
             turn = Rotation.from_matrix(there[:3, :3] @ here[:3, :3].T).as_rotvec()
             columns.append(np.concatenate([there[:3, 3] - here[:3, 3], turn]) / eps)
         jacobian = np.stack(columns, axis=1)
-        return jacobian.T @ np.linalg.inv(jacobian @ jacobian.T + damping * np.eye(6))
+        return jacobian.T @ np.linalg.inv(jacobian @ jacobian.T + damping * np.eye(6)), here
 
     def _shifted(self, base: GraspPlan, displacement: np.ndarray) -> GraspPlan:
         twist = np.concatenate([displacement, np.zeros(3)])
@@ -182,6 +205,9 @@ class ObjectFollower:
         that could be followed) instead of a refused command."""
         if self.plan is None or executor.phase not in FOLLOWED_PHASES:
             return
+        if executor.phase == Phase.LIFT and now - executor.entered > self.config.lift_follow_s:
+            executor.trajectory.come_to_rest()  # off the conveyor: the rest of the lift goes straight up
+            return
         if executor.phase != Phase.APPROACH:
             self.motion.freeze()
         where = self.motion.predict(now_ns)
@@ -190,6 +216,10 @@ class ObjectFollower:
         moved = self.plan.at(where)
         ahead = AHEAD[executor.phase]
         why = f"the {self.plan.limited} has a joint at its limit" if self.plan.limited in ahead else ""
+        strayed = next((name for name in ahead if name in self.plan.strayed), None)
+        if strayed and not why:
+            why = (f"the arm cannot follow it there (the {strayed}'s palm {1e3 * self.plan.strayed[strayed]:.0f} mm "
+                   "off the plan's)")
         if check is not None and not why:
             later = self.plan.ahead(where + self.motion.velocity() * self.config.lookahead_s)
             why = next((f"the {name} would put the {outside}{soon}"
