@@ -389,3 +389,14 @@ def test_a_moving_target_given_its_velocity_is_trailed_far_less_than_one_approac
     for _ in range(240):
         state = trajectory.step()
     assert state.finished and np.allclose(state.velocity, 0.0) and np.allclose(state.position, target, atol=1e-6)
+
+
+def test_a_grasp_the_arm_could_not_follow_where_the_object_is_going_is_not_started(ik):
+    plan_ = plan_grasp(ik, side_grasp(ik, (0.5, -0.1)), ik.home, GraspPlanConfig(lift_height=0.10))
+    for speed, followable in ((0.05, True), (0.2, False)):  # 15 cm in 3 s: reachable; 60 cm (to y = 0.5): not
+        follower = ObjectFollower(ik)
+        for k in range(6):
+            follower.seen(k * 200_000_000, np.array([0.5, -0.1 + speed * 0.2 * k, 0.06]))
+        why = follower.followable(plan_, np.array([0.5, -0.1 + speed, 0.06]))
+        assert (why == "") == followable, why
+    assert why.startswith("cannot follow the object for 3 s (60 cm): the reach")

@@ -67,9 +67,17 @@ class FollowConfig:
     follow_tolerance: float = 0.005
     """m: a configuration still ahead whose palm the differential IK no longer keeps this close to where the
     moving plan wants it (the arm at the edge of its reach) ends the attempt (out of reach)."""
+    limit_avoidance: float = 0.1
+    """Share of the way to the middle of their ranges the arm's joints are pulled at each linearisation, in the
+    null space of the palm's pose (the seventh joint's freedom): without it a plan at the edge of a joint's
+    range could not follow the object 4 cm."""
     lift_follow_s: float = 0.5
     """s the lift keeps following the object (its foot rides the conveyor until the lift has raised it off);
     then it heads, at rest, for where the lift target was (the object in the hand moves no further)."""
+    plan_horizon_s: float = 3.0
+    """A candidate is executed only if its plan can follow the object this long at its velocity (the approach,
+    the reach and the close take 2-3 s): grasps at the edge of the arm's reach where the object is going are
+    skipped."""
     lookahead_s: float = 0.5
     """An attempt whose plan would leave the drivers' workspace where the object will be this far ahead ends
     (out of reach) while the arm still has the time to turn away."""

@@ -96,27 +96,35 @@ class FollowedPlan:
                         if getattr(plan, name) is not None}
         self._linearised(plan, self._anchor)
 
-    def _linearised(self, plan: GraspPlan, position: np.ndarray) -> None:
-        """Linearise at `plan` for the object at `position`, each configuration first stepped back (one Newton
-        step) onto the palm pose the plan wants there: the linear steps' small errors do not pile up."""
+    def _linearised(self, plan: GraspPlan, position: np.ndarray, newton_steps: int = 3) -> None:
+        """Linearise at `plan` for the object at `position`, each configuration first brought back (Newton steps)
+        onto the palm pose the plan wants there: the linear steps' small errors do not pile up, and what is left
+        after them is the arm not reaching (`strayed`)."""
         from scipy.spatial.transform import Rotation
 
         moved, self._gains, self.strayed = {}, {}, {}
         for name, wanted in self._wanted.items():
             q = getattr(plan, name).copy()
-            gain, here = self._inverse_jacobian(q)
-            error = np.concatenate([wanted[:3, 3] + (position - self._anchor) - here[:3, 3],
-                                    Rotation.from_matrix(wanted[:3, :3] @ here[:3, :3].T).as_rotvec()])
-            off = float(np.linalg.norm(error[:3]) + 0.1 * np.linalg.norm(error[3:]))
+            for step in range(newton_steps):
+                gain, jacobian, here = self._inverse_jacobian(q)
+                error = np.concatenate([wanted[:3, 3] + (position - self._anchor) - here[:3, 3],
+                                        Rotation.from_matrix(wanted[:3, :3] @ here[:3, :3].T).as_rotvec()])
+                off = float(np.linalg.norm(error[:3]) + 0.1 * np.linalg.norm(error[3:]))
+                if off < 1e-4 or step == newton_steps - 1:
+                    break
+                # the arm's seventh joint, unused by the palm's pose, moves the others away from their limits
+                middle = (self.ik.lower[self.arm] + self.ik.upper[self.arm]) / 2
+                spare = (np.eye(len(self.arm)) - gain @ jacobian) @ (self.config.limit_avoidance * (middle - q[self.arm]))
+                q[self.arm] = np.clip(q[self.arm] + gain @ error + spare, self.ik.lower[self.arm], self.ik.upper[self.arm])
             if off > self.config.follow_tolerance:
                 self.strayed[name] = off
-            q[self.arm] = np.clip(q[self.arm] + gain @ error, self.ik.lower[self.arm], self.ik.upper[self.arm])
             moved[name], self._gains[name] = q, gain
         self._base, self._position = replace(plan, **moved), position.copy()
 
-    def _inverse_jacobian(self, q: np.ndarray, eps: float = 1e-5, damping: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
-        """(arm joints, 6) damped least-squares inverse of the palm's (linear, angular) Jacobian at q, and the
-        palm's pose there."""
+    def _inverse_jacobian(self, q: np.ndarray, eps: float = 1e-5,
+                          damping: float = 1e-4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(arm joints, 6) damped least-squares inverse of the palm's (linear, angular) Jacobian at q, the
+        Jacobian (6, arm joints) and the palm's pose there."""
         from scipy.spatial.transform import Rotation
 
         palm = self.ik.assembly.palm_link
@@ -129,7 +137,7 @@ class FollowedPlan:
             turn = Rotation.from_matrix(there[:3, :3] @ here[:3, :3].T).as_rotvec()
             columns.append(np.concatenate([there[:3, 3] - here[:3, 3], turn]) / eps)
         jacobian = np.stack(columns, axis=1)
-        return jacobian.T @ np.linalg.inv(jacobian @ jacobian.T + damping * np.eye(6)), here
+        return jacobian.T @ np.linalg.inv(jacobian @ jacobian.T + damping * np.eye(6)), jacobian, here
 
     def _shifted(self, base: GraspPlan, displacement: np.ndarray) -> GraspPlan:
         twist = np.concatenate([displacement, np.zeros(3)])
@@ -187,6 +195,22 @@ class ObjectFollower:
     def ready(self) -> bool:
         """Whether the object's motion is known (a plan may start)."""
         return self.motion.velocity() is not None
+
+    def followable(self, plan: GraspPlan, anchor: np.ndarray) -> str:
+        """Why `plan`, made for the object at `anchor`, could not follow it for `plan_horizon_s` at its
+        velocity ("" if it could): a grasp at the edge of the arm's reach, where the object is going, is no
+        grasp to start on a moving object."""
+        velocity = self.motion.velocity()
+        if velocity is None or not np.linalg.norm(velocity) * self.config.plan_horizon_s > self.config.relinearise:
+            return ""
+        trial = FollowedPlan(self.ik, plan, anchor, self.config)
+        trial.at(np.asarray(anchor, dtype=float) + velocity * self.config.plan_horizon_s)
+        reason = (f"the {trial.limited} at a joint limit" if trial.limited else
+                  ", ".join(f"the {name}'s palm {1e3 * off:.0f} mm off" for name, off in trial.strayed.items()))
+        if not reason:
+            return ""
+        travel = 100 * np.linalg.norm(velocity) * self.config.plan_horizon_s
+        return f"cannot follow the object for {self.config.plan_horizon_s:.0f} s ({travel:.0f} cm): {reason}"
 
     def start(self, plan: GraspPlan, anchor: np.ndarray) -> None:
         """An attempt on `plan`, made for the object at `anchor` (base frame)."""

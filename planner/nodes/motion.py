@@ -258,6 +258,11 @@ class MotionNode(Node):
                 self.io.report(Level.WARNING, "grasp_unplannable", f"candidate {r.index}: path {blocked}")
                 why["path"] += 1
                 continue
+            stuck = self.follower.followable(plan, self.object_pose[:3, 3]) if self.follower is not None else ""
+            if stuck:
+                self.io.report(Level.WARNING, "grasp_unplannable", f"candidate {r.index}: {stuck}")
+                why["cannot follow"] += 1
+                continue
             yield r, plan
 
     def _choose(self, plannable, grasps: GraspCandidates, why):
