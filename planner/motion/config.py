@@ -67,10 +67,6 @@ class FollowConfig:
     follow_tolerance: float = 0.005
     """m: a configuration still ahead whose palm the differential IK no longer keeps this close to where the
     moving plan wants it (the arm at the edge of its reach) ends the attempt (out of reach)."""
-    limit_avoidance: float = 0.1
-    """Share of the way to the middle of their ranges the arm's joints are pulled at each linearisation, in the
-    null space of the palm's pose (the seventh joint's freedom): without it a plan at the edge of a joint's
-    range could not follow the object 4 cm."""
     lift_follow_s: float = 0.5
     """s the lift keeps following the object (its foot rides the conveyor until the lift has raised it off);
     then it heads, at rest, for where the lift target was (the object in the hand moves no further)."""

@@ -106,25 +106,21 @@ class FollowedPlan:
         for name, wanted in self._wanted.items():
             q = getattr(plan, name).copy()
             for step in range(newton_steps):
-                gain, jacobian, here = self._inverse_jacobian(q)
+                gain, here = self._inverse_jacobian(q)
                 error = np.concatenate([wanted[:3, 3] + (position - self._anchor) - here[:3, 3],
                                         Rotation.from_matrix(wanted[:3, :3] @ here[:3, :3].T).as_rotvec()])
                 off = float(np.linalg.norm(error[:3]) + 0.1 * np.linalg.norm(error[3:]))
                 if off < 1e-4 or step == newton_steps - 1:
                     break
-                # the arm's seventh joint, unused by the palm's pose, moves the others away from their limits
-                middle = (self.ik.lower[self.arm] + self.ik.upper[self.arm]) / 2
-                spare = (np.eye(len(self.arm)) - gain @ jacobian) @ (self.config.limit_avoidance * (middle - q[self.arm]))
-                q[self.arm] = np.clip(q[self.arm] + gain @ error + spare, self.ik.lower[self.arm], self.ik.upper[self.arm])
+                q[self.arm] = np.clip(q[self.arm] + gain @ error, self.ik.lower[self.arm], self.ik.upper[self.arm])
             if off > self.config.follow_tolerance:
                 self.strayed[name] = off
             moved[name], self._gains[name] = q, gain
         self._base, self._position = replace(plan, **moved), position.copy()
 
-    def _inverse_jacobian(self, q: np.ndarray, eps: float = 1e-5,
-                          damping: float = 1e-4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(arm joints, 6) damped least-squares inverse of the palm's (linear, angular) Jacobian at q, the
-        Jacobian (6, arm joints) and the palm's pose there."""
+    def _inverse_jacobian(self, q: np.ndarray, eps: float = 1e-5, damping: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
+        """(arm joints, 6) damped least-squares inverse of the palm's (linear, angular) Jacobian at q, and the
+        palm's pose there."""
         from scipy.spatial.transform import Rotation
 
         palm = self.ik.assembly.palm_link
@@ -137,7 +133,7 @@ class FollowedPlan:
             turn = Rotation.from_matrix(there[:3, :3] @ here[:3, :3].T).as_rotvec()
             columns.append(np.concatenate([there[:3, 3] - here[:3, 3], turn]) / eps)
         jacobian = np.stack(columns, axis=1)
-        return jacobian.T @ np.linalg.inv(jacobian @ jacobian.T + damping * np.eye(6)), jacobian, here
+        return jacobian.T @ np.linalg.inv(jacobian @ jacobian.T + damping * np.eye(6)), here
 
     def _shifted(self, base: GraspPlan, displacement: np.ndarray) -> GraspPlan:
         twist = np.concatenate([displacement, np.zeros(3)])
