@@ -51,8 +51,9 @@ class MemorySampler:
         for process in [me, *me.children(recursive=True)]:
             try:
                 cmd = process.cmdline()
+                # a child between fork and exec is still a copy of this process: named once it runs deploy.cli
                 name = (self.me if process.pid == me.pid else cmd[cmd.index("--process") + 1] if "--process" in cmd
-                        else "deploy run" if process.ppid() == me.pid else "")
+                        else "deploy run" if process.ppid() == me.pid and "deploy.cli" in cmd else "")
                 if name:
                     self.peaks[name] = max(self.peaks.get(name, 0.0), process.memory_info().rss / 2**20)
             except (psutil.Error, ValueError, IndexError):
