@@ -341,7 +341,7 @@ class GraspExecutor:
         self.trajectory.set_target(target, speed, None if rates is None else rates.get(name),
                                    synchronised=self.phase in (Phase.APPROACH, Phase.GRASP))
 
-    def _arrived(self, measured: np.ndarray, now: float = 0.0) -> bool:
+    def _arrived(self, measured: np.ndarray, now: float) -> bool:
         s = self.trajectory.state
         close = float(np.abs(measured[self.arm] - self.trajectory.target[self.arm]).max()) < self.config.arm_tolerance
         if not (self.following and self.phase in FOLLOWED_PHASES):

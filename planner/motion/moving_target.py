@@ -29,50 +29,46 @@ AHEAD = {Phase.APPROACH: ("pregrasp", "reach", "lift", "retreat"), Phase.GRASP: 
 
 class ObjectMotion:
     """The tracked object's position and velocity: a least-squares line through its positions of the last
-    `window_s` seconds (capture times on the graph's clock)."""
+    `window_s` seconds (capture times on the graph's clock), fitted once per position seen."""
 
     def __init__(self, config: FollowConfig = FollowConfig()):
         self.config = config
         self._seen: deque[tuple[int, np.ndarray]] = deque()
-        self._frozen: tuple[int, np.ndarray, np.ndarray] | None = None
+        self._line: tuple[int, np.ndarray, np.ndarray] | None = None
+        """(newest capture time, the line's position then, velocity), None until min_poses are in the window."""
+        self._frozen = False
 
     def add(self, stamp_ns: int, position: np.ndarray) -> None:
-        if self._seen and stamp_ns <= self._seen[-1][0]:
+        if self._frozen or (self._seen and stamp_ns <= self._seen[-1][0]):
             return
         self._seen.append((stamp_ns, np.asarray(position, dtype=float).copy()))
         while self._seen and (stamp_ns - self._seen[0][0]) > self.config.window_s * 1e9:
             self._seen.popleft()
+        if len(self._seen) < max(2, self.config.min_poses):
+            self._line = None
+            return
+        t = np.array([s for s, _ in self._seen], dtype=float) / 1e9
+        x = np.stack([p for _, p in self._seen])
+        centred = t - t.mean()
+        velocity = (centred[:, None] * (x - x.mean(0))).sum(0) / (centred**2).sum()
+        # the line's position at the newest capture time: less noisy than the newest position itself
+        self._line = (self._seen[-1][0], x.mean(0) + velocity * centred[-1], velocity)
 
     def velocity(self) -> np.ndarray | None:
-        """m/s in the base frame; None until min_poses positions span the window's fit."""
-        if self._frozen is not None:
-            return self._frozen[2]
-        if len(self._seen) < max(2, self.config.min_poses):
-            return None
-        t = np.array([s for s, _ in self._seen], dtype=float) / 1e9
-        x = np.stack([p for _, p in self._seen])
-        t -= t.mean()
-        return (t[:, None] * (x - x.mean(0))).sum(0) / (t**2).sum()
+        """m/s in the base frame; None until min_poses positions are in the window."""
+        return None if self._line is None else self._line[2]
 
     def predict(self, now_ns: int) -> np.ndarray | None:
-        """The object's position at `now_ns`, extrapolated from the newest fitted position at the velocity."""
-        v = self.velocity()
-        if v is None:
+        """The object's position at `now_ns`, extrapolated from the line's newest position at the velocity."""
+        if self._line is None:
             return None
-        stamp, position = (self._frozen[0], self._frozen[1]) if self._frozen is not None else self._fitted()
-        return position + v * (now_ns - stamp) / 1e9
-
-    def _fitted(self) -> tuple[int, np.ndarray]:
-        """The line's position at the newest capture time (less noisy than the newest position itself)."""
-        t = np.array([s for s, _ in self._seen], dtype=float) / 1e9
-        x = np.stack([p for _, p in self._seen])
-        return self._seen[-1][0], x.mean(0) + self.velocity() * (t[-1] - t.mean())
+        stamp, position, velocity = self._line
+        return position + velocity * (now_ns - stamp) / 1e9
 
     def freeze(self) -> None:
         """Extrapolate from here on, ignoring what the tracker reports (the hand hides the object as it closes:
         the tracked pose then follows the fingers)."""
-        if self._frozen is None and self.velocity() is not None:
-            self._frozen = (*self._fitted(), self.velocity())
+        self._frozen = self._line is not None
 
 
 class FollowedPlan:
