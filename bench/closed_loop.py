@@ -6,7 +6,7 @@ final grasp, in the object's final frame, is judged by the twin's success harnes
 Beside success, how far the grasp target jumps in the world from one update to the next (the palm's turn and
 the wrist's shift): what an arm following the updates has to track.
 
-    python bench/closed_loop.py [--objects 30] [--steps 30] [--workers 2] [--guidance 0.2] [--condition-steps 10] [--candidates 4]
+    python bench/closed_loop.py [--objects 30] [--steps 30] [--workers 2] [--guidance 0.2] [--condition-steps 10] [--refine-steps 10] [--candidates 4]
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from core.object_set import named_object  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
 from planner.grasp_data.loader import object_cloud  # noqa: E402
 from planner.grasp_models import model_checkpoint  # noqa: E402
-from planner.grasp_models.config import FOLLOWING  # noqa: E402
+from planner.grasp_models.config import FOLLOWING, FOLLOWING_REFINE  # noqa: E402
 from planner.grasp_models.inference import GraspGenerator, contact_ranking  # noqa: E402
 from sim_twin.evaluate import evaluate_grasps  # noqa: E402
 from sim_twin.harness import Grasp  # noqa: E402
@@ -65,17 +65,18 @@ def jump(before: np.ndarray, after: np.ndarray) -> tuple[float, float]:
     return float(angle), float(1e3 * np.linalg.norm(after[:3, 3] - before[:3, 3]))
 
 
-def follow(generator: GraspGenerator, cloud: np.ndarray, hand: str, poses: list[np.ndarray], seed: int,
-           candidates: int):
-    """(closed-loop final grasp, open-loop final grasp, the closed loop's target jumps per update): each grasp
-    (wrist 4x4, joints) in the final object frame, each jump (palm deg, wrist mm) in the world."""
-    palm = generator.hands[hand].link_names.index(generator.hands[hand].kinematics.assembly.palm_link)
-    first = best_of(generator, cloud, hand, candidates, seed, None)
+def follow(start: GraspGenerator, updates: GraspGenerator, cloud: np.ndarray, hand: str, poses: list[np.ndarray],
+           seed: int, candidates: int):
+    """(closed-loop final grasp, open-loop final grasp, the closed loop's target jumps per update): the first
+    grasp from `start` (unconditioned, refined in full), every later one from `updates`; each grasp (wrist 4x4,
+    joints) in the final object frame, each jump (palm deg, wrist mm) in the world."""
+    palm = updates.hands[hand].link_names.index(updates.hands[hand].kinematics.assembly.palm_link)
+    first = best_of(start, cloud, hand, candidates, seed, None)
     links, wrist, joints = first.link_poses[0], first.wrist_pose[0], first.joints[0]
     jumps = []
     for k in range(1, len(poses)):
         carried = np.linalg.inv(poses[k]) @ poses[k - 1]  # the previous object frame in the new one
-        update = best_of(generator, cloud, hand, candidates, seed + k, carried @ links)
+        update = best_of(updates, cloud, hand, candidates, seed + k, carried @ links)
         turn, _ = jump(poses[k - 1] @ links[palm], poses[k] @ update.link_poses[0, palm])
         _, shift = jump(poses[k - 1] @ wrist, poses[k] @ update.wrist_pose[0])
         jumps.append((turn, shift))
@@ -98,6 +99,8 @@ def main() -> None:
                         help="t*, the noise level the previous grasp is raised to")
     parser.add_argument("--condition-steps", type=int, default=FOLLOWING.condition_steps,
                         help="DDIM steps over the whole schedule for an update (those at or below t* run)")
+    parser.add_argument("--refine-steps", type=int, default=FOLLOWING_REFINE.iterations,
+                        help="AB-TTA steps per update (planner/grasp_models/config.py FOLLOWING_REFINE)")
     parser.add_argument("--candidates", type=int, default=CANDIDATES,
                         help="grasps proposed per update, the best by contacts and penetration kept")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "closed_loop.json")
@@ -105,7 +108,9 @@ def main() -> None:
     args.checkpoint = model_checkpoint("tro", args.checkpoint, args.hand)
     sampling = replace(FOLLOWING, guidance_strength=args.guidance, condition_t=args.condition_t,
                        condition_steps=args.condition_steps)
-    generator = GraspGenerator.from_checkpoint(args.checkpoint, sampling=sampling)
+    refine = replace(FOLLOWING_REFINE, iterations=args.refine_steps)
+    start = GraspGenerator.from_checkpoint(args.checkpoint)  # the first grasp, from noise
+    generator = GraspGenerator.from_checkpoint(args.checkpoint, sampling=sampling, refine=refine)
     names = generator.hands[args.hand].joint_names
     motions = {"5 cm/s": ConstantVelocity(steps=args.steps), "perturbation": RandomPerturbation(steps=args.steps)}
     ids = [r.id for r in load_object_set().recipes(args.split)][:args.objects]
@@ -113,7 +118,7 @@ def main() -> None:
     for i, object_id in enumerate(tqdm(ids, desc="objects")):
         cloud = object_cloud(named_object(object_id), generator.points, np.random.default_rng(i), False)
         for motion, script in motions.items():
-            closed, opened, steps = follow(generator, cloud, args.hand, script.poses(np.eye(4), seed=i), seed=100 * i,
+            closed, opened, steps = follow(start, generator, cloud, args.hand, script.poses(np.eye(4), seed=i), seed=100 * i,
                                            candidates=args.candidates)
             jumps[motion] += steps
             for loop, (wrist, joints) in (("closed", closed), ("open", opened)):
@@ -135,7 +140,7 @@ def main() -> None:
     mean_closed = float(np.mean([table[f"{m} closed"] for m in motions]))
     print(f"closed loop averaged over both motions: {mean_closed:.1%}")
     record = provenance(args.checkpoint, hand=args.hand, split=args.split, objects=len(ids), steps=args.steps,
-                        sampling=asdict(sampling), candidates=args.candidates)
+                        sampling=asdict(sampling), refine=asdict(refine), candidates=args.candidates)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(dict(record, table=table, closed_mean=mean_closed, continuity=continuity, grasps=rows), indent=1))
     print(f"wrote {args.out}")

@@ -10,7 +10,7 @@ from core.robots.kinematics import pose_matrix
 from planner.grasp_models.config import SamplingConfig
 from planner.grasp_models.sampling import TROSampler
 from planner.grasp_models.schedulers import DDIMScheduler, DDPMScheduler
-from planner.grasp_models.se3 import pose_to_vector, relative_vector, so3_exp, so3_log, vector_to_pose
+from planner.grasp_models.se3 import pose_to_vector, so3_exp, so3_log, vector_to_pose
 from planner.grasp_models.tro_denoiser import DenoiserConfig
 from planner.grasp_models.tro_graph import (
     HandGraphSpec, denormalise_poses, link_link_edges, normalise_poses, object_link_edges, object_nodes,
@@ -45,7 +45,7 @@ def test_edges_are_the_relative_transforms_of_their_nodes():
                 patch = torch.eye(4, dtype=torch.float64)
                 patch[:3, 3] = centres[b, i]  # patch rotation = identity
                 assert torch.allclose(vector_to_pose(e_or[b, j, i]), torch.linalg.inv(patch) @ T[b, j], atol=1e-9)
-    assert torch.allclose(relative_vector(link, link), torch.zeros_like(link), atol=1e-6)
+    assert torch.allclose(e_rr.diagonal(dim1=1, dim2=2), torch.zeros(2, 6, 3, dtype=torch.float64), atol=1e-6)  # a link to itself
 
 
 def test_normalisation_round_trips_and_is_scale_free():
@@ -107,8 +107,9 @@ def test_padding_is_masked(leap_model):
 
     def padded_forward(padded):
         mask = spec.mask.expand(2, -1)
-        return model.denoiser(padded, t, nodes, spec.link_features.expand(2, -1, -1), mask,
-                              object_link_edges(padded, nodes.centres), link_link_edges(padded))
+        context = model.denoiser.context(nodes, spec.link_features.expand(2, -1, -1))
+        return model.denoiser(padded, t, context, mask, object_link_edges(padded, nodes.centres),
+                              link_link_edges(padded))
 
     with torch.no_grad():
         eps = padded_forward(spec.pad(psi))
@@ -120,6 +121,29 @@ def test_padding_is_masked(leap_model):
     assert torch.allclose(eps, eps_junk, atol=1e-5)  # padded slots change nothing
     assert (eps[:, n:] == 0).all()
     assert torch.allclose(trimmed, eps[:, :n], atol=1e-5)
+
+
+def test_the_samplers_traced_step_predicts_the_models_noise_on_its_current_weights():
+    """The sampler runs the denoising step through a trace (per input shape): the same noise as the model's
+    own step, on the model's parameters as they are now (a trace that copied them would keep stale weights
+    after training moved them), with the object side computed once per run."""
+    hand = HandModel(load_assembly("leap"))
+    spec = HandGraphSpec.from_hand_model("leap", hand, 25)
+    torch.manual_seed(1)
+    model = TROGraspModel(TROConfig(denoiser=DenoiserConfig.preset("tiny"), patches=8, neighbours=16),
+                          {"leap": spec}, {"leap": hand.link_names.index("palm_lower")}).eval()
+    cloud, poses = random_grasps(hand, 3, 7)
+    nodes = model.object_nodes(cloud)
+    psi, t = normalise_poses(poses, nodes), torch.tensor([900, 300, 0])
+    sampler = TROSampler(model)
+    with torch.no_grad():
+        before = sampler.predict_noise(psi, t, nodes, model.context(nodes, spec))
+        assert torch.allclose(before, model.predict_noise(psi, t, nodes, spec), atol=1e-6)
+        for p in model.denoiser.parameters():
+            p.mul_(1.5)
+        moved = model.predict_noise(psi, t, nodes, spec)
+        assert torch.allclose(sampler.predict_noise(psi, t, nodes, model.context(nodes, spec)), moved, atol=1e-6)
+        assert not torch.allclose(before, moved, atol=1e-3)
 
 
 def test_a_tiny_model_overfits_a_handful_of_grasps(leap_model):
@@ -166,11 +190,11 @@ def test_a_conditioned_run_denoises_from_t_star_on_its_own_grid(leap_model, monk
     cloud, poses = random_grasps(hand, 2, 5)
     nodes = model.object_nodes(cloud)
     calls = []
-    real = model.predict_noise
-    monkeypatch.setattr(model, "predict_noise", lambda x, t, *a: calls.append(int(t[0])) or real(x, t, *a))
     for condition_steps, expected in ((20, 12), (10, 6)):
         calls.clear()
         sample = TROSampler(model, SamplingConfig(steps=20, condition_t=583, condition_steps=condition_steps))
+        real = sample.predict_noise
+        monkeypatch.setattr(sample, "predict_noise", lambda x, t, *a, real=real: calls.append(int(t[0])) or real(x, t, *a))
         assert torch.isfinite(sample(nodes, "leap", torch.Generator().manual_seed(0), condition=poses)).all()
         assert len(calls) == expected and calls[0] <= 583 and calls[-1] == 0
         calls.clear()

@@ -80,3 +80,9 @@ class ABTTAConfig:
     it (tests/test_refine.py keeps contact there without the margin), and the twin's executor, which lifts
     against gravity, drops hands refined clear of the object: its grasp node runs without the margin
     (planner.nodes.grasping.GraspModelParams.refine)."""
+
+
+FOLLOWING_REFINE = ABTTAConfig(iterations=10)
+"""AB-TTA of a closed loop's update (bench/closed_loop.py, bench/grasp_latency.py): each update starts from the
+previous refined grasp carried with the object, so it has less to correct than a grasp from noise, and a third
+of the steps (10, one re-pick) is a third of the refinement's time, its largest share of an update."""

@@ -1,16 +1,25 @@
 """Sampling T(R,O) grasps: the DDIM loop over a trained model, from noise or from an initial hand status
 noised to t* with the palm orientation guided towards it (paper Sec. III-C, Eq. 16-19). The scheduler is
-built once per sampler; the model only predicts noise."""
+built once per sampler; the model only predicts noise.
+
+At the batch sizes sampling runs (1-16 grasps) a denoising step is bound by the per-op overhead of its ~90
+small layers, not by arithmetic, so the sampler runs the model's step through a graph traced once per input
+shape (`torch.jit.trace`: the same operations on the model's own parameters, executed without Python in
+between; about half the time of the eager step). torch.compile would fuse more but needs a C++ toolchain
+and tens of seconds to compile at start-up, which a lab PC running the graph should not need; 2.13 marks
+the tracer deprecated, not removed."""
 
 from __future__ import annotations
 
 import math
+import warnings
 
 import torch
 
 from planner.grasp_models.config import SamplingConfig
 from planner.grasp_models.schedulers import DDIMScheduler
 from planner.grasp_models.se3 import so3_exp
+from planner.grasp_models.tro_denoiser import DenoiserContext
 from planner.grasp_models.tro_graph import ObjectNodes, denormalise_poses, normalise_poses
 from planner.grasp_models.tro_model import TROGraspModel
 
@@ -20,6 +29,19 @@ class TROSampler:
         self.model, self.config = model, config
         self.scheduler = DDIMScheduler(model.config.diffusion, config.steps, config.noise_scale)
         self.condition_scheduler = DDIMScheduler(model.config.diffusion, config.condition_steps, config.noise_scale)
+        self._traced: dict[tuple, torch.jit.ScriptModule] = {}
+
+    def predict_noise(self, x: torch.Tensor, t: torch.Tensor, nodes: ObjectNodes,
+                      context: DenoiserContext) -> torch.Tensor:
+        """`model.predict_noise` through the graph traced for these shapes (traced on first use)."""
+        key = (tuple(x.shape), tuple(nodes.centres.shape), x.dtype)
+        inputs = (x, t, nodes.centres, context.objects, context.link_geometry,
+                  *(p for pair in context.sources for p in pair))
+        if key not in self._traced:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", DeprecationWarning)  # see the module's docstring
+                self._traced[key] = torch.jit.trace(_DenoiseStep(self.model), inputs, check_trace=False)
+        return self._traced[key](*inputs)
 
     @torch.no_grad()
     def __call__(self, nodes: ObjectNodes, hand: str, generator: torch.Generator | None = None,
@@ -40,9 +62,10 @@ class TROSampler:
             x0_init = normalise_poses(condition.to(nodes.centres), nodes)
             x = ddim.noise_to(x0_init, int(ddim.timesteps[start]), generator)
             palm_target = condition[:, palm, :3, :3].to(nodes.centres)
+        context = model.context(nodes, spec)
         for i in range(start, len(ddim.timesteps)):
             t = int(ddim.timesteps[i])
-            eps = model.predict_noise(x, torch.full((shape[0],), t, device=x.device), nodes, spec)
+            eps = self.predict_noise(x, torch.full((shape[0],), t, device=x.device), nodes, context)
             x0 = None
             if palm_target is not None:
                 strength = cfg.guidance_strength * math.sin(0.5 * math.pi * (i + 1) / len(ddim.timesteps))
@@ -50,6 +73,19 @@ class TROSampler:
                 eps = ddim.eps_from_x0(x, x0, t)
             x = ddim.step(x, eps, i, generator, x0=x0)
         return denormalise_poses(x, nodes)
+
+
+class _DenoiseStep(torch.nn.Module):
+    """`TROGraspModel.denoise_step` over flat tensors, the form a trace takes (a module, so that the trace
+    reads the model's parameters rather than copies of them)."""
+
+    def __init__(self, model: TROGraspModel):
+        super().__init__()
+        self.model = model
+
+    def forward(self, x, t, centres, objects, link_geometry, *sources):
+        pairs = tuple(zip(sources[::2], sources[1::2]))
+        return self.model.denoise_step(x, t, centres, DenoiserContext(objects, pairs, link_geometry))
 
 
 def palm_guidance(x0: torch.Tensor, palm_target: torch.Tensor, palm: int, strength: float) -> torch.Tensor:

@@ -54,10 +54,3 @@ def vector_to_pose(psi: torch.Tensor) -> torch.Tensor:
     out[..., 3, 3] = 1
     return out
 
-
-def relative_vector(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """log(a^-1 b) for poses given as vectors: (..., 6), (..., 6) -> (..., 6)."""
-    ra, rb = so3_exp(a[..., 3:]), so3_exp(b[..., 3:])
-    ra_t = ra.transpose(-1, -2)
-    t = (ra_t @ (b[..., :3] - a[..., :3])[..., None]).squeeze(-1)
-    return torch.cat([t, so3_log(ra_t @ rb)], dim=-1)

@@ -9,6 +9,11 @@ Cost lives in the edge tensors (B x L x P x width). Eq. 12's value projection
 h_V(concat(x_tgt, x_src, E)) is one linear map, so it is computed as
 W_t x_tgt + W_s x_src + W_e E: the node terms once per node, broadcast-added to
 the (narrower) projected edges, instead of projecting every concatenated edge.
+
+Sampling calls the denoiser many times on one object: what depends only on the
+object and the hand (the object tokens, the object->robot keys and source
+values of every layer, the links' geometry tokens) is computed once per call
+of the sampler (`TRODenoiser.context`) and only the link side runs per step.
 """
 
 from __future__ import annotations
@@ -69,6 +74,16 @@ class PatchEncoder(nn.Module):
         return self.net(patches * 4.0).amax(-2)  # patches span ~1/4 of the unit ball: rescale
 
 
+@dataclass(frozen=True)
+class DenoiserContext:
+    """What a denoising step needs of the object and the hand that does not change between steps."""
+
+    objects: torch.Tensor  # (B, P, W) object tokens
+    sources: tuple[tuple[torch.Tensor, torch.Tensor], ...]
+    """Per layer, the object->robot attention's keys (B, P, H, W/H) and source values (B, 1, P, W)."""
+    link_geometry: torch.Tensor  # (B, L, W) b_i, Eq. 3
+
+
 class GraphAttention(nn.Module):
     """Eq. 12 for one (target, source, edge) triple, with the factorised value projection."""
 
@@ -88,12 +103,19 @@ class GraphAttention(nn.Module):
             self.v_to_edge = nn.Linear(width, edge_width)  # edges stay narrow: project V before the edge MLP
             self.edge_mlp = mlp([2 * edge_width, 2 * edge_width, edge_width])
 
-    def forward(self, x_tgt, x_src, edges, src_mask=None):
-        b, nt, ns = x_tgt.shape[0], x_tgt.shape[1], x_src.shape[1]
+    def project_source(self, x_src: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, Ns, W) source nodes -> their keys (B, Ns, H, W/H) and value terms (B, 1, Ns, W)."""
+        b, ns = x_src.shape[:2]
+        return self.k(x_src).view(b, ns, self.heads, self.head_dim), self.v_src(x_src)[:, None]
+
+    def forward(self, x_tgt, x_src, edges, src_mask=None, source=None):
+        """`source`: `project_source(x_src)` when it is already known (x_src is then not read)."""
+        b, nt = x_tgt.shape[:2]
         h, dh = self.heads, self.head_dim
+        k, v_src = self.project_source(x_src) if source is None else source
+        ns = k.shape[1]
         q = self.q(x_tgt).view(b, nt, h, dh)
-        k = self.k(x_src).view(b, ns, h, dh)
-        v = self.v_tgt(x_tgt)[:, :, None] + self.v_src(x_src)[:, None] + self.v_edge(edges)  # (B, Nt, Ns, W)
+        v = self.v_tgt(x_tgt)[:, :, None] + v_src + self.v_edge(edges)  # (B, Nt, Ns, W)
         logits = torch.einsum("bthd,bshd->bhts", q, k) / math.sqrt(dh)
         if src_mask is not None:
             logits = logits.masked_fill(~src_mask[:, None, None, :], float("-inf"))
@@ -111,8 +133,9 @@ class DenoiserLayer(nn.Module):
         self.object_robot = GraphAttention(cfg.width, cfg.edge_width, cfg.heads, update_edges=not last)
         self.robot_robot = GraphAttention(cfg.width, cfg.edge_width, cfg.heads, update_edges=not last)
 
-    def forward(self, links, patches, e_or, e_rr, link_mask):
-        links, e_or = self.object_robot(links, patches, e_or)
+    def forward(self, links, object_source, e_or, e_rr, link_mask):
+        """`object_source`: the object tokens projected by `object_robot.project_source`."""
+        links, e_or = self.object_robot(links, None, e_or, source=object_source)
         links, e_rr = self.robot_robot(links, links, e_rr, link_mask)
         return links, e_or, e_rr
 
@@ -135,21 +158,26 @@ class TRODenoiser(nn.Module):
         self.layers = nn.ModuleList(DenoiserLayer(cfg, last=i == cfg.layers - 1) for i in range(cfg.layers))
         self.head = mlp([w * cfg.layers, w, 6])
 
-    def forward(self, psi_t, t, nodes: ObjectNodes, link_features, link_mask, e_or, e_rr):
-        """psi_t (B, L, 6); t (B,); nodes: the object's patch nodes; link_features (B, L, F); link_mask (B, L)
-        for links padded to a common count, or None when every link is real; edges (B, L, P, 6), (B, L, L, 6)."""
+    def context(self, nodes: ObjectNodes, link_features: torch.Tensor) -> DenoiserContext:
+        """The step-invariant part of the graph: nodes, the object's patch nodes; link_features (B, L, F)."""
         if (nodes.features is None) != (self.patch_encoder is not None):
             raise ValueError("patch features must come either from the object nodes (a pretrained encoder) "
                              "or from the denoiser's own patch encoder")
         feats = self.patch_encoder(nodes.patches) if nodes.features is None else nodes.features
         centres = nodes.centres
         obj = self.object_token(torch.cat([centres, nodes.scale[:, None, None].expand(-1, centres.shape[1], 1), feats], -1))
-        links = self.link_token(torch.cat([psi_t, self.link_geometry(link_features)], -1))
+        sources = tuple(layer.object_robot.project_source(obj) for layer in self.layers)
+        return DenoiserContext(obj, sources, self.link_geometry(link_features))
+
+    def forward(self, psi_t, t, context: DenoiserContext, link_mask, e_or, e_rr):
+        """psi_t (B, L, 6); t (B,); context: `self.context(...)` of the object and the hand; link_mask (B, L)
+        for links padded to a common count, or None when every link is real; edges (B, L, P, 6), (B, L, L, 6)."""
+        links = self.link_token(torch.cat([psi_t, context.link_geometry], -1))
         links = links + self.time(timestep_embedding(t, self.cfg.width))[:, None]
         e_or, e_rr = self.edge_or(e_or), self.edge_rr(e_rr)
         outputs = []
-        for layer in self.layers:
-            links, e_or, e_rr = layer(links, obj, e_or, e_rr, link_mask)
+        for layer, source in zip(self.layers, context.sources):
+            links, e_or, e_rr = layer(links, source, e_or, e_rr, link_mask)
             outputs.append(links)
         eps = self.head(torch.cat(outputs, dim=-1))
         return eps if link_mask is None else eps * link_mask[..., None]

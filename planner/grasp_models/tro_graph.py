@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import torch
 
 from core.pointcloud import farthest_points, gather_points
-from planner.grasp_models.se3 import pose_to_vector, relative_vector, vector_to_pose
+from planner.grasp_models.se3 import pose_to_vector, so3_exp, so3_log, vector_to_pose
 
 
 @dataclass
@@ -61,8 +61,10 @@ def object_link_edges(psi: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
 
 def link_link_edges(psi: torch.Tensor) -> torch.Tensor:
     """E^RR (B, L, L, 6): log(T_j^-1 T_k) for every ordered link pair (complete graph)."""
-    n = psi.shape[1]
-    return relative_vector(psi[:, :, None].expand(-1, -1, n, -1), psi[:, None].expand(-1, n, -1, -1))
+    rot = so3_exp(psi[..., 3:])  # once per link, not once per pair
+    rot_t = rot.transpose(-1, -2)[:, :, None]  # (B, L, 1, 3, 3): R_j^T
+    t = (rot_t @ (psi[:, None, :, :3] - psi[:, :, None, :3])[..., None]).squeeze(-1)
+    return torch.cat([t, so3_log(rot_t @ rot[:, None])], dim=-1)
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from torch import nn
 
 from planner.grasp_models.patch_vqvae import PatchVQVAE
 from planner.grasp_models.schedulers import DDPMScheduler, DiffusionSchedule
-from planner.grasp_models.tro_denoiser import DenoiserConfig, TRODenoiser
+from planner.grasp_models.tro_denoiser import DenoiserConfig, DenoiserContext, TRODenoiser
 from planner.grasp_models.tro_graph import (
     HandGraphSpec, ObjectNodes, link_link_edges, normalise_poses, object_link_edges, object_nodes,
 )
@@ -58,16 +58,26 @@ class TROGraspModel(nn.Module):
         with torch.no_grad():
             return replace(nodes, features=self.patch_vqvae.tokens(nodes, clouds))
 
-    def predict_noise(self, psi_t: torch.Tensor, t: torch.Tensor, nodes: ObjectNodes, spec: HandGraphSpec) -> torch.Tensor:
-        """Noise on the hand's real links, psi_t (B, L_hand, 6). The graph pads links to `max_links` with a
-        mask, but a masked slot is only ever a masked attention source or a target nobody reads, so running
-        the denoiser on the real links alone gives the same outputs for a fraction of the edge tensors
+    def context(self, nodes: ObjectNodes, spec: HandGraphSpec) -> DenoiserContext:
+        """What every denoising step of one sampling run shares: the object's tokens and the hand's link
+        geometry (computed once per run rather than once per step)."""
+        n = len(spec.link_names)
+        return self.denoiser.context(nodes, spec.link_features[:n].to(nodes.centres).expand(len(nodes.centres), -1, -1))
+
+    def predict_noise(self, psi_t: torch.Tensor, t: torch.Tensor, nodes: ObjectNodes, spec: HandGraphSpec,
+                      context: DenoiserContext | None = None) -> torch.Tensor:
+        """Noise on the hand's real links, psi_t (B, L_hand, 6); `context`: `self.context(nodes, spec)` when the
+        caller keeps it across steps. The graph pads links to `max_links` with a mask, but a masked slot is
+        only ever a masked attention source or a target nobody reads, so running the denoiser on the real
+        links alone gives the same outputs for a fraction of the edge tensors
         (tests/test_tro.py::test_padding_is_masked checks the two agree)."""
-        b, n = psi_t.shape[:2]
-        return self.denoiser(
-            psi_t, t, nodes, spec.link_features[:n].to(psi_t).expand(b, -1, -1), None,
-            object_link_edges(psi_t, nodes.centres), link_link_edges(psi_t),  # edges from the noisy poses, Eq. 11
-        )
+        return self.denoise_step(psi_t, t, nodes.centres, self.context(nodes, spec) if context is None else context)
+
+    def denoise_step(self, psi_t: torch.Tensor, t: torch.Tensor, centres: torch.Tensor,
+                     context: DenoiserContext) -> torch.Tensor:
+        """`predict_noise` given the run's context; centres (B, P, 3): the object's patch centres."""
+        return self.denoiser(psi_t, t, context, None,  # edges from the noisy poses, Eq. 11
+                             object_link_edges(psi_t, centres), link_link_edges(psi_t))
 
     def loss(self, nodes: ObjectNodes, link_poses: torch.Tensor, hand: str,
              generator: torch.Generator | None = None) -> torch.Tensor:
