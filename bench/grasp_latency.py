@@ -2,11 +2,14 @@
 grasps including IK (<= 1.5 s) and one conditioned update, the closed-loop step
 (<= 200 ms, 5 Hz), for the model alone and with AB-TTA, the shipped DGTR's 16
 grasps in one pass beside it (alone and refined), and the update
-bench/closed_loop.py runs (the FOLLOWING sampler, with 1 and 4 candidates; the
-speed-up is against today's default path, measured in the same run); medians of repeated
-calls on one object cloud, one torch thread (as the graph's grasp node runs).
+bench/closed_loop.py runs (the FOLLOWING sampler and FOLLOWING_REFINE, with 1 and
+4 candidates). Its speed-up is against the default conditioned update as the code
+ran it before the closed loop's speed work (`--baseline-rev`, checked out in a
+temporary git worktree and timed in a subprocess of the same run, on the same
+weights), and against today's default path. Medians of repeated calls on one
+object cloud, one torch thread (as the graph's grasp node runs).
 
-    python bench/grasp_latency.py [--checkpoint CKPT] [--hand leap] [--calls 7]
+    python bench/grasp_latency.py [--checkpoint CKPT] [--hand leap] [--calls 7] [--baseline-rev 8e90111]
 """
 
 from __future__ import annotations
@@ -14,7 +17,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
+import tempfile
 from dataclasses import asdict
 from pathlib import Path
 
@@ -26,11 +31,50 @@ import torch  # noqa: E402
 
 from core.object_set import named_object  # noqa: E402
 from core.objects import surface_points  # noqa: E402
-from deploy.provenance import file_sha256, provenance  # noqa: E402
+from deploy.provenance import REPO, file_sha256, provenance  # noqa: E402
 from planner.grasp_models import SHIPPED_CHECKPOINTS, model_checkpoint  # noqa: E402
 from planner.grasp_models.inference import GraspGenerator  # noqa: E402
-from planner.grasp_models.config import FOLLOWING, ABTTAConfig  # noqa: E402
+from planner.grasp_models.config import FOLLOWING, FOLLOWING_REFINE, ABTTAConfig  # noqa: E402
 from bench.closed_loop import CANDIDATES  # noqa: E402
+
+BASELINE_REV = "8e90111"
+"""The code before the closed loop's speed work (issue 19 item 3): the default conditioned update then took
+196 ms on a 2-core Intel VM and 335 ms on an AMD EPYC one."""
+
+UPDATE_TIMER = """
+import json, sys
+import numpy as np, torch
+from core.object_set import named_object
+from core.objects import surface_points
+from planner.grasp_models.config import ABTTAConfig
+from planner.grasp_models.inference import GraspGenerator
+checkpoint, hand, name, calls = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
+torch.set_num_threads(1)
+cloud = surface_points(named_object(name), 512, seed=0)[0]
+generator = GraspGenerator.from_checkpoint(checkpoint, refine=ABTTAConfig())
+previous = generator.generate(cloud, hand, 1, seed=0).link_poses[0]
+update = [generator.generate(cloud, hand, 1, seed=k, condition=previous).seconds for k in range(calls)]
+print(json.dumps(dict(update_ms=float(np.median(update) * 1e3))))
+"""
+"""Times the default conditioned update with AB-TTA through the API every revision since the baseline has."""
+
+
+def baseline_update_ms(rev: str, checkpoint: Path, hand: str, object_name: str, calls: int) -> dict:
+    """The default conditioned update (with AB-TTA) as the code at `rev` runs it: that revision checked out in
+    a temporary worktree and timed in a subprocess, on `checkpoint`."""
+    commit = subprocess.run(["git", "rev-parse", rev], cwd=REPO, capture_output=True, text=True, check=True).stdout.strip()
+    with tempfile.TemporaryDirectory(prefix="latency_baseline_") as tmp:
+        tree = Path(tmp) / "tree"
+        subprocess.run(["git", "worktree", "add", "--detach", "--quiet", str(tree), commit], cwd=REPO, check=True)
+        try:
+            done = subprocess.run([sys.executable, "-c", UPDATE_TIMER, str(Path(checkpoint).resolve()), hand, object_name,
+                                   str(calls)], cwd=tree, env=dict(os.environ, PYTHONPATH=str(tree)),
+                                  capture_output=True, text=True)
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=REPO, check=True)
+    if done.returncode != 0:
+        raise SystemExit(f"the baseline at {commit[:12]} failed:\n{done.stderr[-2000:]}")
+    return dict(rev=rev, commit=commit, **json.loads(done.stdout.strip().splitlines()[-1]))
 
 
 def main() -> None:
@@ -39,20 +83,25 @@ def main() -> None:
     parser.add_argument("--hand", default="leap")
     parser.add_argument("--object", default="cylinder")
     parser.add_argument("--calls", type=int, default=7)
+    parser.add_argument("--baseline-rev", default=BASELINE_REV,
+                        help="the revision whose default conditioned update the speed-up is against")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "grasp_latency.json")
     args = parser.parse_args()
     args.checkpoint = model_checkpoint("tro", args.checkpoint, args.hand)
     torch.set_num_threads(1)
     cloud = surface_points(named_object(args.object), 512, seed=0)[0]
+    baseline = baseline_update_ms(args.baseline_rev, args.checkpoint, args.hand, args.object, args.calls)
+    print(f"baseline: the default conditioned update with AB-TTA at {args.baseline_rev}: {baseline['update_ms']:.0f} ms")
     rows = {}
     print(f"{'':<16} {'16 grasps (s)':>14} {'conditioned update (ms)':>24} {'FOLLOWING, 1 (ms)':>18} "
           f"{'FOLLOWING, 4 (ms)':>14}")
-    for name, refine in (("model alone", None), ("model + AB-TTA", ABTTAConfig())):
+    for name, refine, following_refine in (("model alone", None, None),
+                                           ("model + AB-TTA", ABTTAConfig(), FOLLOWING_REFINE)):
         generator = GraspGenerator.from_checkpoint(args.checkpoint, refine=refine)
         previous = generator.generate(cloud, args.hand, 1, seed=0).link_poses[0]  # also warms up
         batch = [generator.generate(cloud, args.hand, 16, seed=k).seconds for k in range(args.calls)]
         update = [generator.generate(cloud, args.hand, 1, seed=k, condition=previous).seconds for k in range(args.calls)]
-        follower = GraspGenerator.from_checkpoint(args.checkpoint, refine=refine, sampling=FOLLOWING)
+        follower = GraspGenerator.from_checkpoint(args.checkpoint, refine=following_refine, sampling=FOLLOWING)
         one = [follower.generate(cloud, args.hand, 1, seed=k, condition=previous).seconds for k in range(args.calls)]
         several = np.repeat(previous[None], CANDIDATES, 0)
         loop = [follower.generate(cloud, args.hand, len(several), seed=k, condition=several).seconds
@@ -66,6 +115,9 @@ def main() -> None:
         r["following_speedup"] = r["conditioned_update_ms"] / r["following_update_ms"]
         print(f"{name:<16} {r['grasps16_s']:>14.2f} {r['conditioned_update_ms']:>24.0f} "
               f"{r['following_update_ms']:>10.0f} ({r['following_speedup']:.2f}x) {r['closed_loop_update_ms']:>14.0f}")
+    speedup = baseline["update_ms"] / rows["model + AB-TTA"]["following_update_ms"]
+    print(f"the closed loop's update with AB-TTA: {rows['model + AB-TTA']['following_update_ms']:.0f} ms, "
+          f"{speedup:.2f}x the baseline's {baseline['update_ms']:.0f} ms (targets: <= 100 ms, >= 3x)")
     dgtr = None
     if args.hand in SHIPPED_CHECKPOINTS["dgtr"]:  # DGTR beside it: 16 grasps in one pass, no IK
         dgtr = model_checkpoint("dgtr", None, args.hand)
@@ -80,10 +132,12 @@ def main() -> None:
           f"load average {load:.1f} on {os.cpu_count()} cores")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     record = provenance(args.checkpoint, hand=args.hand, object=args.object, calls=args.calls, torch=torch.__version__,
-                        closed_loop=dict(candidates=CANDIDATES, sampling=asdict(FOLLOWING)))
+                        closed_loop=dict(candidates=CANDIDATES, sampling=asdict(FOLLOWING),
+                                         refine=asdict(FOLLOWING_REFINE)))
     if dgtr is not None:
         record["dgtr"] = dict(path=str(dgtr), sha256=file_sha256(dgtr))
-    args.out.write_text(json.dumps(dict(record, load_average=load, rows=rows), indent=2))
+    args.out.write_text(json.dumps(dict(record, load_average=load, rows=rows, baseline=baseline,
+                                        following_speedup_over_baseline=speedup), indent=2))
     print(f"wrote {args.out}")
 
 

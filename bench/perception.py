@@ -1,12 +1,14 @@
 """Perception benchmarks on twin sequences with known ground truth: a static
 object and the two T(R,O) motion scripts (5 cm/s constant velocity; random
 1.25 cm / 30 deg jumps every 0.25 s), each through depth rendering (D435-like
-noise), segmentation and tracking, for both registration back-ends.
+noise), segmentation and tracking, for both registration back-ends, and for
+the default one with and without the prior on the directions a view leaves
+free (`TrackerConfig.degenerate_ratio`; a cylinder's spin about its axis).
 Reports median / p95 translation and rotation error of the tracked pose, the
 lost-track rate, and the latency per frame (depth image in, pose out) at
 640x480 and 320x240.
 
-    python bench/perception.py [--object box] [--out bench/results/perception.json]
+    python bench/perception.py [--objects box,cylinder] [--out bench/results/perception.json]
 """
 
 from __future__ import annotations
@@ -14,9 +16,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 # run as a script, this file's folder comes first on sys.path and its name would hide the perception package
@@ -28,6 +30,7 @@ import numpy as np  # noqa: E402
 
 from core.object_set import named_object  # noqa: E402
 from core.robots.description import load_assembly  # noqa: E402
+from deploy.provenance import provenance  # noqa: E402
 from perception.cloud import SegmentationConfig, segment_object  # noqa: E402
 from perception.self_filter import RobotSelfFilter  # noqa: E402
 from perception.tracking import ObjectTracker, TrackerConfig  # noqa: E402
@@ -68,7 +71,9 @@ def pose_errors(estimates: list, truths: list) -> tuple[np.ndarray, np.ndarray]:
     return np.array(t_err), np.array(r_err)
 
 
-def run_sequence(object_name: str, kind: str, backend: str, width: int, seed: int = 0) -> dict:
+def render_sequence(object_name: str, kind: str, width: int, seed: int = 0):
+    """(frames: (depth frame, joints) per camera frame, truths, camera, robot self-filter), rendered before any
+    timing: the ray caster's worker threads would otherwise compete with perception."""
     scene = TwinScene(load_assembly("leap", "xarm7"))
     shape = named_object(object_name)
     scene.add_object(shape, (0.55, -0.18 if kind == "constant_velocity" else 0.0), scripted=True)
@@ -76,15 +81,19 @@ def run_sequence(object_name: str, kind: str, backend: str, width: int, seed: in
     intrinsics = D435_640x480.scaled(width, width * 3 // 4)
     camera = TwinCamera(scene, TwinCameraConfig(intrinsics=intrinsics, noise=DepthNoise(enabled=True), seed=seed))
     camera.connect()
-    tracker = ObjectTracker(TrackerConfig(backend=backend))
-    robot = RobotSelfFilter(scene.assembly)
-    stride = 2 if width >= 640 else 1
     truths = truth_sequence(kind, start)
-    frames = []  # rendered first: the ray caster's worker threads would otherwise compete with perception
+    frames = []
     for truth in truths:
         scene.move_object(shape.name, truth)
         scene.step(1)
         frames.append((camera.read_frame(), scene.qpos()))
+    return frames, truths, camera, RobotSelfFilter(scene.assembly)
+
+
+def track_sequence(rendered, config: TrackerConfig) -> dict:
+    frames, truths, camera, robot = rendered
+    tracker = ObjectTracker(config)
+    stride = 2 if frames[0][0].intrinsics.width >= 640 else 1
     estimates, states, latency = [], [], []
     for frame, joints in frames:
         t0 = time.perf_counter()
@@ -96,35 +105,42 @@ def run_sequence(object_name: str, kind: str, backend: str, width: int, seed: in
         estimates.append(result.pose if result.pose is not None else np.full((4, 4), np.nan))
     good = [i for i, s in enumerate(states) if s in ("tracking", "initialised", "redetected")]
     t_err, r_err = pose_errors([estimates[i] for i in good], [truths[i] for i in good])
-    return {"object": object_name, "sequence": kind, "backend": backend, "resolution": f"{width}x{width * 3 // 4}",
-            "frames": len(truths), "lost_rate": 1.0 - len(good) / len(truths),
+    return {"frames": len(truths), "lost_rate": 1.0 - len(good) / len(truths),
             "t_err_mm_median": float(np.median(t_err) * 1e3), "t_err_mm_p95": float(np.percentile(t_err, 95) * 1e3),
             "r_err_deg_median": float(np.median(r_err)), "r_err_deg_p95": float(np.percentile(r_err, 95)),
             "latency_ms_median": float(np.median(latency) * 1e3), "latency_ms_p95": float(np.percentile(latency, 95) * 1e3)}
 
 
+TRACKERS = {"open3d GICP": TrackerConfig(backend="open3d"),
+            "open3d GICP, no prior": TrackerConfig(backend="open3d", degenerate_ratio=0.0),
+            "kiss-icp": TrackerConfig(backend="kiss")}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--object", default="box")
+    parser.add_argument("--objects", default="box,cylinder", help="named objects, comma-separated")
     parser.add_argument("--out", type=Path, default=Path("bench/results/perception.json"))
     args = parser.parse_args()
     rows = []
-    for kind in ("static", "constant_velocity", "random_perturbation"):
-        for backend in ("open3d", "kiss"):
-            rows.append(run_sequence(args.object, kind, backend, 640))
-            print(rows[-1])
-    for backend in ("open3d", "kiss"):
-        rows.append(run_sequence(args.object, "constant_velocity", backend, 320))
-    print(f"{'sequence':<20} {'backend':<7} {'res':<8} {'lost':>5} {'t p50 mm':>9} {'t p95':>7} "
+    for object_name in args.objects.split(","):
+        runs = [(kind, 640, TRACKERS) for kind in ("static", "constant_velocity", "random_perturbation")]
+        runs.append(("constant_velocity", 320, {k: TRACKERS[k] for k in ("open3d GICP", "kiss-icp")}))
+        for kind, width, trackers in runs:
+            rendered = render_sequence(object_name, kind, width)
+            for name, config in trackers.items():
+                rows.append(dict(object=object_name, sequence=kind, tracker=name, resolution=f"{width}x{width * 3 // 4}",
+                                 **track_sequence(rendered, config)))
+                print(rows[-1])
+    print(f"{'object':<9} {'sequence':<20} {'tracker':<22} {'res':<8} {'lost':>5} {'t p50 mm':>9} {'t p95':>7} "
           f"{'r p50 deg':>10} {'r p95':>7} {'ms p50':>7} {'ms p95':>7}")
     for r in rows:
-        print(f"{r['sequence']:<20} {r['backend']:<7} {r['resolution']:<8} {r['lost_rate']:>5.2f} "
+        print(f"{r['object']:<9} {r['sequence']:<20} {r['tracker']:<22} {r['resolution']:<8} {r['lost_rate']:>5.2f} "
               f"{r['t_err_mm_median']:>9.2f} {r['t_err_mm_p95']:>7.2f} {r['r_err_deg_median']:>10.2f} "
               f"{r['r_err_deg_p95']:>7.2f} {r['latency_ms_median']:>7.1f} {r['latency_ms_p95']:>7.1f}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"machine": f"{platform.machine()}, {os.cpu_count()} cores",
-                                    "omp_num_threads": os.environ["OMP_NUM_THREADS"],
-                                    "date": time.strftime("%Y-%m-%d"), "rows": rows}, indent=1))
+    record = provenance(None, objects=args.objects, omp_num_threads=os.environ["OMP_NUM_THREADS"],
+                        trackers={k: asdict(v) for k, v in TRACKERS.items()})
+    args.out.write_text(json.dumps(dict(record, date=time.strftime("%Y-%m-%d"), rows=rows), indent=1))
     print(f"wrote {args.out}")
 
 

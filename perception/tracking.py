@@ -12,6 +12,19 @@ constant-velocity prediction, with one of two back-ends:
   hash map of the model (voxel size and thresholds for a 10 cm object, not
   kiss-icp's 100 m defaults).
 
+One view does not constrain every direction of the fit: a cylinder's or a
+mug's spin about its axis moves none of its visible surface off itself, and the
+fit slides the model round the axis from frame to frame (15-40 deg in 2.4 s on
+the twin's conveyor), dragging the object frame's origin - off the axis, at the
+first view's centroid - behind the moving object. So each fit's correction of a
+prior (the constant-velocity prediction, its turn halved; on the first frame of
+a track, the last pose moved by the view centroid's shift, not turned) is kept
+direction by direction by how much the view tells of it: the
+point-to-plane information of the fit is eigen-decomposed and a direction with
+information h keeps h^2 / (h^2 + (ratio h_max)^2) of its correction (a soft
+form of Zhang, Kaess and Singh's solution remapping for degenerate
+registration).
+
 Low fitness or a jump larger than physically plausible marks the track lost;
 the next frames re-detect (the model is re-registered around the new
 detection's centroid) until the fit is good again, or, after `restart_after`
@@ -33,6 +46,9 @@ import numpy as np
 
 from perception.cloud import voxel_downsample
 
+
+PRIOR_TURN = 0.5
+"""Share of the last frame's turn the prior carries on (see `ObjectTracker._prior`)."""
 
 POSE_GRID = 1e-7
 """m (and rotation-matrix units): the grid the tracked pose is snapped to, far below the tracker's accuracy."""
@@ -73,6 +89,9 @@ class TrackerConfig:
     object frame: the object fell over, or the model learnt the hand): re-detection around the centroid fits
     a model of a standing object to the same object lying down no better the tenth time."""
     iterations: int = 30
+    degenerate_ratio: float = 0.01
+    """A direction of the fit whose point-to-plane information is this share of the best-constrained one's keeps
+    half its correction of the prior (see the module's docstring); 0: the fit as it is."""
 
 
 @dataclass(frozen=True)
@@ -101,17 +120,71 @@ class ObjectTracker:
         self.model: np.ndarray | None = None
         self.pose: np.ndarray | None = None
         self._velocity = np.eye(4)  # last frame-to-frame motion, for the prediction
+        self._moving = False  # whether _velocity was measured (two good frames in a row)
+        self._view_centre: np.ndarray | None = None  # the last good frame's centroid
         self.lost = False
         self._lost_frames = 0
 
     def reset(self) -> None:
         self.model, self.pose, self._velocity, self.lost, self._lost_frames = None, None, np.eye(4), False, 0
+        self._moving, self._view_centre = False, None
 
-    def _register(self, scene: np.ndarray, initial: np.ndarray) -> tuple[np.ndarray, tuple[float, float]]:
-        """base <- object (snapped: `snapped_pose`), (fitness, inlier RMSE)."""
-        pose, _ = (self._register_open3d if self.config.backend == "open3d" else self._register_kiss)(scene, initial)
+    def _prior(self, points: np.ndarray) -> np.ndarray:
+        """Once a velocity is known, the constant-velocity prediction of the origin with the last turn halved
+        (a fit's small slips round a direction the view does not fix would otherwise build up into a spin
+        the prior carries on); before that, the last pose, not turned, moved by the shift of the view's
+        centroid since the last good frame."""
+        if not self._moving:
+            prior = self.pose.copy()
+            if self._view_centre is not None:
+                prior[:3, 3] += points.mean(axis=0) - self._view_centre
+            return prior
+        from scipy.spatial.transform import Rotation
+
+        prior = self._velocity @ self.pose
+        half_turn = Rotation.from_matrix(self._velocity[:3, :3]).as_rotvec() * PRIOR_TURN
+        prior[:3, :3] = Rotation.from_rotvec(half_turn).as_matrix() @ self.pose[:3, :3]
+        return prior
+
+    def _register(self, scene: np.ndarray, initial: np.ndarray,
+                  prior: np.ndarray | None = None) -> tuple[np.ndarray, tuple[float, float]]:
+        """base <- object (weighed against `prior` where the view leaves it free, then snapped: `snapped_pose`),
+        (fitness, inlier RMSE)."""
+        pose = (self._register_open3d if self.config.backend == "open3d" else self._register_kiss)(scene, initial)
+        if prior is not None and self.config.degenerate_ratio > 0:
+            pose = self._weighed(pose, prior, scene)
         pose = snapped_pose(pose)
         return pose, self._fitness(scene, pose)
+
+    def _weighed(self, pose: np.ndarray, prior: np.ndarray, scene: np.ndarray) -> np.ndarray:
+        """The fit's correction of `prior`, each eigen-direction of its point-to-plane information kept by
+        h^2 / (h^2 + (ratio h_max)^2). Coordinates: the origin's shift (m) and the turn about the origin
+        scaled by the model's radius (m of arc), so that both weigh alike."""
+        import open3d as o3d
+        from scipy.spatial import cKDTree
+        from scipy.spatial.transform import Rotation
+
+        target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(scene))
+        target.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.01, max_nn=20))
+        normals = np.asarray(target.normals)
+        posed = self.model @ pose[:3, :3].T + pose[:3, 3]
+        distance, partner = cKDTree(scene).query(posed, distance_upper_bound=self.config.max_correspondence)
+        found = np.isfinite(distance)
+        if found.sum() < 6:
+            return pose
+        radius = float(np.linalg.norm(self.model - self.model.mean(axis=0), axis=1).max())
+        points, n = scene[partner[found]], normals[partner[found]]
+        jacobian = np.hstack([n, np.cross(points - prior[:3, 3], n) / radius])  # d residual / d (shift, arc)
+        information, directions = np.linalg.eigh(jacobian.T @ jacobian)
+        information = information.clip(min=0)
+        floor = self.config.degenerate_ratio * information.max()
+        kept = information**2 / (information**2 + floor**2)
+        turn = Rotation.from_matrix(pose[:3, :3] @ prior[:3, :3].T).as_rotvec()
+        correction = directions @ (kept * (directions.T @ np.concatenate([pose[:3, 3] - prior[:3, 3], radius * turn])))
+        out = np.eye(4)
+        out[:3, :3] = Rotation.from_rotvec(correction[3:] / radius).as_matrix() @ prior[:3, :3]
+        out[:3, 3] = prior[:3, 3] + correction[:3]
+        return out
 
     def _register_open3d(self, scene: np.ndarray, initial: np.ndarray):
         import open3d as o3d
@@ -130,7 +203,7 @@ class ObjectTracker:
             target.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.01, max_nn=20))
             result = reg.registration_icp(source, target, self.config.max_correspondence, initial,
                                           reg.TransformationEstimationPointToPlane(), criteria)
-        return np.asarray(result.transformation), self._fitness(scene, np.asarray(result.transformation))
+        return np.asarray(result.transformation)
 
     def _register_kiss(self, scene: np.ndarray, initial: np.ndarray):
         from kiss_icp.mapping import VoxelHashMap
@@ -144,8 +217,7 @@ class ObjectTracker:
         # kiss-icp aligns the frame's points to the map: it returns object <- base
         object_from_base = registration.align_points_to_map(
             scene, model_map, np.linalg.inv(initial), self.config.max_correspondence, self.config.max_correspondence / 3)
-        pose = np.linalg.inv(object_from_base)
-        return pose, self._fitness(scene, pose)
+        return np.linalg.inv(object_from_base)
 
     def _fitness(self, scene: np.ndarray, pose: np.ndarray) -> tuple[float, float]:
         """(share of the frame's points within max_correspondence of the posed model, RMSE of those).
@@ -185,6 +257,7 @@ class ObjectTracker:
             return TrackResult("no_object", None, found.fitness, found.rmse, None,
                                f"the known model explains {found.fitness:.0%} of the view")
         self.pose, self.model = snapped_pose(found.pose), self._capped(self.known_model)
+        self._view_centre = points.mean(axis=0)
         return TrackResult("initialised", self.pose.copy(), found.fitness, found.rmse, self.known_model.copy())
 
     def update(self, points: np.ndarray | None, support: np.ndarray | None = None) -> TrackResult:
@@ -202,6 +275,7 @@ class ObjectTracker:
             self.pose = np.eye(4)
             self.pose[:3, 3] = centre
             self.model = voxel_downsample(points - centre, self.config.model_voxel)
+            self._view_centre = centre
             return TrackResult("initialised", self.pose.copy(), 1.0, 0.0, self.model.copy())
         detail = ""
         if not self.lost:
@@ -212,20 +286,21 @@ class ObjectTracker:
             initial[:3, 3] += points.mean(axis=0) - model_centre
         else:
             initial = self._velocity @ self.pose
-        pose, (fitness, rmse) = self._register(points, initial)
+        pose, (fitness, rmse) = self._register(points, initial, None if self.lost else self._prior(points))
         jump = np.linalg.inv(self.pose) @ pose
         too_far = np.linalg.norm(jump[:3, 3]) > self.config.max_jump * (4 if self.lost else 1)
         too_turned = _so3_angle_deg(jump[:3, :3]) > self.config.max_jump_deg * (2 if self.lost else 1)
         if fitness < self.config.min_fitness or too_far or too_turned:
             self.lost = True
             self._lost_frames += 1
-            self._velocity = np.eye(4)
+            self._velocity, self._moving, self._view_centre = np.eye(4), False, None
             return TrackResult("lost", self.pose.copy(), fitness, rmse, None)
         self._lost_frames = 0
         state = "redetected" if self.lost else "tracking"
         # a re-detection's jump is not motion: predict from rest after it
         self._velocity = np.eye(4) if self.lost else pose @ np.linalg.inv(self.pose)
-        self.pose, self.lost = pose, False
+        self._moving = not self.lost
+        self.pose, self.lost, self._view_centre = pose, False, points.mean(axis=0)
         if self.known_model is not None:
             return TrackResult(state, pose.copy(), fitness, rmse, self.known_model.copy(), detail)
         object_points = (points - pose[:3, 3]) @ pose[:3, :3]
