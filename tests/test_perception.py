@@ -70,6 +70,29 @@ def test_tracking_follows_a_moving_box(estimation):
     assert np.degrees(np.arccos(np.clip((np.trace(turn) - 1) / 2, -1, 1))) < 3.0
 
 
+def test_a_cylinder_carried_across_the_view_is_tracked_without_sliding_round_its_axis():
+    """One view does not fix a cylinder's spin about its axis: without the prior the fit slides the model round
+    it frame by frame, and the object frame's origin (the first view's centroid, off the axis) trails the
+    object; with it, the origin stays on the object (the twin's conveyor: 5 cm/s seen at 5 Hz)."""
+    import open3d as o3d
+
+    solid = o3d.geometry.TriangleMesh.create_cylinder(radius=0.03, height=0.12, resolution=64).translate((0, 0, 0.06))
+    mesh = TriangleMesh(np.asarray(solid.vertices), np.asarray(solid.triangles))
+    views = [(box_at((0.45, -0.06 + 0.01 * k, 0.0)), None) for k in range(13)]
+    views = [(truth, segment_object(render([(mesh, truth)]), D435_640x480, CAMERA).points) for truth, _ in views]
+
+    def trail(config: TrackerConfig) -> float:
+        tracker = ObjectTracker(config)
+        for k, (truth, points) in enumerate(views):
+            result = tracker.update(points)
+            assert result.state in ("initialised", "tracking"), (k, result.state)
+            offset = np.linalg.inv(truth) @ result.pose if k == 0 else offset
+        return float(np.linalg.norm(result.pose[:3, 3] - (truth @ offset)[:3, 3]))
+
+    assert trail(TrackerConfig()) < 0.001
+    assert trail(TrackerConfig(degenerate_ratio=0.0)) > 0.003  # the slide the prior stops
+
+
 @pytest.mark.parametrize("backend", ["open3d", "kiss"])
 def test_registration_backends_recover_a_known_motion(backend):
     """Both back-ends, same convention: the model registered to a moved copy of itself gives the motion."""
