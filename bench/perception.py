@@ -2,8 +2,9 @@
 object and the two T(R,O) motion scripts (5 cm/s constant velocity; random
 1.25 cm / 30 deg jumps every 0.25 s), each through depth rendering (D435-like
 noise), segmentation and tracking, for both registration back-ends, and for
-the default one with and without the prior on the directions a view leaves
-free (`TrackerConfig.degenerate_ratio`; a cylinder's spin about its axis).
+the default one with the prior on the directions a view leaves free
+(`TrackerConfig.degenerate_ratio`, as the conveyor graph runs it; a cylinder's
+spin about its axis).
 Reports median / p95 translation and rotation error of the tracked pose, the
 lost-track rate, and the latency per frame (depth image in, pose out) at
 640x480 and 320x240.
@@ -112,7 +113,7 @@ def track_sequence(rendered, config: TrackerConfig) -> dict:
 
 
 TRACKERS = {"open3d GICP": TrackerConfig(backend="open3d"),
-            "open3d GICP, no prior": TrackerConfig(backend="open3d", degenerate_ratio=0.0),
+            "open3d GICP, prior": TrackerConfig(backend="open3d", degenerate_ratio=0.01),
             "kiss-icp": TrackerConfig(backend="kiss")}
 
 

@@ -89,9 +89,13 @@ class TrackerConfig:
     object frame: the object fell over, or the model learnt the hand): re-detection around the centroid fits
     a model of a standing object to the same object lying down no better the tenth time."""
     iterations: int = 30
-    degenerate_ratio: float = 0.01
+    degenerate_ratio: float = 0.0
     """A direction of the fit whose point-to-plane information is this share of the best-constrained one's keeps
-    half its correction of the prior (see the module's docstring); 0: the fit as it is."""
+    half its correction of the prior (see the module's docstring); 0: the fit as it is. For a moving object
+    (the conveyor graph sets 0.01): on the twin's conveyor it lifted 16 of 20 where the plain fit lifted 13,
+    but at rest it lifted 17 of the first 20 placements where the plain fit lifts all 20 (the prior carries
+    the last frame's velocity on, and in a direction the view hardly fixes the fit's noise then persists as
+    a slow drift), so it is off by default."""
 
 
 @dataclass(frozen=True)

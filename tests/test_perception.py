@@ -89,8 +89,8 @@ def test_a_cylinder_carried_across_the_view_is_tracked_without_sliding_round_its
             offset = np.linalg.inv(truth) @ result.pose if k == 0 else offset
         return float(np.linalg.norm(result.pose[:3, 3] - (truth @ offset)[:3, 3]))
 
-    assert trail(TrackerConfig()) < 0.001
-    assert trail(TrackerConfig(degenerate_ratio=0.0)) > 0.003  # the slide the prior stops
+    assert trail(TrackerConfig(degenerate_ratio=0.01)) < 0.001
+    assert trail(TrackerConfig()) > 0.003  # the slide the prior stops (off by default)
 
 
 @pytest.mark.parametrize("backend", ["open3d", "kiss"])

@@ -33,6 +33,9 @@ nodes:
       tf: /tf
       arm_state: /arm/state
       hand_state: /hand/state
+    # the object moves: each fit weighed against the constant-velocity prior where one view does not fix it
+    # (a cylinder's spin about its axis; docs/perception.md): 16 of 20 lifted with it, 13 without
+    params: {tracker: {degenerate_ratio: 0.01}}
     publishes: {track: /object/track, object_pose: /object/pose, object_cloud: /object/cloud}
   grasps:
     class: planner.nodes.grasping.GraspModelNode
