@@ -93,7 +93,7 @@ class TrackerConfig:
     """A direction of the fit whose point-to-plane information is this share of the best-constrained one's keeps
     half its correction of the prior (see the module's docstring); 0: the fit as it is. For a moving object
     (the conveyor graph sets 0.01): on the twin's conveyor it lifted 16 of 20 where the plain fit lifted 13,
-    but at rest it lifted 17 of the first 20 placements where the plain fit lifts all 20 (the prior carries
+    but at rest it lifted 17 of the first 20 placements where the plain fit lifted 19 (the prior carries
     the last frame's velocity on, and in a direction the view hardly fixes the fit's noise then persists as
     a slow drift), so it is off by default."""
 
