@@ -77,3 +77,6 @@ class FollowConfig:
     lookahead_s: float = 0.5
     """An attempt whose plan would leave the drivers' workspace where the object will be this far ahead ends
     (out of reach) while the arm still has the time to turn away."""
+    path_step_s: float = 0.1
+    """s between the samples of the trajectory's path to its current target that are checked against the
+    drivers' workspace (a followed lift can bulge out of the box between configurations that are in it)."""

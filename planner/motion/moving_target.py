@@ -212,17 +212,27 @@ class ObjectFollower:
         """After a failed attempt: the object's motion as seen from now on."""
         self.motion, self.plan = ObjectMotion(self.config), None
 
+    def _path_outside(self, executor: GraspExecutor, check) -> str:
+        """Why the trajectory's path to its current target would leave the drivers' workspace, or ""."""
+        for q in executor.trajectory.path_ahead(self.config.path_step_s):
+            if outside := check(dict(zip(self.ik.joint_names, map(float, q)))):
+                return f"the trajectory to the {executor.phase.value} target would put the {outside}"
+        return ""
+
     def update(self, executor: GraspExecutor, now_ns: int, now: float, check=None) -> None:
         """Once per control cycle, before the executor's update (`now`: the executor's clock). `check`: the
         drivers' workspace check (joint name -> position -> "" or why; core.safety.palm_workspace_check). An
         object carried where the arm cannot follow - a joint at its limit, or a palm the drivers would refuse,
         on a configuration still ahead, now or where the object will be `lookahead_s` from now (the trajectory
-        needs the time to turn away) - ends the attempt (`out_of_reach`, the hand backed off from the last plan
-        that could be followed) instead of a refused command."""
+        needs the time to turn away), or on the trajectory's path to its target - ends the attempt
+        (`out_of_reach`, the hand backed off from the last plan that could be followed) instead of a refused
+        command."""
         if self.plan is None or executor.phase not in FOLLOWED_PHASES:
             return
         if executor.phase == Phase.LIFT and now - executor.entered > self.config.lift_follow_s:
             executor.trajectory.come_to_rest()  # off the conveyor: the rest of the lift goes straight up
+            if check is not None and (why := self._path_outside(executor, check)):
+                executor.give_up(now, "out_of_reach", f"the object moved out of reach: {why}")
             return
         if executor.phase != Phase.APPROACH:
             self.motion.freeze()
@@ -242,6 +252,7 @@ class ObjectFollower:
                         for plan, soon in ((moved, ""), (later, f" in {self.config.lookahead_s:.1f} s"))
                         for name in ahead
                         if (outside := check(dict(zip(self.ik.joint_names, map(float, getattr(plan, name))))))), "")
+            why = why or self._path_outside(executor, check)
         if why:
             executor.give_up(now, "out_of_reach", f"the object moved out of reach: {why}")
         else:

@@ -112,6 +112,14 @@ class OnlineTrajectory:
             cap = 0.9 * speed * self.limits.velocity
             self._input.target_velocity = np.clip(np.asarray(velocity, dtype=float), -cap, cap).tolist()
 
+    def path_ahead(self, step: float) -> list[np.ndarray]:
+        """The positions the trajectory passes through from now to its target, `step` s apart, the target's
+        arrival last (as last calculated: a target set since counts from the next `step()`). Ends checked
+        alone miss a path that bulges out between them, or a stop that overshoots."""
+        trajectory, now = self._out.trajectory, self._out.time
+        times = list(np.arange(now + step, trajectory.duration, step)) + [trajectory.duration]
+        return [np.array(trajectory.at_time(t)[0]) for t in times if t > now]
+
     def come_to_rest(self) -> None:
         """Keep the target, but arrive there at rest, all joints together (a target that stopped moving)."""
         self._input.target_velocity = [0.0] * len(self.target)
