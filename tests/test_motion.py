@@ -400,3 +400,28 @@ def test_a_grasp_the_arm_could_not_follow_where_the_object_is_going_is_not_start
         why = follower.followable(plan_, np.array([0.5, -0.1 + speed, 0.06]))
         assert (why == "") == followable, why
     assert why.startswith("cannot follow the object for 3 s (60 cm): the reach")
+
+
+def test_the_path_ahead_shows_where_a_stop_overshoots_the_ends_it_runs_between(assembly):
+    """A joint moving fast, told to stop where it is: it cannot, and brakes past that point before it comes
+    back. Its current position and its target are both at the stop; only the path between them says how far
+    it goes, which is what the follower checks against the workspace."""
+    limits = JointLimits.from_joints(assembly.joints)
+    start = np.array(assembly.home(), dtype=float)
+    trajectory = OnlineTrajectory(limits, 1.0 / 120.0, start)
+    goal = start.copy()
+    goal[0] += 1.0
+    trajectory.set_target(goal)
+    for _ in range(60):  # half a second: under way, at speed
+        state = trajectory.step()
+    assert state.velocity[0] > 0.3
+    path = trajectory.path_ahead(0.05)
+    assert np.allclose(path[-1], goal) and all(np.all(np.abs(q - start) <= 1.0 + 1e-9) for q in path)
+    here = state.position.copy()
+    trajectory.set_target(here)  # stop here
+    trajectory.step()
+    path = trajectory.path_ahead(0.05)
+    assert np.allclose(path[-1], here, atol=1e-9)
+    overshoot = max(q[0] for q in path) - here[0]
+    assert overshoot > 0.02, overshoot  # the brake runs on past the stop it is told
+    assert all(abs(q[0] - path[0][0]) < 0.2 for q in path)  # and nowhere near where it was going
