@@ -23,7 +23,8 @@ direction by direction by how much the view tells of it: the
 point-to-plane information of the fit is eigen-decomposed and a direction with
 information h keeps h^2 / (h^2 + (ratio h_max)^2) of its correction (a soft
 form of Zhang, Kaess and Singh's solution remapping for degenerate
-registration).
+registration). `TrackerConfig.degenerate_ratio` turns it on (the conveyor graph
+does); it is off by default, since at rest it cost picks.
 
 Low fitness or a jump larger than physically plausible marks the track lost;
 the next frames re-detect (the model is re-registered around the new
@@ -155,7 +156,7 @@ class ObjectTracker:
         """base <- object (weighed against `prior` where the view leaves it free, then snapped: `snapped_pose`),
         (fitness, inlier RMSE)."""
         pose = (self._register_open3d if self.config.backend == "open3d" else self._register_kiss)(scene, initial)
-        if prior is not None and self.config.degenerate_ratio > 0:
+        if prior is not None:
             pose = self._weighed(pose, prior, scene)
         pose = snapped_pose(pose)
         return pose, self._fitness(scene, pose)
@@ -290,7 +291,8 @@ class ObjectTracker:
             initial[:3, 3] += points.mean(axis=0) - model_centre
         else:
             initial = self._velocity @ self.pose
-        pose, (fitness, rmse) = self._register(points, initial, None if self.lost else self._prior(points))
+        weighed = self.config.degenerate_ratio > 0 and not self.lost
+        pose, (fitness, rmse) = self._register(points, initial, self._prior(points) if weighed else None)
         jump = np.linalg.inv(self.pose) @ pose
         too_far = np.linalg.norm(jump[:3, 3]) > self.config.max_jump * (4 if self.lost else 1)
         too_turned = _so3_angle_deg(jump[:3, :3]) > self.config.max_jump_deg * (2 if self.lost else 1)
