@@ -84,3 +84,32 @@ def test_abtta_without_the_margin_keeps_the_contacts_of_a_squeezed_grasp():
     as_grasp = lambda w, q: Grasp("cylinder", w[0].double().numpy(), dict(zip(hand.joint_names, map(float, q[0]))))  # noqa: E731
     assert not harness.evaluate(as_grasp(wrist, squeezed)).success  # too deep before
     assert harness.evaluate(as_grasp(new_wrist, new_joints)).success
+
+
+def test_a_refinement_through_the_recorded_gradient_graph_repeats_the_eager_one_to_the_bit():
+    """The second refinement of a shape runs the loss's gradient through a recorded graph (the first runs
+    autograd): the same grasps, with a table and, for other inputs than the recording's, the same gradient."""
+    hand = HandModel(load_assembly("leap"))
+    cloud = torch.as_tensor(surface_points(named_object("cylinder"), 512, seed=0)[0], dtype=torch.float32)
+    wrist, squeezed = squeezed_cylinder_grasp(hand)
+    wrist, squeezed = wrist.expand(2, -1, -1).clone(), squeezed.expand(2, -1).clone()
+    squeezed[1] += 0.05 * hand.flexing.float()  # two different grasps in one batch
+    table = np.array([0.0, 0.0, 1.0, 0.06])
+    refiner = ABTTA(hand, ABTTAConfig(iterations=12, repick_every=5, translation_scale=0.5))
+    eager = refiner.refine(wrist, squeezed, cloud, support=table)
+    assert not refiner._traced or all(graph is None for graph in refiner._traced.values())
+    recorded = refiner.refine(wrist, squeezed, cloud, support=table)
+    (graph,) = refiner._traced.values()
+    assert isinstance(graph, torch.jit.ScriptModule)
+    for a, b in zip(eager, recorded):
+        assert torch.equal(a, b)
+    assert not torch.equal(eager[0][:, :3, 3], wrist[:, :3, 3])  # beta_t = 0.5: the shift is a parameter
+    generator = torch.Generator().manual_seed(3)
+    x = torch.cat([0.05 * torch.randn(2, 6, generator=generator), squeezed + 0.1 * torch.randn(2, hand.dof, generator=generator)], 1)
+    near = cloud[torch.randperm(512, generator=generator)[:128]].expand(2, -1, -1)
+    targets = cloud[torch.randperm(512, generator=generator)[:len(hand.contact_points)]].expand(2, -1, -1)
+    touched = torch.rand(2, len(hand.contact_points), generator=generator) < 0.3
+    inputs = (x, wrist, touched, near, targets, torch.as_tensor(table, dtype=torch.float32))
+    expected = refiner.gradient(*inputs)
+    assert expected.abs().max() > 1 and torch.isfinite(expected).all()
+    torch.testing.assert_close(graph(*inputs), expected, rtol=1e-5, atol=1e-5)

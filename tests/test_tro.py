@@ -8,7 +8,7 @@ from core.robots.description import load_assembly
 from core.robots.hand_model import HandModel
 from core.robots.kinematics import pose_matrix
 from planner.grasp_models.config import SamplingConfig
-from planner.grasp_models.sampling import TROSampler
+from planner.grasp_models.sampling import TROSampler, palm_distance_gradient
 from planner.grasp_models.schedulers import DDIMScheduler, DDPMScheduler
 from planner.grasp_models.se3 import pose_to_vector, so3_exp, so3_log, vector_to_pose
 from planner.grasp_models.tro_denoiser import DenoiserConfig
@@ -181,6 +181,21 @@ def test_sampling_shapes_and_palm_guidance(leap_model):
         return torch.acos(((r.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1, 1))
 
     assert palm_error(guided).mean() < palm_error(free).mean()
+
+
+def test_the_recorded_palm_guidance_gradient_is_autograds_at_other_inputs(leap_model):
+    hand, model = leap_model
+    palm = model.palm_links["leap"]
+    sample = TROSampler(model)
+    generator = torch.Generator().manual_seed(1)
+    shape = (3, len(hand.link_names), 6)
+    sample.palm_gradient(torch.randn(shape, generator=generator), so3_exp(torch.randn(3, 3, generator=generator)), palm)
+    x0, target = torch.randn(shape, generator=generator), so3_exp(torch.randn(3, 3, generator=generator))
+    recorded = sample.palm_gradient(x0, target, palm)
+    expected = palm_distance_gradient(x0, target, palm)
+    assert len(sample._guidance) == 1 and expected[:, palm, 3:].abs().min() > 0
+    assert expected.abs().sum() == expected[:, palm, 3:].abs().sum()  # only the palm's rotation is guided
+    torch.testing.assert_close(recorded, expected, rtol=1e-5, atol=1e-6)
 
 
 def test_a_conditioned_run_denoises_from_t_star_on_its_own_grid(leap_model, monkeypatch):

@@ -7,16 +7,20 @@ small layers, not by arithmetic, so the sampler runs the model's step through a 
 shape (`torch.jit.trace`: the same operations on the model's own parameters, executed without Python in
 between; about half the time of the eager step). torch.compile would fuse more but needs a C++ toolchain
 and tens of seconds to compile at start-up, which a lab PC running the graph should not need; 2.13 marks
-the tracer deprecated, not removed."""
+the tracer deprecated, not removed. The palm guidance's gradient runs through a
+graph recorded with its backward (planner.grasp_models.recording): 0.36 instead
+of 0.9 ms a step."""
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 
 import torch
 
 from planner.grasp_models.config import SamplingConfig
+from planner.grasp_models.recording import record, shape_key
 from planner.grasp_models.schedulers import DDIMScheduler
 from planner.grasp_models.se3 import so3_exp
 from planner.grasp_models.tro_denoiser import DenoiserContext
@@ -30,6 +34,7 @@ class TROSampler:
         self.scheduler = DDIMScheduler(model.config.diffusion, config.steps, config.noise_scale)
         self.condition_scheduler = DDIMScheduler(model.config.diffusion, config.condition_steps, config.noise_scale)
         self._traced: dict[tuple, torch.jit.ScriptModule] = {}
+        self._guidance: dict[tuple, torch.jit.ScriptModule] = {}
 
     def predict_noise(self, x: torch.Tensor, t: torch.Tensor, nodes: ObjectNodes,
                       context: DenoiserContext) -> torch.Tensor:
@@ -42,6 +47,14 @@ class TROSampler:
                 warnings.simplefilter("ignore", DeprecationWarning)  # see the module's docstring
                 self._traced[key] = torch.jit.trace(_DenoiseStep(self.model), inputs, check_trace=False)
         return self._traced[key](*inputs)
+
+    def palm_gradient(self, x0: torch.Tensor, palm_target: torch.Tensor, palm: int) -> torch.Tensor:
+        """`palm_distance_gradient` through the graph recorded for these shapes (planner.grasp_models.recording;
+        recorded on first use)."""
+        key = (shape_key((x0, palm_target)), palm)
+        if key not in self._guidance:
+            self._guidance[key] = record(functools.partial(palm_distance_gradient, palm=palm), (x0, palm_target))
+        return self._guidance[key](x0, palm_target)
 
     @torch.no_grad()
     def __call__(self, nodes: ObjectNodes, hand: str, generator: torch.Generator | None = None,
@@ -69,7 +82,8 @@ class TROSampler:
             x0 = None
             if palm_target is not None:
                 strength = cfg.guidance_strength * math.sin(0.5 * math.pi * (i + 1) / len(ddim.timesteps))
-                x0 = palm_guidance(ddim.predict_x0(x, eps, t), palm_target, palm, strength)
+                x0 = ddim.predict_x0(x, eps, t)
+                x0 = x0 - strength * self.palm_gradient(x0, palm_target, palm)  # Eq. 17-18: one gradient step
                 eps = ddim.eps_from_x0(x, x0, t)
             x = ddim.step(x, eps, i, generator, x0=x0)
         return denormalise_poses(x, nodes)
@@ -88,12 +102,13 @@ class _DenoiseStep(torch.nn.Module):
         return self.model.denoise_step(x, t, centres, DenoiserContext(objects, pairs, link_geometry))
 
 
-def palm_guidance(x0: torch.Tensor, palm_target: torch.Tensor, palm: int, strength: float) -> torch.Tensor:
-    """Eq. 17-18: one gradient step of the SO(3) geodesic distance of the palm."""
+def palm_distance_gradient(x0: torch.Tensor, palm_target: torch.Tensor, palm: int) -> torch.Tensor:
+    """Eq. 17-18's gradient: of the SO(3) geodesic distance of the palm (link `palm` of x0, (B, L, 6)) to
+    `palm_target` (B, 3, 3), with respect to x0."""
     with torch.enable_grad():
         x0 = x0.detach().requires_grad_()
         rot = so3_exp(x0[:, palm, 3:])
         cos = ((palm_target @ rot.transpose(-1, -2)).diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2
         geodesic = torch.acos(cos.clamp(-1 + 1e-6, 1 - 1e-6)).sum()
         (grad,) = torch.autograd.grad(geodesic, x0)
-    return (x0 - strength * grad).detach()
+    return grad
