@@ -5,11 +5,17 @@ noise), segmentation and tracking, for both registration back-ends, and for
 the default one with the prior on the directions a view leaves free
 (`TrackerConfig.degenerate_ratio`, as the conveyor graph runs it; a cylinder's
 spin about its axis).
-Reports median / p95 translation and rotation error of the tracked pose, the
-lost-track rate, and the latency per frame (depth image in, pose out) at
-640x480 and 320x240.
+Reports median / p95 translation and rotation error of the tracked pose, its
+surface error ADD-S (the mean distance from each point of the object's surface
+posed by the truth to the nearest point of it posed by the tracker: blind to the
+object's symmetries - a 5 x 5 x 10 cm box turned 90 deg about its long axis is
+the same box - where the rotation error is not), the lost-track rate, and the
+latency per frame (depth image in, pose out) at 640x480 and 320x240. Tracking
+under the random jumps is chaotic - which of a box's symmetric poses the fit and
+the fused model settle in turns on the last bits of a fit - so that sequence
+runs with several seeds (`--jump-seeds`), its frames pooled.
 
-    python bench/perception.py [--objects box,cylinder] [--out bench/results/perception.json]
+    python bench/perception.py [--objects box,cylinder] [--jump-seeds 0,1,2,3] [--out bench/results/perception.json]
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from core.object_set import named_object  # noqa: E402
+from core.objects import surface_points  # noqa: E402
 from core.robots.description import load_assembly  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
 from perception.cloud import SegmentationConfig, segment_object  # noqa: E402
@@ -43,7 +50,7 @@ from sim_twin.scene import TwinScene  # noqa: E402
 FPS = 30.0
 
 
-def truth_sequence(kind: str, start: np.ndarray, seconds: float = 7.5) -> list[np.ndarray]:
+def truth_sequence(kind: str, start: np.ndarray, seconds: float = 7.5, seed: int = 0) -> list[np.ndarray]:
     """Object pose at every camera frame."""
     frames = int(seconds * FPS)
     if kind == "static":
@@ -56,7 +63,7 @@ def truth_sequence(kind: str, start: np.ndarray, seconds: float = 7.5) -> list[n
             pose[:3, 3] += np.asarray(script.velocity) * k / FPS
             out.append(pose)
         return out
-    steps = RandomPerturbation().poses(start, seed=0)
+    steps = RandomPerturbation().poses(start, seed=seed)
     return [steps[min(int(k / FPS / 0.25), len(steps) - 1)] for k in range(frames)]
 
 
@@ -72,9 +79,24 @@ def pose_errors(estimates: list, truths: list) -> tuple[np.ndarray, np.ndarray]:
     return np.array(t_err), np.array(r_err)
 
 
+def surface_errors(estimates: list, truths: list, surface: np.ndarray) -> np.ndarray:
+    """ADD-S per frame (m): the mean distance from the object's surface points (N, 3, object frame) posed by
+    the truth to the nearest of them posed by the estimate, with the object frame's offset fixed at frame 0
+    (as `pose_errors`)."""
+    from scipy.spatial import cKDTree
+
+    offset = np.linalg.inv(truths[0]) @ estimates[0]
+    out = []
+    for est, truth in zip(estimates, truths):
+        seen = surface @ (est @ np.linalg.inv(offset))[:3, :3].T + (est @ np.linalg.inv(offset))[:3, 3]
+        out.append(cKDTree(seen).query(surface @ truth[:3, :3].T + truth[:3, 3])[0].mean())
+    return np.array(out)
+
+
 def render_sequence(object_name: str, kind: str, width: int, seed: int = 0):
     """(frames: (depth frame, joints) per camera frame, truths, camera, robot self-filter), rendered before any
-    timing: the ray caster's worker threads would otherwise compete with perception."""
+    timing: the ray caster's worker threads would otherwise compete with perception. `seed`: the depth noise's
+    and the random jumps'."""
     scene = TwinScene(load_assembly("leap", "xarm7"))
     shape = named_object(object_name)
     scene.add_object(shape, (0.55, -0.18 if kind == "constant_velocity" else 0.0), scripted=True)
@@ -82,7 +104,7 @@ def render_sequence(object_name: str, kind: str, width: int, seed: int = 0):
     intrinsics = D435_640x480.scaled(width, width * 3 // 4)
     camera = TwinCamera(scene, TwinCameraConfig(intrinsics=intrinsics, noise=DepthNoise(enabled=True), seed=seed))
     camera.connect()
-    truths = truth_sequence(kind, start)
+    truths = truth_sequence(kind, start, seed=seed)
     frames = []
     for truth in truths:
         scene.move_object(shape.name, truth)
@@ -91,7 +113,8 @@ def render_sequence(object_name: str, kind: str, width: int, seed: int = 0):
     return frames, truths, camera, RobotSelfFilter(scene.assembly)
 
 
-def track_sequence(rendered, config: TrackerConfig) -> dict:
+def track_sequence(rendered, config: TrackerConfig, surface: np.ndarray) -> dict:
+    """Per-frame figures of one tracked sequence: errors of the frames tracked, the lost count, latencies."""
     frames, truths, camera, robot = rendered
     tracker = ObjectTracker(config)
     stride = 2 if frames[0][0].intrinsics.width >= 640 else 1
@@ -106,10 +129,23 @@ def track_sequence(rendered, config: TrackerConfig) -> dict:
         estimates.append(result.pose if result.pose is not None else np.full((4, 4), np.nan))
     good = [i for i, s in enumerate(states) if s in ("tracking", "initialised", "redetected")]
     t_err, r_err = pose_errors([estimates[i] for i in good], [truths[i] for i in good])
-    return {"frames": len(truths), "lost_rate": 1.0 - len(good) / len(truths),
-            "t_err_mm_median": float(np.median(t_err) * 1e3), "t_err_mm_p95": float(np.percentile(t_err, 95) * 1e3),
-            "r_err_deg_median": float(np.median(r_err)), "r_err_deg_p95": float(np.percentile(r_err, 95)),
-            "latency_ms_median": float(np.median(latency) * 1e3), "latency_ms_p95": float(np.percentile(latency, 95) * 1e3)}
+    add_s = surface_errors([estimates[i] for i in good], [truths[i] for i in good], surface)
+    return dict(frames=len(truths), tracked=len(good), t_err=t_err, r_err=r_err, add_s=add_s, latency=np.array(latency))
+
+
+def summary(runs: list[dict]) -> dict:
+    """Median / p95 over the frames of one or more runs of a sequence pooled."""
+    pooled = {k: np.concatenate([r[k] for r in runs]) for k in ("t_err", "r_err", "add_s", "latency")}
+    frames = sum(r["frames"] for r in runs)
+    out = {"frames": frames, "lost_rate": 1.0 - sum(r["tracked"] for r in runs) / frames}
+    for key, name, scale in (("t_err", "t_err_mm", 1e3), ("r_err", "r_err_deg", 1.0), ("add_s", "add_s_mm", 1e3),
+                             ("latency", "latency_ms", 1e3)):
+        out[f"{name}_median"] = float(np.median(pooled[key]) * scale)
+        out[f"{name}_p95"] = float(np.percentile(pooled[key], 95) * scale)
+    if len(runs) > 1:
+        out["add_s_mm_median_per_seed"] = [float(np.median(r["add_s"]) * 1e3) for r in runs]
+        out["r_err_deg_median_per_seed"] = [float(np.median(r["r_err"])) for r in runs]
+    return out
 
 
 TRACKERS = {"open3d GICP": TrackerConfig(backend="open3d"),
@@ -120,24 +156,29 @@ TRACKERS = {"open3d GICP": TrackerConfig(backend="open3d"),
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--objects", default="box,cylinder", help="named objects, comma-separated")
+    parser.add_argument("--jump-seeds", default="0,1,2,3", help="seeds of the random-jump sequence, comma-separated")
     parser.add_argument("--out", type=Path, default=Path("bench/results/perception.json"))
     args = parser.parse_args()
+    jump_seeds = [int(s) for s in args.jump_seeds.split(",")]
     rows = []
     for object_name in args.objects.split(","):
-        runs = [(kind, 640, TRACKERS) for kind in ("static", "constant_velocity", "random_perturbation")]
-        runs.append(("constant_velocity", 320, {k: TRACKERS[k] for k in ("open3d GICP", "kiss-icp")}))
-        for kind, width, trackers in runs:
-            rendered = render_sequence(object_name, kind, width)
+        surface = surface_points(named_object(object_name), 500, seed=0)[0]
+        runs = [(kind, 640, TRACKERS, [0]) for kind in ("static", "constant_velocity")]
+        runs.append(("random_perturbation", 640, TRACKERS, jump_seeds))
+        runs.append(("constant_velocity", 320, {k: TRACKERS[k] for k in ("open3d GICP", "kiss-icp")}, [0]))
+        for kind, width, trackers, seeds in runs:
+            rendered = [render_sequence(object_name, kind, width, seed) for seed in seeds]
             for name, config in trackers.items():
                 rows.append(dict(object=object_name, sequence=kind, tracker=name, resolution=f"{width}x{width * 3 // 4}",
-                                 **track_sequence(rendered, config)))
+                                 seeds=seeds, **summary([track_sequence(r, config, surface) for r in rendered])))
                 print(rows[-1])
     print(f"{'object':<9} {'sequence':<20} {'tracker':<22} {'res':<8} {'lost':>5} {'t p50 mm':>9} {'t p95':>7} "
-          f"{'r p50 deg':>10} {'r p95':>7} {'ms p50':>7} {'ms p95':>7}")
+          f"{'r p50 deg':>10} {'r p95':>7} {'ADD-S p50':>10} {'p95':>6} {'ms p50':>7} {'ms p95':>7}")
     for r in rows:
         print(f"{r['object']:<9} {r['sequence']:<20} {r['tracker']:<22} {r['resolution']:<8} {r['lost_rate']:>5.2f} "
               f"{r['t_err_mm_median']:>9.2f} {r['t_err_mm_p95']:>7.2f} {r['r_err_deg_median']:>10.2f} "
-              f"{r['r_err_deg_p95']:>7.2f} {r['latency_ms_median']:>7.1f} {r['latency_ms_p95']:>7.1f}")
+              f"{r['r_err_deg_p95']:>7.2f} {r['add_s_mm_median']:>10.2f} {r['add_s_mm_p95']:>6.2f} "
+              f"{r['latency_ms_median']:>7.1f} {r['latency_ms_p95']:>7.1f}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     record = provenance(None, objects=args.objects, omp_num_threads=os.environ["OMP_NUM_THREADS"],
                         trackers={k: asdict(v) for k, v in TRACKERS.items()})
