@@ -80,3 +80,6 @@ class FollowConfig:
     path_step_s: float = 0.1
     """s between the samples of the trajectory's path to its current target that are checked against the
     drivers' workspace (a followed lift can bulge out of the box between configurations that are in it)."""
+    path_check_period_s: float = 0.1
+    """s between two checks of that path: 20-30 palm poses a check, too many for every control cycle (120 Hz);
+    the target the path runs to moves 5 mm in this time at 5 cm/s."""

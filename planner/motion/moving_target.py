@@ -11,6 +11,7 @@ at the fitted velocity.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import replace
 
@@ -180,6 +181,7 @@ class ObjectFollower:
         self.ik, self.config = ik, config
         self.motion = ObjectMotion(config)
         self.plan: FollowedPlan | None = None
+        self._path_checked, self._resting = -math.inf, False
 
     def seen(self, stamp_ns: int, position: np.ndarray) -> None:
         self.motion.add(stamp_ns, position)
@@ -207,13 +209,19 @@ class ObjectFollower:
     def start(self, plan: GraspPlan, anchor: np.ndarray) -> None:
         """An attempt on `plan`, made for the object at `anchor` (base frame)."""
         self.plan = FollowedPlan(self.ik, plan, anchor, self.config)
+        self._path_checked, self._resting = -math.inf, False
 
     def reset(self) -> None:
         """After a failed attempt: the object's motion as seen from now on."""
         self.motion, self.plan = ObjectMotion(self.config), None
+        self._path_checked, self._resting = -math.inf, False
 
-    def _path_outside(self, executor: GraspExecutor, check) -> str:
-        """Why the trajectory's path to its current target would leave the drivers' workspace, or ""."""
+    def _path_outside(self, executor: GraspExecutor, check, now: float) -> str:
+        """Why the trajectory's path to its current target would leave the drivers' workspace, or "" (also when
+        the last check was less than `path_check_period_s` ago)."""
+        if now - self._path_checked < self.config.path_check_period_s:
+            return ""
+        self._path_checked = now
         for q in executor.trajectory.path_ahead(self.config.path_step_s):
             if outside := check(dict(zip(self.ik.joint_names, map(float, q)))):
                 return f"the trajectory to the {executor.phase.value} target would put the {outside}"
@@ -230,8 +238,10 @@ class ObjectFollower:
         if self.plan is None or executor.phase not in FOLLOWED_PHASES:
             return
         if executor.phase == Phase.LIFT and now - executor.entered > self.config.lift_follow_s:
+            if not self._resting:  # a new path, braking, is checked at once
+                self._resting, self._path_checked = True, -math.inf
             executor.trajectory.come_to_rest()  # off the conveyor: the rest of the lift goes straight up
-            if check is not None and (why := self._path_outside(executor, check)):
+            if check is not None and (why := self._path_outside(executor, check, now)):
                 executor.give_up(now, "out_of_reach", f"the object moved out of reach: {why}")
             return
         if executor.phase != Phase.APPROACH:
@@ -252,7 +262,7 @@ class ObjectFollower:
                         for plan, soon in ((moved, ""), (later, f" in {self.config.lookahead_s:.1f} s"))
                         for name in ahead
                         if (outside := check(dict(zip(self.ik.joint_names, map(float, getattr(plan, name))))))), "")
-            why = why or self._path_outside(executor, check)
+            why = why or self._path_outside(executor, check, now)
         if why:
             executor.give_up(now, "out_of_reach", f"the object moved out of reach: {why}")
         else:
