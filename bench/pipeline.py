@@ -13,9 +13,13 @@ lift rate and the failure reasons (table, bar chart PNG).
 With `--conveyor SPEED` each object rides a conveyor's tray at SPEED m/s across the robot's front (along y,
 towards the far side from where it was put), and the graph is the one that follows a moving object
 (configs/graphs/twin_tro_conveyor.yaml): T(R,O) Sec. IV-E's constant-velocity case on the whole twin.
+With `--nudges` the tray stands still but takes a random nudge every 0.25 s (a shift of up to 1.25 cm in the
+table's plane and a turn of up to 30 deg about the vertical, each run smoothly over its 0.25 s; seeded by the
+episode), with the same graph: the random-perturbation case as an object on a table can take it.
 
     python bench/pipeline.py --episodes 50 [--seed 0] [--graph configs/graphs/twin_tro_grasp.yaml] [--model tro|dgtr] [--checkpoint F]
     python bench/pipeline.py --episodes 20 --conveyor 0.05 --out bench/results/pipeline_conveyor.json
+    python bench/pipeline.py --episodes 20 --nudges --out bench/results/pipeline_nudges.json
 """
 
 from __future__ import annotations
@@ -48,17 +52,26 @@ PLACEMENT = dict(x=(0.40, 0.60), y=(-0.15, 0.15))
 """Where objects are put (m, base frame); yaw is uniform over the circle."""
 
 
-def episode_objects(count: int, seed: int, conveyor: float = 0.0) -> list[dict]:
+NUDGES = dict(nudge_translation=0.0125, nudge_rotation_deg=30.0, nudge_interval=0.25)
+"""T(R,O) Sec. IV-E's random perturbation per 0.25 s step, in the table's plane (sim_twin.object_motion.Conveyor)."""
+
+
+def episode_objects(count: int, seed: int, conveyor: float = 0.0, nudges: bool = False) -> list[dict]:
     """The cylinder, then the test objects in a seeded order, repeated as needed; one placement each (the same
-    with and without a conveyor), on a conveyor moving at `conveyor` m/s towards the far side in y."""
+    with and without a conveyor), on a conveyor moving at `conveyor` m/s towards the far side in y, or (with
+    `nudges`) on a standing tray that nudges it at random (`NUDGES`, seeded by the episode)."""
     rng = np.random.default_rng(seed)
     test = [r.id for r in load_object_set().recipes("test")]
     names = ["cylinder"] + [str(n) for n in rng.permutation(test)]
     objects = [dict(name=names[k % len(names)], x=float(rng.uniform(*PLACEMENT["x"])),
                     y=float(rng.uniform(*PLACEMENT["y"])), yaw=float(rng.uniform(-np.pi, np.pi))) for k in range(count)]
-    if conveyor:
-        for obj in objects:
+    if conveyor and nudges:
+        raise ValueError("an object rides a conveyor or a nudging tray, not both")
+    for k, obj in enumerate(objects):
+        if conveyor:
             obj["conveyor"] = dict(velocity=[0.0, -conveyor if obj["y"] > 0 else conveyor])
+        elif nudges:
+            obj["conveyor"] = dict(velocity=[0.0, 0.0], seed=seed * 1000 + k, **NUDGES)
     return objects
 
 
@@ -124,6 +137,8 @@ def main() -> None:
                         "twin_tro_conveyor.yaml")
     parser.add_argument("--conveyor", type=float, default=0.0, metavar="SPEED",
                         help="m/s: each object rides a conveyor across the robot's front (0: it rests on the table)")
+    parser.add_argument("--nudges", action="store_true",
+                        help="each object stands on a tray that nudges it at random (1.25 cm / 30 deg per 0.25 s)")
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--resume", action="store_true", help="keep the episodes already in --out, run the rest")
@@ -139,7 +154,8 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "pipeline.json")
     args = parser.parse_args()
     if args.graph is None:
-        args.graph = REPO / "configs" / "graphs" / ("twin_tro_conveyor.yaml" if args.conveyor else "twin_tro_grasp.yaml")
+        moving = args.conveyor or args.nudges
+        args.graph = REPO / "configs" / "graphs" / ("twin_tro_conveyor.yaml" if moving else "twin_tro_grasp.yaml")
     graph = load_graph(args.graph)
     model = graph.nodes.get("grasps")
     chosen = {k: v for k, v in (("model", args.model), ("checkpoint", args.checkpoint and str(args.checkpoint))) if v}
@@ -151,16 +167,18 @@ def main() -> None:
         if model is not None and model.cls == "planner.nodes.grasping.GraspModelNode" else None
     record = provenance(checkpoint, graph=str(args.graph), model=model.params.get("model", "tro") if checkpoint else None,
                         episodes=args.episodes, seed=args.seed,
-                        placement=PLACEMENT, clock=graph.clock.mode, known_mesh=args.known_mesh, conveyor=args.conveyor)
+                        placement=PLACEMENT, clock=graph.clock.mode, known_mesh=args.known_mesh, conveyor=args.conveyor,
+                        nudges=NUDGES if args.nudges else None)
     title = (f"{args.graph.name}{' (known mesh)' if args.known_mesh else ''}"
-             f"{f', conveyor {100 * args.conveyor:.0f} cm/s' if args.conveyor else ''}, seed {args.seed}")
+             f"{f', conveyor {100 * args.conveyor:.0f} cm/s' if args.conveyor else ''}"
+             f"{', nudged 1.25 cm / 30 deg per 0.25 s' if args.nudges else ''}, seed {args.seed}")
     rows = json.loads(args.out.read_text())["episodes"] if args.resume and args.out.is_file() else []
     print(f"{'#':>2} {'object':<16} {'x':>5} {'y':>6} {'yaw':>6} {'outcome':<24} {'tries':>5} {'lift s':>6} "
           f"{'wall s':>6} {'feasible':>8} {'rise cm':>7}")
     with tempfile.TemporaryDirectory() as tmp:
         logs = args.keep_logs or Path(tmp)
         logs.mkdir(parents=True, exist_ok=True)
-        for k, obj in list(enumerate(episode_objects(args.episodes, args.seed, args.conveyor)))[len(rows):]:
+        for k, obj in list(enumerate(episode_objects(args.episodes, args.seed, args.conveyor, args.nudges)))[len(rows):]:
             if args.only is not None and k not in args.only:
                 continue
             twin, perception = graph.nodes["twin"], graph.nodes["perception"]

@@ -190,7 +190,8 @@ class TwinScene:
         """n physics steps; a real-time clock sleeps so the twin never runs ahead of the wall clock."""
         for k in range(n):
             for conveyor, start, body in self.conveyors:  # where the tray is at the end of this physics step
-                moving = max(0.0, self.time + (k + 1) * self.config.timestep - conveyor.start_s)
-                body.kinematic_target = sapien.Pose(start + moving * np.array([*conveyor.velocity, 0.0]))
+                shift, yaw = conveyor.tray_offset(self.time + (k + 1) * self.config.timestep)
+                body.kinematic_target = sapien.Pose(start + np.array([*shift, 0.0]),
+                                                    [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
             self.scene.step()
         self.clock.advance(n * self.config.timestep)

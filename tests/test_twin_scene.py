@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from core.messages import JointTargets
 from core.robots.description import load_assembly
@@ -150,3 +151,37 @@ def test_a_conveyor_carries_its_object_at_its_velocity_from_its_start(assembly):
     moved = scene.object_pose("cylinder")[:3, 3] - start
     assert np.allclose(moved[:2], [0.04, 0.10], atol=3e-3) and abs(moved[2]) < 1e-3  # 2 s at (2, 5) cm/s, upright
     assert np.linalg.norm(scene.object_pose("sphere")[:3, 3] - rest) < 1e-3
+
+
+def test_a_nudging_tray_shifts_and_turns_its_object_within_the_bounds_smoothly(assembly):
+    """A tray's random nudges (T(R,O)'s perturbation as an object on a table takes it): each within its
+    bounds, the bounds used, the same for one seed, run smoothly (no jump in any physics step), and the box
+    on the tray shifted and turned with it."""
+    from core.object_set import named_object
+    from sim_twin.object_motion import Conveyor
+
+    nudged = Conveyor(velocity=(0.0, 0.0), nudge_translation=0.0125, nudge_rotation_deg=30.0, seed=3)
+    ends = [nudged.tray_offset(0.25 * k) for k in range(41)]
+    shifts = [np.linalg.norm(b[0] - a[0]) for a, b in zip(ends, ends[1:])]
+    turns = [abs(b[1] - a[1]) for a, b in zip(ends, ends[1:])]
+    assert max(shifts) <= 0.0125 + 1e-12 and max(turns) <= np.radians(30) + 1e-12
+    assert max(shifts) > 0.009 and max(turns) > np.radians(22)
+    fine = [nudged.tray_offset(t) for t in np.arange(0, 2.0, 1 / 240)]
+    assert max(abs(b[1] - a[1]) for a, b in zip(fine, fine[1:])) < 2 * np.radians(30) / 60  # smoothstep: <= 1.5x the mean rate
+    again = Conveyor(velocity=(0.0, 0.0), nudge_translation=0.0125, nudge_rotation_deg=30.0, seed=3)
+    assert again.tray_offset(3.3)[1] == nudged.tray_offset(3.3)[1]
+    assert Conveyor(velocity=(0.0, 0.0), nudge_rotation_deg=30.0, seed=4).tray_offset(3.3)[1] != nudged.tray_offset(3.3)[1]
+    with pytest.raises(ValueError, match="interval"):
+        Conveyor(nudge_interval=0.0)
+
+    scene = TwinScene(assembly)
+    scene.add_object(named_object("box"), (0.5, -0.1))
+    scene.add_conveyor("box", nudged)
+    start = scene.object_pose("box")
+    scene.step(int(2.5 / scene.config.timestep))
+    shift, yaw = nudged.tray_offset(scene.time)
+    pose = scene.object_pose("box")
+    assert abs(yaw) > np.radians(10)
+    assert np.allclose(pose[:2, 3] - start[:2, 3], shift, atol=2e-3)
+    turned = Rotation.from_matrix(pose[:3, :3] @ start[:3, :3].T).as_rotvec()
+    assert abs(turned[2] - yaw) < np.radians(2) and np.linalg.norm(turned[:2]) < np.radians(1)  # upright
