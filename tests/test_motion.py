@@ -7,11 +7,12 @@ import pytest
 
 from core.messages import JointTargets
 from core.object_set import named_object
+from core.poses import pose_from_xyz_rpy
 from core.robots.description import load_assembly
 from core.robots.limits import JointLimits
 from core.robots.workcell import Workspace
 from core.safety import CommandError, CommandGuard, SafetyConfig, palm_workspace_check
-from planner.motion.config import GraspPlanConfig
+from planner.motion.config import FollowConfig, GraspPlanConfig
 from planner.motion.grasp_execution import (
     TERMINAL, GraspExecutor, Phase, approach_direction, finger_of_joints, hand_target, plan_grasp,
 )
@@ -207,7 +208,7 @@ def run_in_twin(assembly, ik, xy, object_xy=None, scripted=False, until=30.0, ea
     follower = ObjectFollower(ik) if follow else None
     box = palm_workspace_check(assembly, workspace)
     if follow:
-        follower.start(plan_, scene.object_pose("cylinder")[:3, 3])
+        follower.start(plan_, scene.object_pose("cylinder"))
     arm, hand = SimJointDriver(scene, assembly.arm.config), SimJointDriver(scene, assembly.hand.config)
     arm.connect()
     hand.connect()
@@ -223,7 +224,7 @@ def run_in_twin(assembly, ik, xy, object_xy=None, scripted=False, until=30.0, ea
     while executor.phase not in TERMINAL and t < until:
         if follow:
             if round(t * 120) % 24 == 0:  # a camera frame
-                follower.seen(scene.clock.now_ns(), scene.object_pose("cylinder")[:3, 3])
+                follower.seen(scene.clock.now_ns(), scene.object_pose("cylinder"))
             follower.update(executor, scene.clock.now_ns(), t, box)
         q = executor.update(t, scene.qpos(), scene.object_pose("cylinder")[2, 3])
         arm.command(JointTargets(scene.clock.now_ns(), "base", tuple(names[:7]), q[:7]))
@@ -332,8 +333,8 @@ def test_the_object_motion_fits_its_velocity_extrapolates_and_freezes():
 
 def test_a_followed_plan_moves_every_palm_with_the_object_and_keeps_its_orientation(ik):
     plan_ = plan_grasp(ik, side_grasp(ik, (0.5, -0.1)), ik.home, GraspPlanConfig(lift_height=0.10))
-    followed = FollowedPlan(ik, plan_, np.array([0.5, -0.1, 0.06]))
-    moved = followed.at(np.array([0.5, 0.05, 0.06]))  # 15 cm along the conveyor: linearised anew on the way
+    followed = FollowedPlan(ik, plan_, np.array([0.5, -0.1, 0.06, 0.0]))
+    moved = followed.at(np.array([0.5, 0.05, 0.06, 0.0]))  # 15 cm along the conveyor: linearised anew on the way
     palm = ik.assembly.palm_link
     for name in ("pregrasp", "reach", "closed", "lift", "retreat"):
         before = ik.forward(getattr(plan_, name), [palm])[palm]
@@ -343,8 +344,45 @@ def test_a_followed_plan_moves_every_palm_with_the_object_and_keeps_its_orientat
         assert turn < 1.0, name
     assert np.array_equal(moved.start, plan_.start)  # a failed attempt returns where it began
     assert followed.strayed == {}
-    followed.at(np.array([0.5, 0.45, 0.06]))  # past the arm's reach for this grasp: said, not silently wrong
+    followed.at(np.array([0.5, 0.45, 0.06, 0.0]))  # past the arm's reach for this grasp: said, not silently wrong
     assert "reach" in followed.strayed and followed.strayed["reach"] > 0.005
+
+
+def test_a_followed_plan_turns_every_palm_about_the_objects_vertical_axis_with_it(ik):
+    """The object turned 0.3 rad (17 deg) about the vertical through its position and shifted 2 cm: each
+    followed palm turned and carried with it as a rigid body, in small linearised steps."""
+    from scipy.spatial.transform import Rotation
+
+    plan_ = plan_grasp(ik, side_grasp(ik, (0.5, -0.1)), ik.home, GraspPlanConfig(lift_height=0.10))
+    anchor = np.array([0.5, -0.1, 0.06, 0.0])
+    followed = FollowedPlan(ik, plan_, anchor)
+    state = np.array([0.51, -0.08, 0.06, 0.3])
+    moved = followed.at(state)
+    turn = Rotation.from_rotvec([0.0, 0.0, 0.3]).as_matrix()
+    palm = ik.assembly.palm_link
+    for name in ("pregrasp", "reach", "closed", "lift", "retreat"):
+        before = ik.forward(getattr(plan_, name), [palm])[palm]
+        after = ik.forward(getattr(moved, name), [palm])[palm]
+        expected = turn @ (before[:3, 3] - anchor[:3]) + state[:3]
+        assert np.linalg.norm(after[:3, 3] - expected) < 0.003, (name, after[:3, 3], expected)
+        off = Rotation.from_matrix(after[:3, :3] @ (turn @ before[:3, :3]).T).magnitude()
+        assert np.degrees(off) < 1.0, name
+    assert followed.strayed == {}
+    rates = followed.rates(np.array([0.0, 0.0, 0.0, 0.5]))  # turning on the spot: the palms sweep round it
+    assert all(np.abs(r).max() > 0.05 for n, r in rates.items()), rates
+
+
+def test_the_follower_counts_the_objects_turn_from_the_first_pose_it_saw_without_jumps(ik):
+    follower = ObjectFollower(ik)
+    tilt = pose_from_xyz_rpy([0.5, 0.0, 0.06], (np.pi / 2, 0.0, 0.7))  # lying on its side, turned 0.7 rad
+    assert follower.planar(tilt)[3] == 0.0  # the first pose seen is the reference
+    for k in range(1, 20):  # 20 deg a frame, past a half turn: unwrapped
+        turned = pose_from_xyz_rpy([0.5, 0.0, 0.06], (0.0, 0.0, np.radians(20 * k))) @ tilt
+        turned[:3, 3] = [0.5, 0.0, 0.06]
+        assert abs(follower.planar(turned)[3] - np.radians(20 * k)) < 1e-9
+    still = ObjectFollower(ik, FollowConfig(follow_turn=False))
+    still.planar(tilt)
+    assert still.planar(pose_from_xyz_rpy([0.5, 0.0, 0.06], (0.0, 0.0, 1.0)) @ tilt)[3] == 0.0
 
 
 def test_a_cylinder_riding_a_conveyor_is_picked_when_the_plan_follows_it_and_missed_when_not(assembly, ik):
@@ -396,8 +434,8 @@ def test_a_grasp_the_arm_could_not_follow_where_the_object_is_going_is_not_start
     for speed, followable in ((0.05, True), (0.2, False)):  # 15 cm in 3 s: reachable; 60 cm (to y = 0.5): not
         follower = ObjectFollower(ik)
         for k in range(6):
-            follower.seen(k * 200_000_000, np.array([0.5, -0.1 + speed * 0.2 * k, 0.06]))
-        why = follower.followable(plan_, np.array([0.5, -0.1 + speed, 0.06]))
+            follower.seen(k * 200_000_000, pose_from_xyz_rpy([0.5, -0.1 + speed * 0.2 * k, 0.06], (0, 0, 0)))
+        why = follower.followable(plan_, pose_from_xyz_rpy([0.5, -0.1 + speed, 0.06], (0, 0, 0)))
         assert (why == "") == followable, why
     assert why.startswith("cannot follow the object for 3 s (60 cm): the reach")
 

@@ -64,6 +64,11 @@ class FollowConfig:
     """Tracked poses in the window before there is a velocity (and a plan)."""
     relinearise: float = 0.01
     """m of object travel after which the differential IK that moves the plan is linearised anew."""
+    relinearise_turn: float = 0.05
+    """rad (3 deg) of the object's turn about the vertical after which it is linearised anew."""
+    follow_turn: bool = True
+    """Follow the object's turn about the vertical as well as its shift (a tray that nudges it, T(R,O)'s
+    random perturbation); off, the plan only translates with it."""
     follow_tolerance: float = 0.005
     """m: a configuration still ahead whose palm the differential IK no longer keeps this close to where the
     moving plan wants it (the arm at the edge of its reach) ends the attempt (out of reach)."""

@@ -164,7 +164,7 @@ class MotionNode(Node):
                     self.object_pose, self.object_stamp_ns = np.asarray(t.matrix), message.stamp_ns
                     where = self.object_pose[:3, 3]
                     if self.follower is not None:
-                        self.follower.seen(message.stamp_ns, where)
+                        self.follower.seen(message.stamp_ns, self.object_pose)
                     if self.rest is None or np.linalg.norm(where - self.rest[1]) > self.params.rest_tolerance:
                         self.rest = (message.stamp_ns, where.copy())
 
@@ -224,7 +224,7 @@ class MotionNode(Node):
                                           finger_names=tuple(self.assembly.hand.config.fingertip_links),
                                           thumb=self.assembly.hand.config.thumb_tip, following=self.follower is not None)
             if self.follower is not None:
-                self.follower.start(plan, self.object_pose[:3, 3])
+                self.follower.start(plan, self.object_pose)
             self.executor.start(now, float(self.object_pose[2, 3]))
             self.stamp0, self.cycle = self.io.now_ns(), 0
             self.guard.reset(self.arm_names + self.hand_names, q, self.stamp0 / 1e9)
@@ -258,7 +258,7 @@ class MotionNode(Node):
                 self.io.report(Level.WARNING, "grasp_unplannable", f"candidate {r.index}: path {blocked}")
                 why["path"] += 1
                 continue
-            stuck = self.follower.followable(plan, self.object_pose[:3, 3]) if self.follower is not None else ""
+            stuck = self.follower.followable(plan, self.object_pose) if self.follower is not None else ""
             if stuck:
                 self.io.report(Level.WARNING, "grasp_unplannable", f"candidate {r.index}: {stuck}")
                 why["cannot follow"] += 1
