@@ -16,7 +16,7 @@ from planner.motion.config import FollowConfig, GraspPlanConfig
 from planner.motion.grasp_execution import (
     TERMINAL, GraspExecutor, Phase, approach_direction, finger_of_joints, hand_target, plan_grasp,
 )
-from planner.motion.moving_target import FollowedPlan, ObjectFollower, ObjectMotion
+from planner.motion.moving_target import FollowedPlan, ObjectFollower, ObjectMotion, switch_candidates, switch_step
 from planner.motion.trajectory import OnlineTrajectory, TrajectoryError, plan
 from planner.motion.whole_body_ik import IKTarget, WholeBodyIK, rank_grasps
 
@@ -166,12 +166,12 @@ def test_command_guard_rejects_and_counts(assembly):
     assert clamped.position[0] == pytest.approx(limits.upper[names.index("joint4")])
 
 
-def side_grasp(ik: WholeBodyIK, xy: tuple[float, float]) -> IKTarget:
+def side_grasp(ik: WholeBodyIK, xy: tuple[float, float], height: float = 0.11) -> IKTarget:
     """A hand-made power grasp of a standing 6 cm cylinder: palm facing +x from the robot's side,
-    fingers horizontal along -y wrapping around it, thumb up."""
+    fingers horizontal along -y wrapping around it, thumb up, the palm at `height` (m)."""
     palm = np.eye(4)
     palm[:3, :3] = np.array([[0, 0, -1], [-1, 0, 0], [0, 1, 0]], dtype=float)
-    palm[:3, 3] = [xy[0] - 0.065, xy[1], 0.11]
+    palm[:3, 3] = [xy[0] - 0.065, xy[1], height]
     names = ik.hand_joints
     q = dict.fromkeys(names, 0.0)
     for finger in range(3):
@@ -463,3 +463,40 @@ def test_the_path_ahead_shows_where_a_stop_overshoots_the_ends_it_runs_between(a
     overshoot = max(q[0] for q in path) - here[0]
     assert overshoot > 0.02, overshoot  # the brake runs on past the stop it is told
     assert all(abs(q[0] - path[0][0]) < 0.2 for q in path)  # and nowhere near where it was going
+
+
+def test_the_switch_candidates_are_the_palms_within_the_bounds_nearest_first():
+    config = FollowConfig(switch_shift=0.02, switch_turn=np.radians(20))
+    palm = pose_from_xyz_rpy([0.0, 0.05, 0.02], (0.3, 0.0, 0.0))
+    palms = [palm @ pose_from_xyz_rpy(shift, rpy) for shift, rpy in (
+        ([0.015, 0.0, 0.0], (0, 0, 0)),  # 15 mm: within, but further than the next
+        ([0.0, 0.005, 0.0], (0, 0, np.radians(5))),  # 5 mm and 5 deg: the nearest
+        ([0.025, 0.0, 0.0], (0, 0, 0)),  # too far
+        ([0.0, 0.0, 0.0], (np.radians(25), 0, 0)),  # turned too far
+    )]
+    assert switch_candidates(palm, palms, config) == [1, 0]
+    assert switch_candidates(palm, palms, FollowConfig(switch_shift=0.01, switch_turn=np.radians(20))) == [1]
+
+
+def test_a_grasp_switched_during_the_approach_is_the_one_executed_and_only_then(assembly, ik):
+    """Half-way to the pre-grasp the plan is switched to the same grasp 1 cm higher, planned from where the arm is:
+    the attempt lifts with the new plan's grasp, and a failure would still return to where it started."""
+    first = plan_grasp(ik, side_grasp(ik, (0.5, 0.0)), ik.home, GraspPlanConfig(lift_height=0.10))
+    switched = {}
+
+    def switch_midway(executor, scene):
+        if not switched and executor.phase == Phase.APPROACH and len(executor.transitions) == 1 \
+                and np.abs(scene.qpos() - first.start).max() > 0.2:
+            plan_ = plan_grasp(ik, side_grasp(ik, (0.5, 0.0), height=0.12), scene.qpos(), GraspPlanConfig(lift_height=0.10))
+            assert switch_step(ik, first, plan_, 0.3) == ""
+            assert switch_step(ik, first, plan_, 1e-4).startswith("its pregrasp moves joint")
+            executor.switch(plan_)
+            switched["plan"] = plan_
+
+    executor, scene, z0 = run_in_twin(assembly, ik, (0.5, 0.0), each_cycle=switch_midway)
+    assert "plan" in switched and executor.outcome.verdict == "lifted", executor.transitions
+    assert np.allclose(executor.plan.reach, switched["plan"].reach)
+    assert np.allclose(executor.plan.start, first.start) and not np.allclose(switched["plan"].start, first.start)
+    assert scene.object_pose("cylinder")[2, 3] - z0 > 0.08
+    with pytest.raises(RuntimeError, match="only during the approach"):
+        executor.switch(switched["plan"])

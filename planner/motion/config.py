@@ -88,3 +88,16 @@ class FollowConfig:
     path_check_period_s: float = 0.1
     """s between two checks of that path: 20-30 palm poses a check, too many for every control cycle (120 Hz);
     the target the path runs to moves 5 mm in this time at 5 cm/s."""
+    switch_shift: float = 0.02
+    """m: during the approach, a newer candidate set's grasp whose palm (in the object's frame) is within this
+    of the executed grasp's palm, and within `switch_turn`, replaces it - the closed loop's newest update of the
+    same grasp, from the newest view - if its plan is clear, could follow the object and is a bounded switch
+    (`switch_joint_step`). A grasp further off would need its lift predicted anew (seconds of CPU, too long
+    for an arm in motion). 0: the attempt keeps the grasp it started with."""
+    switch_turn: float = 0.35
+    """rad (20 deg): the palm turn bound of a switch."""
+    switch_joint_step: float = 0.3
+    """rad: a switch moves no arm joint of the pre-grasp, the reach or the closed configuration more than this
+    from the followed plan's (the trajectory is re-targeted, not restarted)."""
+    switch_tries: int = 2
+    """Candidates of a newer set planned at most (each a whole-body IK in the control cycle)."""

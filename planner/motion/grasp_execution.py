@@ -24,7 +24,7 @@ cause (`GraspExecutor.failure`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
 
 import numpy as np
@@ -158,8 +158,6 @@ def blocked_leg(plan: GraspPlan, joint_names, check, clearance=None, step: float
 def via_raised_pregrasp(plan: GraspPlan, joint_names, check, clearance=None) -> GraspPlan | None:
     """The plan approaching from above its pre-grasp (via the raised pre-grasp, then straight down to it) when
     that path is clear; None when it already does, or that path is blocked."""
-    from dataclasses import replace
-
     if plan.approach_via is not None:
         return None
     via = replace(plan, approach_via=plan.retreat)
@@ -340,6 +338,17 @@ class GraspExecutor:
         # the approach and the reach keep their straight lines; the fingers' close and the lift need not
         self.trajectory.set_target(target, speed, None if rates is None else rates.get(name),
                                    synchronised=self.phase in (Phase.APPROACH, Phase.GRASP))
+
+    def switch(self, plan: GraspPlan) -> None:
+        """During the approach, a newer grasp's plan replaces the executed one (bounded: near it, so that the
+        trajectory is re-targeted rather than restarted); the approach heads for its pre-grasp, or its via if
+        it has one and the arm has not yet passed the old one's. A failed attempt still returns to the start."""
+        if self.phase != Phase.APPROACH:
+            raise RuntimeError(f"a grasp is switched only during the approach, not in {self.phase.value}")
+        self.plan = replace(plan, start=self.plan.start)
+        self._closing = self.plan.closed.copy()
+        self._via = self._via and plan.approach_via is not None
+        self.trajectory.set_target(self.plan.approach_via if self._via else self.plan.pregrasp)
 
     def _arrived(self, measured: np.ndarray, now: float) -> bool:
         s = self.trajectory.state

@@ -194,6 +194,29 @@ class FollowedPlan:
         return self._shifted(self._base, np.asarray(state, dtype=float) - self._state)
 
 
+def switch_candidates(palm: np.ndarray, palms: np.ndarray, config: FollowConfig) -> list[int]:
+    """Indices of the candidate palm poses `palms` (K, 4, 4) within the switch bounds of the executed grasp's
+    `palm` (4x4; all in the object's frame), nearest first (`switch_turn` weighs as much as `switch_shift`)."""
+    palms = np.asarray(palms, dtype=float)
+    shift = np.linalg.norm(palms[:, :3, 3] - palm[:3, 3], axis=1)
+    cosine = (np.einsum("kij,ij->k", palms[:, :3, :3], palm[:3, :3]) - 1) / 2
+    turn = np.arccos(np.clip(cosine, -1.0, 1.0))
+    near = np.flatnonzero((shift <= config.switch_shift) & (turn <= config.switch_turn))
+    return [int(k) for k in near[np.argsort(shift[near] / config.switch_shift + turn[near] / config.switch_turn,
+                                            kind="stable")]]
+
+
+def switch_step(ik: WholeBodyIK, current: GraspPlan, candidate: GraspPlan, limit: float) -> str:
+    """Why switching the executed plan `current` to `candidate` is no bounded switch ("" if it is): an arm joint
+    of the pre-grasp, the reach or the closed configuration moves more than `limit` rad."""
+    arm = np.array([ik.joint_names.index(n) for n in ik.arm_joints])
+    for name in ("pregrasp", "reach", "closed"):
+        step = np.abs(getattr(candidate, name)[arm] - getattr(current, name)[arm])
+        if step.max() > limit:
+            return f"its {name} moves {ik.arm_joints[int(step.argmax())]} by {step.max():.2f} rad (> {limit:.2f})"
+    return ""
+
+
 class ObjectFollower:
     """Keeps an executing grasp on a moving object: the object's motion from its tracked poses, and once an
     attempt starts, its plan moved to the object's predicted planar pose every control cycle through the

@@ -112,6 +112,8 @@ class MotionNode(Node):
         self.rest: tuple[int, np.ndarray] | None = None
         """(since when, where) the tracked object has stayed within rest_tolerance."""
         self.executor = None
+        self.executed: tuple[int, np.ndarray] | None = None
+        """(stamp of the newest candidate set looked at, palm pose in the object's frame) of the executed grasp."""
         self.attempts = 0
         self.unplannable = 0
         """Candidate sets in a row with nothing executable."""
@@ -173,13 +175,18 @@ class MotionNode(Node):
             return None
         return np.concatenate([self.measured["arm_state"], self.measured["hand_state"]])
 
-    def _targets(self, grasps: GraspCandidates, pose: np.ndarray) -> list:
+    def _targets(self, grasps: GraspCandidates, pose: np.ndarray, which=None) -> list:
+        """IK targets of the candidates `which` (all by default) for the object at `pose`."""
         from planner.motion.grasp_execution import hand_target
 
         palm = grasps.link_names.index(self.assembly.palm_link)
         order = [grasps.joint_names.index(n) for n in self.ik.hand_joints]
         return [hand_target(self.ik, pose @ grasps.link_poses[k, palm], grasps.joints[k][order])
-                for k in range(len(grasps.joints))]
+                for k in (range(len(grasps.joints)) if which is None else which)]
+
+    def _palm(self, grasps: GraspCandidates, k: int) -> np.ndarray:
+        """Candidate k's palm pose in the object's frame."""
+        return grasps.link_poses[k, grasps.link_names.index(self.assembly.palm_link)]
 
     def _ready_to_plan(self) -> bool:
         from planner.motion.grasp_execution import Phase
@@ -225,6 +232,7 @@ class MotionNode(Node):
                                           thumb=self.assembly.hand.config.thumb_tip, following=self.follower is not None)
             if self.follower is not None:
                 self.follower.start(plan, self.object_pose)
+            self.executed = (grasps.stamp_ns, self._palm(grasps, r.index))
             self.executor.start(now, float(self.object_pose[2, 3]))
             self.stamp0, self.cycle = self.io.now_ns(), 0
             self.guard.reset(self.arm_names + self.hand_names, q, self.stamp0 / 1e9)
@@ -335,6 +343,38 @@ class MotionNode(Node):
                                                          f"sets: executing the closest of the last (candidate {r.index})")
         return r, plan
 
+    def _switch(self, q: np.ndarray) -> None:
+        """During the approach to a moving object, once per newer candidate set: its grasp nearest the executed
+        one within the switch bounds (FollowConfig.switch_*) replaces it if its plan is clear, could follow the
+        object and moves no arm joint further than a bounded step (the closed loop's newest update of the same
+        grasp; the lift prediction the executed grasp passed stands for it)."""
+        from planner.motion.grasp_execution import PlanningError, plan_grasp, with_clear_path
+        from planner.motion.moving_target import switch_candidates, switch_step
+
+        f, grasps = self.params.follow, self.grasps
+        palm = self.executed[1]
+        self.executed = (grasps.stamp_ns, palm)
+        if f.switch_shift <= 0:
+            return
+        near = switch_candidates(palm, [self._palm(grasps, k) for k in range(len(grasps.joints))], f)[:f.switch_tries]
+        for k, target in zip(near, self._targets(grasps, self.object_pose, near)):
+            try:
+                plan = plan_grasp(self.ik, target, q, self.params.plan)
+            except PlanningError:
+                continue
+            plan, blocked = with_clear_path(plan, self.ik.joint_names, self.guard.workspace, self.ik.clearance)
+            why = (f"path {blocked}" if blocked else self.follower.followable(plan, self.object_pose)
+                   or switch_step(self.ik, self.executor.plan, plan, f.switch_joint_step))
+            if why:
+                self.io.report(Level.INFO, "grasp_switch", f"candidate {k} of the newer set not switched to: {why}")
+                continue
+            self.executor.switch(plan)
+            self.follower.start(self.executor.plan, self.object_pose)
+            self.executed = (grasps.stamp_ns, self._palm(grasps, k))
+            self.io.report(Level.INFO, "grasp_switched", f"candidate {k} of the set stamped {grasps.stamp_ns}: "
+                                                         "the newest update of the executed grasp")
+            return
+
     def _clear_of_object(self, plan, solid: np.ndarray):
         """(plan, "") with the plan, or the plan approached from above its pre-grasp, whose open hand passes the
         completed solid's points by predict_approach_clearance on its way to the pre-grasp; else (plan, why)."""
@@ -373,6 +413,9 @@ class MotionNode(Node):
         now = self.cycles / self.params.control_hz
         if self._ready_to_plan():
             self._plan(now, q)
+        elif (self.follower is not None and self.executor is not None and self.executor.phase == Phase.APPROACH
+              and self.grasps is not None and self.grasps.stamp_ns > self.executed[0]):
+            self._switch(q)
         idle = self.executor is None or self.executor.phase == Phase.FAILED
         if self.verdict is None and idle:
             self.waiting_since = now if self.waiting_since is None else self.waiting_since
