@@ -88,12 +88,15 @@ class FollowConfig:
     path_check_period_s: float = 0.1
     """s between two checks of that path: 20-30 palm poses a check, too many for every control cycle (120 Hz);
     the target the path runs to moves 5 mm in this time at 5 cm/s."""
-    switch_shift: float = 0.02
+    switch_shift: float = 0.0
     """m: during the approach, a newer candidate set's grasp whose palm (in the object's frame) is within this
     of the executed grasp's palm, and within `switch_turn`, replaces it - the closed loop's newest update of the
     same grasp, from the newest view - if its plan is clear, could follow the object and is a bounded switch
     (`switch_joint_step`). A grasp further off would need its lift predicted anew (seconds of CPU, too long
-    for an arm in motion). 0: the attempt keeps the grasp it started with."""
+    for an arm in motion). 0 (the default): the attempt keeps the grasp it started with. With 0.02 the conveyor
+    bench lifted 15 of 20 where it lifts 16: in composite_013's episode the switch replaced a grasp whose lift
+    was predicted to hold by a near one (its palm within 2 cm / 20 deg, its fingers not) that slipped
+    (docs/motion.md)."""
     switch_turn: float = 0.35
     """rad (20 deg): the palm turn bound of a switch."""
     switch_joint_step: float = 0.3
