@@ -405,7 +405,9 @@ def test_an_object_carried_out_of_reach_ends_the_attempt_before_a_command_is_ref
                                      workspace=narrow)
     assert executor.outcome.verdict == "out_of_reach", executor.transitions
     assert "the object moved out of reach" in executor.outcome.reason and "outside the workspace box" in executor.outcome.reason
-    assert [t.target for t in executor.transitions][-3:] == [Phase.RETREAT, Phase.RETURN, Phase.FAILED]
+    # given up in the approach, before the hand reached the object: straight back to the start, the way it came
+    assert [(t.source, t.target) for t in executor.transitions][-2:] == [(Phase.APPROACH, Phase.RETURN),
+                                                                         (Phase.RETURN, Phase.FAILED)]
 
 
 def test_a_moving_target_given_its_velocity_is_trailed_far_less_than_one_approached_to_rest(assembly):

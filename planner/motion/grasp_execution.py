@@ -246,6 +246,8 @@ class GraspExecutor:
         self.failure = ""
         """Why the attempt failed, one of: timeout, no_contact, slipped, fault, out_of_reach (`give_up`); empty
         while it has not."""
+        self.failure_reason = ""
+        """The executor's words for that failure (empty while there is none)."""
         self.lifted_with: tuple[str, ...] = ()
         """The fingertip links of the fingers blocked when the lift began (empty until it does)."""
         self.held_with: tuple[str, ...] = ()
@@ -277,7 +279,7 @@ class GraspExecutor:
             return Outcome("lifted", last)
         if self.phase == Phase.ABORTED:
             return Outcome("fault", last)
-        return Outcome(self.failure, next((t.reason for t in reversed(self.transitions) if t.target == Phase.RETREAT), last))
+        return Outcome(self.failure, self.failure_reason or last)
 
     def new_transitions(self) -> list[Transition]:
         """The transitions made since the last call (for a caller that reports each once)."""
@@ -302,9 +304,14 @@ class GraspExecutor:
             self._fail(now, cause, reason)
 
     def _fail(self, now: float, cause: str, reason: str) -> None:
-        """A failure with the fingers on or near the object: open the hand away from it, then go back."""
-        self.failure = cause
-        self._go(now, Phase.RETREAT, reason, self.plan.retreat)
+        """A failure with the fingers on or near the object: open the hand away from it, then go back. In the
+        approach the hand is not yet at the object: straight back to the start, the way it came (the retreat of
+        a plan followed for long, about a turning object, can lie where no checked path leads)."""
+        self.failure, self.failure_reason = cause, reason
+        if self.phase == Phase.APPROACH:
+            self._go(now, Phase.RETURN, reason, self.plan.start)
+        else:
+            self._go(now, Phase.RETREAT, reason, self.plan.retreat)
 
     def start(self, now: float, object_height: float | None = None) -> None:
         self._object_start = object_height

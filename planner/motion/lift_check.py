@@ -134,7 +134,7 @@ class LiftCheck:
         pushed = approach_pushed = None
         approach_tilt = 0.0
         while executor.phase not in TERMINAL and t < c.timeout_s:
-            if approach_pushed is None and executor.phase in (Phase.CLOSE, Phase.RETREAT, Phase.ABORTED):
+            if approach_pushed is None and executor.phase in (Phase.CLOSE, Phase.RETREAT, Phase.RETURN, Phase.ABORTED):
                 approach_pushed = float(np.linalg.norm(world.object_pose()[:2, 3] - start[:2, 3]))
             if approach_pushed is None:
                 up = float(np.clip(world.object_pose()[:3, 2] @ start[:3, 2], -1.0, 1.0))
@@ -158,8 +158,7 @@ class LiftCheck:
                      approach_pushed=moved if approach_pushed is None else approach_pushed, approach_tilt=approach_tilt)
         outcome = executor.outcome
         if outcome is None:  # still running when the check's time ran out
-            last = executor.transitions[-1].reason if executor.transitions else ""
-            why = next((t.reason for t in reversed(executor.transitions) if t.target == Phase.RETREAT), last)
+            why = executor.failure_reason or (executor.transitions[-1].reason if executor.transitions else "")
             return LiftResult(False, executor.failure or "timeout", why, rise, **found)
         if outcome.verdict == "lifted":
             held = rise > c.min_rise

@@ -299,7 +299,8 @@ class ObjectFollower:
         object carried where the arm cannot follow - a joint at its limit, or a palm the drivers would refuse,
         on a configuration still ahead, now or where the object will be `lookahead_s` from now (the trajectory
         needs the time to turn away), or on the trajectory's path to its target - ends the attempt
-        (`out_of_reach`, the hand backed off from the last plan that could be followed) instead of a refused
+        (`out_of_reach`, the hand backed off from the last plan that could be followed, or in the approach sent
+        back to the start) instead of a refused
         command."""
         if self.plan is None or executor.phase not in FOLLOWED_PHASES:
             return
