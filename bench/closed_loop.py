@@ -30,7 +30,7 @@ from deploy.provenance import provenance  # noqa: E402
 from planner.grasp_data.loader import object_cloud  # noqa: E402
 from planner.grasp_models import model_checkpoint  # noqa: E402
 from planner.grasp_models.config import FOLLOWING, FOLLOWING_REFINE  # noqa: E402
-from planner.grasp_models.inference import GraspGenerator, contact_ranking  # noqa: E402
+from planner.grasp_models.inference import GeneratedGrasps, GraspGenerator, contact_ranking  # noqa: E402
 from sim_twin.evaluate import evaluate_grasps  # noqa: E402
 from sim_twin.harness import Grasp  # noqa: E402
 from sim_twin.object_motion import ConstantVelocity, RandomPerturbation  # noqa: E402
@@ -41,12 +41,17 @@ CANDIDATES = 4
 
 
 def best_of(generator: GraspGenerator, cloud: np.ndarray, hand: str, candidates: int, seed: int,
-            condition: np.ndarray | None):
+            condition: np.ndarray | None, previous: GeneratedGrasps | None = None):
     """One grasp of `candidates` proposals: unconditioned, the best by contacts and penetration on the cloud
     (DGTR*'s ranking); conditioned, of those the ranking puts first (clear of the cloud, then most contacts) the
-    one whose palm is nearest the condition's, so that the target moves no more than it must."""
+    one whose palm is nearest the condition's, so that the target moves no more than it must. `previous`: the
+    last target carried into the object's frame, ranked beside the proposals (kept unless they outrank it)."""
     cond = None if condition is None else np.repeat(condition[None], candidates, 0)
     grasps = generator.generate(cloud, hand, candidates, seed=seed, condition=cond)
+    if previous is not None:
+        grasps = replace(grasps, **{f: np.concatenate([getattr(grasps, f), getattr(previous, f)])
+                                    for f in ("wrist_pose", "joints", "link_poses", "ik_error")})
+        candidates += 1
     model = generator.hands[hand]
     order = contact_ranking(grasps, cloud, model)
     if condition is None or candidates == 1:
@@ -65,18 +70,25 @@ def jump(before: np.ndarray, after: np.ndarray) -> tuple[float, float]:
     return float(angle), float(1e3 * np.linalg.norm(after[:3, 3] - before[:3, 3]))
 
 
-def follow(start: GraspGenerator, updates: GraspGenerator, cloud: np.ndarray, hand: str, poses: list[np.ndarray],
-           seed: int, candidates: int):
+def follow(start: GraspGenerator, updates: GraspGenerator, closing: GraspGenerator, cloud: np.ndarray, hand: str,
+           poses: list[np.ndarray], seed: int, candidates: int, closing_candidates: int, keep: bool = False):
     """(closed-loop final grasp, open-loop final grasp, the closed loop's target jumps per update): the first
-    grasp from `start` (unconditioned, refined in full), every later one from `updates`; each grasp (wrist 4x4,
-    joints) in the final object frame, each jump (palm deg, wrist mm) in the world."""
+    grasp from `start` (unconditioned, refined in full), every later one from `updates`, the last - the grasp
+    the hand closes on - from `closing` of `closing_candidates`; each grasp (wrist 4x4, joints) in the final
+    object frame, each jump (palm deg, wrist mm) in the world. `keep`: each update ranks the last target, carried
+    into the object's new frame, beside its proposals (`best_of`'s `previous`)."""
     palm = updates.hands[hand].link_names.index(updates.hands[hand].kinematics.assembly.palm_link)
     first = best_of(start, cloud, hand, candidates, seed, None)
     links, wrist, joints = first.link_poses[0], first.wrist_pose[0], first.joints[0]
+    target = first
     jumps = []
     for k in range(1, len(poses)):
         carried = np.linalg.inv(poses[k]) @ poses[k - 1]  # the previous object frame in the new one
-        update = best_of(updates, cloud, hand, candidates, seed + k, carried @ links)
+        last = k == len(poses) - 1
+        kept = replace(target, wrist_pose=carried @ target.wrist_pose, link_poses=carried @ target.link_poses) if keep else None
+        update = best_of(closing if last else updates, cloud, hand, closing_candidates if last else candidates,
+                         seed + k, carried @ links, kept)
+        target = update
         turn, _ = jump(poses[k - 1] @ links[palm], poses[k] @ update.link_poses[0, palm])
         _, shift = jump(poses[k - 1] @ wrist, poses[k] @ update.wrist_pose[0])
         jumps.append((turn, shift))
@@ -103,6 +115,12 @@ def main() -> None:
                         help="AB-TTA steps per update (planner/grasp_models/config.py FOLLOWING_REFINE)")
     parser.add_argument("--candidates", type=int, default=CANDIDATES,
                         help="grasps proposed per update, the best by contacts and penetration kept")
+    parser.add_argument("--closing-refine-steps", type=int, default=None,
+                        help="AB-TTA steps of the last update, the grasp the hand closes on (default: --refine-steps)")
+    parser.add_argument("--closing-candidates", type=int, default=None,
+                        help="grasps proposed by the last update (default: --candidates)")
+    parser.add_argument("--keep-target", action="store_true",
+                        help="rank the last target, carried with the object, beside each update's proposals")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "closed_loop.json")
     args = parser.parse_args()
     args.checkpoint = model_checkpoint("tro", args.checkpoint, args.hand)
@@ -111,6 +129,9 @@ def main() -> None:
     refine = replace(FOLLOWING_REFINE, iterations=args.refine_steps)
     start = GraspGenerator.from_checkpoint(args.checkpoint)  # the first grasp, from noise
     generator = GraspGenerator.from_checkpoint(args.checkpoint, sampling=sampling, refine=refine)
+    closing_refine = replace(refine, iterations=args.closing_refine_steps or args.refine_steps)
+    closing = GraspGenerator.from_checkpoint(args.checkpoint, sampling=sampling, refine=closing_refine)
+    closing_candidates = args.closing_candidates or args.candidates
     names = generator.hands[args.hand].joint_names
     motions = {"5 cm/s": ConstantVelocity(steps=args.steps), "perturbation": RandomPerturbation(steps=args.steps)}
     ids = [r.id for r in load_object_set().recipes(args.split)][:args.objects]
@@ -118,14 +139,16 @@ def main() -> None:
     for i, object_id in enumerate(tqdm(ids, desc="objects")):
         cloud = object_cloud(named_object(object_id), generator.points, np.random.default_rng(i), False)
         for motion, script in motions.items():
-            closed, opened, steps = follow(start, generator, cloud, args.hand, script.poses(np.eye(4), seed=i), seed=100 * i,
-                                           candidates=args.candidates)
+            closed, opened, steps = follow(start, generator, closing, cloud, args.hand, script.poses(np.eye(4), seed=i),
+                                           seed=100 * i, candidates=args.candidates, closing_candidates=closing_candidates,
+                                           keep=args.keep_target)
             jumps[motion] += steps
             for loop, (wrist, joints) in (("closed", closed), ("open", opened)):
                 grasps.append(Grasp(object_id, wrist, dict(zip(names, map(float, joints)))))
                 keys.append((object_id, motion, loop))
     results = evaluate_grasps(args.hand, grasps, workers=args.workers, progress=True)
-    rows = [dict(object=o, motion=m, loop=l, success=bool(r.success)) for (o, m, l), r in zip(keys, results)]
+    rows = [dict(object=o, motion=m, loop=l, success=bool(r.success), protocol=bool(r.protocol_success),
+                 penetration_mm=1e3 * float(r.penetration)) for (o, m, l), r in zip(keys, results)]
     table = {f"{m} {l}": float(np.mean([r["success"] for r in rows if r["motion"] == m and r["loop"] == l]))
              for m in motions for l in ("closed", "open")}
     continuity = {m: dict(palm_deg_median=float(np.median([j[0] for j in js])), palm_deg_p90=float(np.percentile([j[0] for j in js], 90)),
@@ -140,7 +163,9 @@ def main() -> None:
     mean_closed = float(np.mean([table[f"{m} closed"] for m in motions]))
     print(f"closed loop averaged over both motions: {mean_closed:.1%}")
     record = provenance(args.checkpoint, hand=args.hand, split=args.split, objects=len(ids), steps=args.steps,
-                        sampling=asdict(sampling), refine=asdict(refine), candidates=args.candidates)
+                        sampling=asdict(sampling), refine=asdict(refine), candidates=args.candidates,
+                        closing_refine=asdict(closing_refine), closing_candidates=closing_candidates,
+                        keep_target=args.keep_target)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(dict(record, table=table, closed_mean=mean_closed, continuity=continuity, grasps=rows), indent=1))
     print(f"wrote {args.out}")
