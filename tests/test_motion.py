@@ -373,7 +373,7 @@ def test_a_followed_plan_turns_every_palm_about_the_objects_vertical_axis_with_i
 
 
 def test_the_follower_counts_the_objects_turn_from_the_first_pose_it_saw_without_jumps(ik):
-    follower = ObjectFollower(ik)
+    follower = ObjectFollower(ik, FollowConfig(follow_turn=True))
     tilt = pose_from_xyz_rpy([0.5, 0.0, 0.06], (np.pi / 2, 0.0, 0.7))  # lying on its side, turned 0.7 rad
     assert follower.planar(tilt)[3] == 0.0  # the first pose seen is the reference
     for k in range(1, 20):  # 20 deg a frame, past a half turn: unwrapped

@@ -66,9 +66,13 @@ class FollowConfig:
     """m of object travel after which the differential IK that moves the plan is linearised anew."""
     relinearise_turn: float = 0.05
     """rad (3 deg) of the object's turn about the vertical after which it is linearised anew."""
-    follow_turn: bool = True
+    follow_turn: bool = False
     """Follow the object's turn about the vertical as well as its shift (a tray that nudges it, T(R,O)'s
-    random perturbation); off, the plan only translates with it."""
+    random perturbation); off, the plan only translates with it. Off by default: on the nudging tray
+    (`bench/pipeline.py --nudges`, 20 episodes, commit 6978927) following the turn lifted 10, translating
+    only 12: the tracked yaw of a turning object seen from one view is noisy, and its rate, fitted over 1 s of
+    a random walk and extrapolated, made plans look unfollowable ("cannot follow the object for 3 s (9 cm,
+    277 deg)") or swung them about the object; the conveyor's object does not turn (16 of 20 either way)."""
     follow_tolerance: float = 0.005
     """m: a configuration still ahead whose palm the differential IK no longer keeps this close to where the
     moving plan wants it (the arm at the edge of its reach) ends the attempt (out of reach)."""
