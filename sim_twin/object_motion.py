@@ -5,7 +5,7 @@ the whole twin's conveyor (sim_twin.scene.TwinScene.add_conveyor)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -77,6 +77,8 @@ class Conveyor:
     nudge_interval: float = 0.25
     """s per nudge (T(R,O): one perturbation per 0.25 s step)."""
     seed: int = 0
+    _drawn: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+    """The nudges drawn so far: the tray is posed every physics step."""
 
     def __post_init__(self):
         if self.nudge_translation < 0 or self.nudge_rotation_deg < 0 or self.nudge_interval <= 0:
@@ -95,9 +97,12 @@ class Conveyor:
         return shift + done[:2], float(done[2])
 
     def _nudges(self, count: int) -> np.ndarray:
-        """(count, 3): the first `count` nudges (dx, dy, dyaw), the same whatever `count` (seeded; the random
-        stream is drawn a nudge at a time)."""
-        u = np.random.default_rng(self.seed).uniform(size=(count, 3))
-        angle, radius = 2 * np.pi * u[:, 0], self.nudge_translation * np.sqrt(u[:, 1])
-        turn = np.radians(self.nudge_rotation_deg) * (2 * u[:, 2] - 1)
-        return np.stack([radius * np.cos(angle), radius * np.sin(angle), turn], axis=1)
+        """(at least count, 3) nudges (dx, dy, dyaw), the same first rows however many are drawn (seeded; the
+        random stream is drawn a nudge at a time); drawn anew only when more than twice as many are needed."""
+        drawn = self._drawn.get("nudges", np.zeros((0, 3)))
+        if len(drawn) < count:
+            u = np.random.default_rng(self.seed).uniform(size=(max(count, 2 * len(drawn), 64), 3))
+            angle, radius = 2 * np.pi * u[:, 0], self.nudge_translation * np.sqrt(u[:, 1])
+            turn = np.radians(self.nudge_rotation_deg) * (2 * u[:, 2] - 1)
+            self._drawn["nudges"] = drawn = np.stack([radius * np.cos(angle), radius * np.sin(angle), turn], axis=1)
+        return drawn
