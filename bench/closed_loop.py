@@ -130,7 +130,8 @@ def main() -> None:
     start = GraspGenerator.from_checkpoint(args.checkpoint)  # the first grasp, from noise
     generator = GraspGenerator.from_checkpoint(args.checkpoint, sampling=sampling, refine=refine)
     closing_refine = replace(refine, iterations=args.closing_refine_steps or args.refine_steps)
-    closing = GraspGenerator.from_checkpoint(args.checkpoint, sampling=sampling, refine=closing_refine)
+    closing = generator if closing_refine == refine else \
+        GraspGenerator.from_checkpoint(args.checkpoint, sampling=sampling, refine=closing_refine)
     closing_candidates = args.closing_candidates or args.candidates
     names = generator.hands[args.hand].joint_names
     motions = {"5 cm/s": ConstantVelocity(steps=args.steps), "perturbation": RandomPerturbation(steps=args.steps)}
