@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from core.config_loader import ConfigError, parse_yaml
@@ -70,8 +72,6 @@ def test_node_params_nest_their_domains_own_settings(tmp_path):
     from perception.nodes import PerceptionNode
     from planner.nodes.motion import MotionNode
 
-    from pathlib import Path
-
     graph = yaml.safe_load((Path(__file__).resolve().parents[1] / "configs/graphs/twin_tro_grasp.yaml").read_text())
     graph["nodes"]["motion"]["params"]["plan"] = {"squeeze": 0.4}
     graph["nodes"]["motion"]["params"]["execution"] = {"hold_seconds": 1.5}
@@ -93,3 +93,21 @@ def test_node_params_nest_their_domains_own_settings(tmp_path):
     path.write_text(yaml.safe_dump(graph))
     with pytest.raises(ConfigError, match="squeeze: unknown key"):
         load_graph(path)
+
+
+def test_every_training_recipe_reads_into_its_config():
+    """Each recipe in configs/models is a valid config of the trainer its name says (a renamed or removed
+    field fails here, not hours into a run)."""
+    from core.config_loader import from_dict, load_yaml
+    from planner.grasp_models.dgtr_train import DSMTConfig
+    from planner.grasp_models.pretrain_patches import PatchPretrainConfig
+    from planner.grasp_models.train import TrainConfig
+
+    recipes = sorted((Path(__file__).resolve().parents[1] / "configs" / "models").glob("*.yaml"))
+    assert len(recipes) >= 10
+    for path in recipes:
+        kind = DSMTConfig if path.name.startswith("dgtr") else \
+            PatchPretrainConfig if path.name.startswith("patch") else TrainConfig
+        config = from_dict(kind, load_yaml(path), path)
+        if kind is DSMTConfig and config.start_from:
+            assert Path(config.start_from).name in ("dmt.safetensors", "smw.safetensors"), path

@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 from core.robots.description import load_assembly
 from core.robots.hand_model import HandModel
 from planner.grasp_models.dgtr import (
-    DGTR, DGTRConfig, GraspSet, StaticMatches, match, matching_instability, regression_loss,
+    DGTR, DGTRConfig, GraspSet, StaticMatches, match, matching_instability, pair_costs, regression_loss,
 )
 
 
@@ -36,6 +36,70 @@ def test_one_pass_gives_n_grasps_inside_the_hands_ranges(leap):
     assert grasps.translation[0].std(0).sum() > 0  # the queries differ from each other
 
 
+def test_the_encoder_tells_objects_apart_where_metres_and_no_norm_did_not():
+    """The encoder's pooled features of a cylinder and a box differ by a third of their size; with the cloud
+    in metres and no batch norm (the first shipped model's encoder) by a thousandth: every object got the
+    same grasps."""
+    from dataclasses import replace
+
+    from core.object_set import named_object
+    from core.objects import surface_points
+
+    kinematics = HandModel(load_assembly("leap")).kinematics
+    clouds = torch.stack([torch.as_tensor(surface_points(named_object(n), 256, seed=0)[0], dtype=torch.float32)
+                          for n in ("cylinder", "box")])
+
+    def relative_difference(config):
+        torch.manual_seed(0)
+        model = DGTR(config, kinematics.lower.float(), kinematics.upper.float()).train()
+        with torch.no_grad():
+            pooled = model.encode(clouds)[1].amax(1)
+        return float((pooled[0] - pooled[1]).norm() / pooled.norm(dim=-1).mean())
+
+    config = DGTRConfig.preset("cpu")
+    assert relative_difference(config) > 0.1
+    assert relative_difference(replace(config, point_scale=1.0, encoder_norm=False)) < 0.01
+
+
+def test_errors_are_measured_in_units_of_the_heads_ranges(leap):
+    """A wrist 5 cm off costs more than one turned 20 deg (in metres it cost a fiftieth of it), and past 1 %
+    of a range the cost grows linearly (a constant gradient, not smooth L1's vanishing quadratic)."""
+    model, _ = leap
+    scale = model.grasp_scale()
+    home = torch.as_tensor(load_assembly("leap").home(), dtype=torch.float32)
+    identity = torch.tensor([1.0, 0.0, 0.0, 0.0])
+    turned = torch.as_tensor(np.roll(Rotation.from_euler("z", 20, degrees=True).as_quat(), 1), dtype=torch.float32)
+
+    def grasps(translations, rotations):
+        return GraspSet(torch.stack(translations)[None], torch.stack(rotations)[None], home.expand(len(translations), -1)[None])
+
+    target = grasps([torch.zeros(3)], [identity])
+    pred = grasps([torch.tensor([0.05, 0.0, 0.0]), torch.zeros(3)], [identity, turned])
+    cost = pair_costs(pred, target, 0, scale)[:, 0]
+    assert cost[0] > cost[1] > 0
+    t = [scale.error(torch.tensor([[d, 0.0, 0.0]]), torch.zeros(1, 3), home[None], home[None])[0] for d in (0.02, 0.04, 0.06)]
+    assert float(t[2] - t[1]) == pytest.approx(float(t[1] - t[0]), rel=1e-4)
+
+
+def test_a_checkpoint_without_the_new_fields_loads_as_it_was_trained():
+    """Metadata from before point_scale and encoder_norm means metres and no norm layers (the first shipped
+    DGTR's weights have none); a new config round-trips its own fields; the shipped file loads whole."""
+    from dataclasses import asdict
+
+    from planner.grasp_models import SHIPPED_CHECKPOINTS
+    from planner.grasp_models.weights import checkpoint_metadata, load_dgtr_checkpoint
+
+    new = DGTRConfig.preset("cpu")
+    saved = json.loads(json.dumps(asdict(new)))
+    assert DGTRConfig.from_metadata("cpu", saved) == new
+    old = {k: v for k, v in saved.items() if k not in ("point_scale", "encoder_norm")}
+    legacy = DGTRConfig.from_metadata("cpu", old)
+    assert legacy.point_scale == 1.0 and not legacy.encoder_norm and legacy.width == new.width
+    path = SHIPPED_CHECKPOINTS["dgtr"]["leap"]
+    model, _, _ = load_dgtr_checkpoint(path)  # a strict state-dict load: norm layers present iff trained with them
+    assert model.config == DGTRConfig.from_metadata("cpu", checkpoint_metadata(path)["dgtr"])
+
+
 def test_wrist_poses_follow_the_quaternions():
     quaternions = Rotation.random(5, random_state=1).as_quat()  # x, y, z, w
     wxyz = torch.as_tensor(np.roll(quaternions, 1, axis=1))[None]
@@ -54,11 +118,12 @@ def test_the_hungarian_matching_finds_a_shuffled_copy_and_leaves_extra_queries_u
     model, _ = leap
     grasps = model(torch.randn(1, 128, 3) * 0.04)
     order = np.random.default_rng(0).permutation(model.config.queries)
-    assigned = match(grasps, targets_from(grasps, order))[0]
+    scale = model.grasp_scale()
+    assigned = match(grasps, targets_from(grasps, order), scale)[0]
     assert (order[assigned] == np.arange(model.config.queries)).all()  # prediction i matched to its own copy
-    few = match(grasps, targets_from(grasps, order[:5]))[0]
+    few = match(grasps, targets_from(grasps, order[:5]), scale)[0]
     assert (few >= 0).sum() == 5 and sorted(few[few >= 0]) == list(range(5))
-    assert regression_loss(grasps, targets_from(grasps, order), [assigned]) < 1e-6
+    assert regression_loss(grasps, targets_from(grasps, order), [assigned], scale) < 1e-6
 
 
 def test_matching_instability_and_static_matches():
@@ -84,10 +149,11 @@ def test_a_few_steps_on_one_object_fit_its_grasps(leap):
                       lower + torch.rand(1, n, dof) * (upper - lower))
     optimiser = torch.optim.Adam(model.parameters(), lr=2e-3)
     static = StaticMatches()
-    static.record(["obj"], match(model(cloud), target))
+    scale = model.grasp_scale()
+    static.record(["obj"], match(model(cloud), target, scale))
     first = None
     for _ in range(60):
-        loss = regression_loss(model(cloud), target, static.get(["obj"]))
+        loss = regression_loss(model(cloud), target, static.get(["obj"]), scale)
         first = float(loss.detach()) if first is None else first
         optimiser.zero_grad()
         loss.backward()
@@ -117,7 +183,7 @@ def test_the_hand_terms_see_a_hand_inside_the_object_and_one_beside_it(leap):
     assert float(overlap["distance"]) > 0.0  # contact candidates within tau of the points on the hand
     deep = 0.5 * cloud + 0.5 * surface.mean(1, keepdim=True).float()  # the same points pulled towards the hand's middle
     assert float(hand_losses(hand, spen, inside, inside, one, deep)["penetration"]) > 0.0  # points pulled into the hand
-    total, terms = grasp_loss(far, far, one, hand, spen, cloud)
+    total, terms = grasp_loss(far, far, one, model.grasp_scale(), hand, spen, cloud)
     assert set(terms) == {"chamfer", "self_penetration", "penetration", "distance", "regression"} and float(total) >= 0
 
 
@@ -150,12 +216,23 @@ def test_dsmt_runs_its_three_stages_records_static_matches_and_resumes(tmp_path)
     assert json.loads(meta["model"]) == "dgtr" and json.loads(meta["epoch"]) == 3
     again = DSMTTrainer(config, shards, ObjectClouds(load_object_set(), points=128))
     assert again.resume() and again.epoch == 3 and again.static.as_dict() == trainer.static.as_dict()
-    # the ablation without static matching: no matches recorded, each stage matched dynamically
-    ablation = DSMTTrainer(replace(config, out=str(tmp_path / "ablation"), static_matching=False, steps_per_epoch=3),
+    assert {p.name for p in (tmp_path / "run").iterdir()} >= {"dmt.safetensors", "dmt_state.pt", "smw.safetensors",
+                                                               "smw_state.pt"}  # each stage's end kept
+    # the ablation without static matching, begun at the run's DMT end: each later stage matched dynamically
+    ablation = DSMTTrainer(replace(config, out=str(tmp_path / "ablation"), static_matching=False, steps_per_epoch=3,
+                                   start_from=str(tmp_path / "run" / "dmt.safetensors")),
                            shards, ObjectClouds(load_object_set(), points=128))
+    assert ablation.resume() and ablation.epoch == 1
     ablation.run()
     rows = list(csv.DictReader((tmp_path / "ablation" / "log.csv").open()))
-    assert [r["stage"] for r in rows] == ["dmt", "smw", "smpt"] and len(ablation.static) == 0  # (static.get would fail)
+    assert [r["stage"] for r in rows] == ["smw", "smpt"] and float(rows[0]["matching_instability"]) >= 0
+    missing = DSMTTrainer(replace(config, out=str(tmp_path / "other"), start_from=str(tmp_path / "nowhere.safetensors")),
+                          shards, ObjectClouds(load_object_set(), points=128))
+    with pytest.raises(FileNotFoundError, match="nowhere_state.pt"):
+        missing.resume()
+    other = DSMTTrainer(replace(config, preset="cpu"), shards, ObjectClouds(load_object_set(), points=128))
+    with pytest.raises(ValueError, match="another DGTR config"):
+        other.resume()  # a run's folder holds a model of another shape: refused by name, not a state-dict error
 
 
 def test_a_dgtr_checkpoint_generates_and_refines_like_tro(tmp_path, capsys):

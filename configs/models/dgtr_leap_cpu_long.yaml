@@ -12,6 +12,8 @@ dynamic_epochs: 45
 warmup_epochs: 10
 penetration_epochs: 15
 steps_per_epoch: 100
-lr: 1.0e-4
+penetration_weight: 50.0
+distance_weight: 10.0
+lr: 3.0e-4
 partial_fraction: 0.5
 seed: 0

@@ -14,7 +14,7 @@ Hand-agnostic: the joint count and limits come from the hand's robot description
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 import torch
@@ -48,6 +48,13 @@ class DGTRConfig:
     decoder_layers: int = 4
     translation_range: float = 0.25
     """m: the wrist's position in the object frame is predicted inside this cube (each axis +-)."""
+    point_scale: float = 0.05
+    """m: the cloud enters the encoder (and the position embedding) in units of this length. In metres a
+    neighbourhood's offsets are ~1 cm, so under default initialisation every feature sat at its bias and the
+    model gave every object the same grasps."""
+    encoder_norm: bool = True
+    """Batch norm in the set abstractions' shared MLPs (as PointNet++ has): without it the points' variation
+    shrinks layer by layer."""
 
     @classmethod
     def preset(cls, name: str) -> "DGTRConfig":
@@ -59,6 +66,20 @@ class DGTRConfig:
         if name == "paper":
             return cls()
         raise ValueError(f"unknown DGTR preset {name!r} (tiny, cpu, paper)")
+
+    @classmethod
+    def from_metadata(cls, preset: str, saved: dict | None) -> "DGTRConfig":
+        """The config a checkpoint was trained with: its preset, with the fields its metadata records. A
+        field missing from older metadata takes the value those checkpoints were trained with (`LEGACY`)."""
+        saved = saved or {}
+        known = {f.name for f in fields(cls)} - {"encoder"}
+        changes = {k: v for k, v in {**LEGACY_FIELDS, **saved}.items() if k in known}
+        return replace(cls.preset(preset), **changes)
+
+
+LEGACY_FIELDS = {"point_scale": 1.0, "encoder_norm": False}
+"""DGTRConfig fields added after checkpoints were shipped, at the values those checkpoints used (metres, no
+norm), so an old file loads as it was trained."""
 
 
 @dataclass(frozen=True)
@@ -85,11 +106,20 @@ class GraspSet:
         return pose
 
 
-def _mlp(widths: tuple[int, ...], final_activation: bool = True) -> nn.Sequential:
+class PointwiseBatchNorm(nn.BatchNorm1d):
+    """Batch norm over the last (feature) dimension of a tensor of any leading shape."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return super().forward(x.reshape(-1, x.shape[-1])).reshape(x.shape)
+
+
+def _mlp(widths: tuple[int, ...], final_activation: bool = True, norm: bool = False) -> nn.Sequential:
     layers: list[nn.Module] = []
     for k, (a, b) in enumerate(zip(widths[:-1], widths[1:])):
         layers.append(nn.Linear(a, b))
         if final_activation or k < len(widths) - 2:
+            if norm:
+                layers.append(PointwiseBatchNorm(b))
             layers.append(nn.ReLU())
     return nn.Sequential(*layers)
 
@@ -98,10 +128,10 @@ class SetAbstractionLayer(nn.Module):
     """PointNet++'s set abstraction: farthest-point centres, their nearest neighbours in the layer's input
     (positions relative to the centre, with the input features), a shared MLP, a max over the group."""
 
-    def __init__(self, spec: SetAbstraction, in_features: int):
+    def __init__(self, spec: SetAbstraction, in_features: int, norm: bool):
         super().__init__()
         self.spec = spec
-        self.mlp = _mlp((3 + in_features, *spec.widths))
+        self.mlp = _mlp((3 + in_features, *spec.widths), norm=norm)
 
     def forward(self, points: torch.Tensor, features: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
         centres = gather_points(points, farthest_points(points, self.spec.centres))
@@ -124,7 +154,7 @@ class DGTR(nn.Module):
         self.register_buffer("upper", torch.as_tensor(upper, dtype=torch.float32))
         layers, width = [], 0
         for spec in config.encoder:
-            layers.append(SetAbstractionLayer(spec, width))
+            layers.append(SetAbstractionLayer(spec, width, config.encoder_norm))
             width = spec.widths[-1]
         self.encoder = nn.ModuleList(layers)
         d = config.width
@@ -137,11 +167,21 @@ class DGTR(nn.Module):
         self.rotation_head = _mlp((d, d, 4), final_activation=False)
         self.joint_head = _mlp((d, d, len(self.lower)), final_activation=False)
 
-    def forward(self, clouds: torch.Tensor) -> GraspSet:
-        """clouds (B, M, 3), object frame (m) -> N grasps per cloud."""
-        points, features = clouds, None
+    def grasp_scale(self) -> "GraspScale":
+        """The heads' ranges, the units the regression and the matching measure errors in."""
+        return GraspScale(2.0 * self.config.translation_range, self.upper - self.lower)
+
+    def encode(self, clouds: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """clouds (B, M, 3), object frame (m) -> the encoder's M' centres (in units of `point_scale`) and
+        their features."""
+        points, features = clouds / self.config.point_scale, None
         for layer in self.encoder:
             points, features = layer(points, features)
+        return points, features
+
+    def forward(self, clouds: torch.Tensor) -> GraspSet:
+        """clouds (B, M, 3), object frame (m) -> N grasps per cloud."""
+        points, features = self.encode(clouds)
         memory = self.features(features) + self.position(points)
         grasp = self.decoder(self.queries.weight.expand(len(clouds), -1, -1), memory)
         r = self.config.translation_range
@@ -154,6 +194,28 @@ class DGTR(nn.Module):
 
 
 @dataclass(frozen=True)
+class GraspScale:
+    """Translations and joints are compared in units of their heads' ranges, with a smooth L1 that turns
+    linear beyond `beta` of a range: in metres and radians a wrist 5 cm off cost less than a 20 deg turn and
+    both sat in smooth L1's flat quadratic part."""
+
+    translation: float
+    """m: the translation head's span (2 x DGTRConfig.translation_range)."""
+    joints: torch.Tensor
+    """(dof,) rad: the joint head's span per joint (upper - lower)."""
+    beta: float = 0.01
+
+    def error(self, pred_t: torch.Tensor, target_t: torch.Tensor, pred_q: torch.Tensor, target_q: torch.Tensor
+              ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per pair, the translation's and the joints' smooth L1 error, averaged over their dimensions."""
+        t = nn.functional.smooth_l1_loss(pred_t / self.translation, target_t / self.translation,
+                                         reduction="none", beta=self.beta).mean(-1)
+        q = nn.functional.smooth_l1_loss(pred_q / self.joints, target_q / self.joints,
+                                         reduction="none", beta=self.beta).mean(-1)
+        return t, q
+
+
+@dataclass(frozen=True)
 class MatchingWeights:
     """Eq. 5's cost weights omega (the paper's 2 / 1 / 2)."""
 
@@ -162,20 +224,19 @@ class MatchingWeights:
     rotation: float = 2.0
 
 
-def pair_costs(pred: GraspSet, target: GraspSet, b: int, weights: MatchingWeights = MatchingWeights()) -> torch.Tensor:
+def pair_costs(pred: GraspSet, target: GraspSet, b: int, scale: GraspScale,
+               weights: MatchingWeights = MatchingWeights()) -> torch.Tensor:
     """(N, M) cost of each prediction against each target grasp of object b: smooth-L1 translation and
-    joints (per dimension, averaged), 1 - |<q, q_hat>| rotation."""
-    t = nn.functional.smooth_l1_loss(pred.translation[b][:, None].expand(-1, len(target.translation[b]), -1),
-                                     target.translation[b][None].expand(len(pred.translation[b]), -1, -1),
-                                     reduction="none").mean(-1)
-    q = nn.functional.smooth_l1_loss(pred.joints[b][:, None].expand(-1, len(target.joints[b]), -1),
-                                     target.joints[b][None].expand(len(pred.joints[b]), -1, -1),
-                                     reduction="none").mean(-1)
+    joints in units of their ranges (per dimension, averaged), 1 - |<q, q_hat>| rotation."""
+    n, m = len(pred.translation[b]), len(target.translation[b])
+    t, q = scale.error(pred.translation[b][:, None].expand(-1, m, -1), target.translation[b][None].expand(n, -1, -1),
+                       pred.joints[b][:, None].expand(-1, m, -1), target.joints[b][None].expand(n, -1, -1))
     r = 1.0 - (pred.rotation[b] @ target.rotation[b].T).abs()
     return weights.translation * t + weights.joints * q + weights.rotation * r
 
 
-def match(pred: GraspSet, target: GraspSet, weights: MatchingWeights = MatchingWeights()) -> list[np.ndarray]:
+def match(pred: GraspSet, target: GraspSet, scale: GraspScale, weights: MatchingWeights = MatchingWeights()
+          ) -> list[np.ndarray]:
     """Per object, the Hungarian assignment (Eq. 6): target index per prediction, -1 for a prediction left
     unmatched when there are fewer targets than queries."""
     from scipy.optimize import linear_sum_assignment
@@ -183,7 +244,7 @@ def match(pred: GraspSet, target: GraspSet, weights: MatchingWeights = MatchingW
     out = []
     with torch.no_grad():
         for b in range(len(pred.translation)):
-            rows, cols = linear_sum_assignment(pair_costs(pred, target, b, weights).cpu().numpy())
+            rows, cols = linear_sum_assignment(pair_costs(pred, target, b, scale, weights).cpu().numpy())
             assigned = np.full(len(pred.translation[b]), -1)
             assigned[rows] = cols
             out.append(assigned)
@@ -240,7 +301,7 @@ class RegressionWeights:
     rotation: float = 10.0
 
 
-def regression_loss(pred: GraspSet, target: GraspSet, matches: list[np.ndarray],
+def regression_loss(pred: GraspSet, target: GraspSet, matches: list[np.ndarray], scale: GraspScale,
                     weights: RegressionWeights = RegressionWeights()) -> torch.Tensor:
     """Eq. 4 averaged over the matched pairs of every object."""
     terms = []
@@ -250,8 +311,8 @@ def regression_loss(pred: GraspSet, target: GraspSet, matches: list[np.ndarray],
             continue
         cols = torch.as_tensor(assigned[rows], device=pred.translation.device)
         rows = torch.as_tensor(rows, device=pred.translation.device)
-        t = nn.functional.smooth_l1_loss(pred.translation[b][rows], target.translation[b][cols], reduction="none").mean(-1)
-        q = nn.functional.smooth_l1_loss(pred.joints[b][rows], target.joints[b][cols], reduction="none").mean(-1)
+        t, q = scale.error(pred.translation[b][rows], target.translation[b][cols], pred.joints[b][rows],
+                           target.joints[b][cols])
         r = 1.0 - (pred.rotation[b][rows] * target.rotation[b][cols]).sum(-1).abs()
         terms.append(weights.translation * t + weights.joints * q + weights.rotation * r)
     if not terms:
@@ -272,11 +333,14 @@ class GraspLossWeights:
 
 def hand_losses(hand, self_penetration, pred: GraspSet, target: GraspSet, matches: list[np.ndarray],
                 clouds: torch.Tensor, contact_threshold: float = 0.02, chamfer_stride: int = 8) -> dict[str, torch.Tensor]:
-    """The hand-shape terms over every matched prediction, each averaged: `chamfer` between the predicted
-    and the target hand's surface samples (m^2), `self_penetration` (core.robots.hand_model.SelfPenetration),
-    `penetration` (object points inside the predicted hand: squared signed distance, summed per hand) and
-    `distance` (the hand's contact candidates within `contact_threshold` (tau, m) of the object: their
-    distance, summed per hand).
+    """The hand-shape terms over every matched prediction, each averaged over the hands: `chamfer` between the
+    predicted and the target hand's surface samples (m^2), `self_penetration`
+    (core.robots.hand_model.SelfPenetration), `penetration` (the depths of the object points inside the
+    predicted hand, m, summed per hand) and `distance` (the hand's contact candidates within
+    `contact_threshold` (tau, m) of the object: their mean distance, m; 0 for a hand with none near).
+    Depths, not the paper's squared depths: squared, a hand 1 cm deep feels a hundredth of the push and the
+    distance term pulled forty times harder than penetration pushed. The distance averaged over the
+    candidates it counts, not summed: summed it grows as more fingers come near, so it pulls hands in.
     `hand`: the HandModel whose joint order the grasps use; the chamfer term uses every `chamfer_stride`-th
     surface sample (all 2,176 of the LEAP hand's, for 128 hands a batch, took 10 GB)."""
     rows, cols, objects = [], [], []
@@ -302,20 +366,21 @@ def hand_losses(hand, self_penetration, pred: GraspSet, target: GraspSet, matche
     inside = hand.signed_distance(cloud, predicted).clamp(max=0.0)
     tips = hand.contact_candidates(predicted)
     near = torch.cdist(tips, cloud).amin(-1)
+    counted = (near < contact_threshold).to(near.dtype)
     return {
         "chamfer": (d.amin(2).mean(1) + d.amin(1).mean(1)).mean(),
         "self_penetration": self_penetration(predicted).mean(),
-        "penetration": inside.square().sum(1).mean(),
-        "distance": (near * (near < contact_threshold)).sum(1).mean(),
+        "penetration": (-inside).sum(1).mean(),
+        "distance": ((near * counted).sum(1) / counted.sum(1).clamp(min=1.0)).mean(),
     }
 
 
-def grasp_loss(pred: GraspSet, target: GraspSet, matches: list[np.ndarray], hand, self_penetration,
-               clouds: torch.Tensor, weights: GraspLossWeights = GraspLossWeights(),
+def grasp_loss(pred: GraspSet, target: GraspSet, matches: list[np.ndarray], scale: GraspScale, hand,
+               self_penetration, clouds: torch.Tensor, weights: GraspLossWeights = GraspLossWeights(),
                regression: RegressionWeights = RegressionWeights()) -> tuple[torch.Tensor, dict[str, float]]:
     """Eq. 7 (with the distance term of DSMT's last stage): the total and each term, for logging."""
     terms = hand_losses(hand, self_penetration, pred, target, matches, clouds)
-    terms["regression"] = regression_loss(pred, target, matches, regression)
+    terms["regression"] = regression_loss(pred, target, matches, scale, regression)
     total = (terms["regression"] + weights.chamfer * terms["chamfer"] + weights.self_penetration * terms["self_penetration"]
              + weights.penetration * terms["penetration"] + weights.distance * terms["distance"])
     return total, {k: float(v.detach()) for k, v in terms.items()}

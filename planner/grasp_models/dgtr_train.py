@@ -10,7 +10,10 @@ grasp dataset.
 Each object's targets are a fixed set of its grasps (the most spread wrist positions, farthest-point
 sampled once), so a recorded match keeps its meaning; its cloud is a fresh random 512-point subset of its
 surface (or of one camera view, `partial_fraction`) every step. Checkpoints are safetensors (weights,
-config, hand, stage, epoch as metadata) plus a trainer state, written every epoch: a run resumes.
+config, hand, stage, epoch as metadata) plus a trainer state, written every epoch: a run resumes. Each
+stage's end is kept beside them (`dmt.safetensors` / `smw.safetensors` and their `*_state.pt`), and a run
+may begin at another run's stage end (`start_from`): the ablation without static matching, or variants of
+the last stage's losses, share one run's earlier stages.
 """
 
 from __future__ import annotations
@@ -49,6 +52,13 @@ class DSMTConfig:
     static_matching: bool = True
     """False: the ablation of the paper's Table 3 (DSMT without static matching): Hungarian matching every
     step in every stage, the penetration stage included, its instability logged throughout."""
+    penetration_weight: float = 50.0
+    """lambda_6 in SMPT (the paper's 50), on the penetration depths (planner.grasp_models.dgtr.hand_losses)."""
+    distance_weight: float = 10.0
+    """The hand-object distance loss's weight in SMPT (the paper's 10)."""
+    start_from: str = ""
+    """A stage end of another run (`.../dmt.safetensors` or `.../smw.safetensors`, its `*_state.pt` beside
+    it): a run with no checkpoint of its own in `out` begins there, at that epoch, with its static matches."""
     lr: float = 1e-4
     partial_fraction: float = 0.0
     """Share of clouds from one camera view instead of the whole surface."""
@@ -62,6 +72,11 @@ class DSMTConfig:
     @property
     def epochs(self) -> int:
         return self.dynamic_epochs + self.warmup_epochs + self.penetration_epochs
+
+    def stage_end(self, epoch: int) -> str | None:
+        """The stage that ends with `epoch` epochs done (dmt, smw), if one does."""
+        ends = {self.dynamic_epochs: "dmt", self.dynamic_epochs + self.warmup_epochs: "smw"}
+        return ends.get(epoch)
 
 
 def object_targets(shards, hand: HandModel, count: int) -> dict[str, GraspSet]:
@@ -100,6 +115,7 @@ class DSMTTrainer:
         kin = self.hand.kinematics
         torch.manual_seed(config.seed)
         self.model = DGTR(DGTRConfig.preset(config.preset), kin.lower.float(), kin.upper.float())
+        self.scale = self.model.grasp_scale()
         self.optimiser = torch.optim.AdamW(self.model.parameters(), lr=config.lr)
         targets = object_targets(shards, self.hand, config.targets)
         self.targets = {k: v for k, v in targets.items() if len(v.translation) == config.targets}
@@ -118,15 +134,18 @@ class DSMTTrainer:
                                dtype=torch.float32)
 
     def _record_static(self) -> None:
+        self.model.eval()
         with torch.no_grad():
             for i in range(0, len(self.ids), self.config.objects_per_batch):
                 ids = self.ids[i:i + self.config.objects_per_batch]
-                self.static.record(ids, match(self.model(self._batch(ids)), stack([self.targets[k] for k in ids])))
+                self.static.record(ids, match(self.model(self._batch(ids)), stack([self.targets[k] for k in ids]),
+                                              self.scale))
 
     def run_epoch(self) -> dict[str, float]:
         c = self.config
         stage = c.stage(self.epoch)
-        weights = GraspLossWeights(penetration=50.0, distance=10.0) if stage == "smpt" else GraspLossWeights()
+        weights = GraspLossWeights(penetration=c.penetration_weight, distance=c.distance_weight) \
+            if stage == "smpt" else GraspLossWeights()
         log: dict[str, list[float]] = {}
         moved = []
         self.model.train()
@@ -135,7 +154,7 @@ class DSMTTrainer:
             clouds, target = self._batch(ids), stack([self.targets[k] for k in ids])
             pred = self.model(clouds)
             if stage == "dmt" or not c.static_matching:
-                matches = match(pred, target)
+                matches = match(pred, target, self.scale)
                 known = [k for k in ids if k in self.previous]
                 if known:
                     moved.append(matching_instability([self.previous[k] for k in known],
@@ -143,7 +162,7 @@ class DSMTTrainer:
                 self.previous.update(zip(ids, matches))
             else:
                 matches = self.static.get(ids)
-            loss, terms = grasp_loss(pred, target, matches, self.hand, self.spen, clouds, weights)
+            loss, terms = grasp_loss(pred, target, matches, self.scale, self.hand, self.spen, clouds, weights)
             if not torch.isfinite(loss):
                 raise FloatingPointError(f"epoch {self.epoch}: the DGTR loss is {float(loss)} ({terms})")
             self.optimiser.zero_grad()
@@ -160,38 +179,62 @@ class DSMTTrainer:
         return row
 
     def checkpoint(self) -> Path:
+        """The model and the trainer state after the epochs done, and a copy of both when a stage ends."""
+        import shutil
+
         from planner.grasp_models.weights import save_checkpoint
 
         meta = {"model": "dgtr", "preset": self.config.preset, "hand": self.config.hand, "epoch": self.epoch,
                 "train": asdict(self.config), "dgtr": asdict(self.model.config)}
         path = save_checkpoint(self.model, self.out / "last.safetensors", meta)
+        state = self.out / "trainer_state.pt"
         torch.save(dict(optimiser=self.optimiser.state_dict(), epoch=self.epoch, rng=self.rng.bit_generator.state,
                         static=self.static.as_dict(), previous={k: m.tolist() for k, m in self.previous.items()}),
-                   self.out / "trainer_state.pt")
+                   state)
+        stage = self.config.stage_end(self.epoch)
+        if stage:
+            shutil.copyfile(path, self.out / f"{stage}.safetensors")
+            shutil.copyfile(state, self.out / f"{stage}_state.pt")
         return path
 
     def resume(self) -> bool:
-        """Continue from the checkpoint in `out`, if there is one."""
+        """Continue from the checkpoint in `out`, if there is one, else begin at `start_from` if given; False
+        when the run starts afresh."""
+        if (self.out / "trainer_state.pt").is_file():
+            self._load(self.out / "last.safetensors", self.out / "trainer_state.pt")
+            return True
+        if not self.config.start_from:
+            return False
+        weights = Path(self.config.start_from)
+        state = weights.with_name(weights.stem + "_state.pt")
+        if not weights.is_file() or not state.is_file():
+            raise FileNotFoundError(f"start_from {weights}: needs the file and {state.name} beside it (a stage end "
+                                    f"that a DSMT run writes when its stage is done)")
+        self._load(weights, state)
+        return True
+
+    def _load(self, weights: Path, state_path: Path) -> None:
         from safetensors.torch import load_file
 
-        state_path = self.out / "trainer_state.pt"
-        if not state_path.is_file():
-            return False
-        self.model.load_state_dict(load_file(str(self.out / "last.safetensors")))
+        from planner.grasp_models.weights import checkpoint_metadata
+
+        saved = DGTRConfig.from_metadata(self.config.preset, checkpoint_metadata(weights).get("dgtr"))
+        if saved != self.model.config:
+            raise ValueError(f"{weights} was trained with another DGTR config ({saved}) than this run's "
+                             f"({self.model.config}): give the run another `out`")
+        self.model.load_state_dict(load_file(str(weights)))
         state = torch.load(state_path, weights_only=True)  # tensors and plain data only: a shared state file runs no code
         self.optimiser.load_state_dict(state["optimiser"])
         self.epoch, self.rng.bit_generator.state = state["epoch"], state["rng"]
         self.static = StaticMatches.from_dict(state["static"])
         self.previous = {k: np.asarray(m) for k, m in state["previous"].items()}
-        return True
 
     def run(self) -> Path:
-        """All of DSMT's epochs from where the checkpoint left off; a log.csv row and a checkpoint per epoch."""
+        """DSMT's epochs from where `resume` left the trainer; a log.csv row and a checkpoint per epoch."""
         import csv
 
         from tqdm import tqdm
 
-        self.resume()
         log = self.out / "log.csv"
         self.out.mkdir(parents=True, exist_ok=True)
         for _ in tqdm(range(self.epoch, self.config.epochs), desc="DSMT epochs", initial=self.epoch,

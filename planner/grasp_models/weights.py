@@ -55,7 +55,7 @@ def denoiser_tensors(tensors: dict[str, torch.Tensor]) -> dict[str, torch.Tensor
     return {k: v for k, v in tensors.items() if not k.startswith(VQVAE_PREFIX)}
 
 
-def _metadata(path: Path) -> dict:
+def checkpoint_metadata(path: Path) -> dict:
     from safetensors import safe_open
 
     if not Path(path).is_file():
@@ -69,23 +69,24 @@ def _metadata(path: Path) -> dict:
 
 def checkpoint_model(path: Path) -> str:
     """"dgtr" or "tro": which grasp model a checkpoint holds."""
-    return "dgtr" if _metadata(path).get("model") == "dgtr" else "tro"
+    return "dgtr" if checkpoint_metadata(path).get("model") == "dgtr" else "tro"
 
 
 def load_dgtr_checkpoint(path: Path) -> tuple[DGTR, dict[str, HandModel], dict]:
     """A DGTR model (eval mode), {its hand: the hand's model}, the checkpoint's metadata."""
-    meta = _metadata(path)
+    meta = checkpoint_metadata(path)
     if meta.get("model") != "dgtr" or "preset" not in meta or "hand" not in meta:
         raise ValueError(f"{path}: not a DGTR checkpoint (metadata lacks model: dgtr, preset, hand)")
     hand = HandModel(load_assembly(meta["hand"]))
-    model = DGTR(DGTRConfig.preset(meta["preset"]), hand.kinematics.lower.float(), hand.kinematics.upper.float())
+    model = DGTR(DGTRConfig.from_metadata(meta["preset"], meta.get("dgtr")), hand.kinematics.lower.float(),
+                 hand.kinematics.upper.float())
     model.load_state_dict(load_file(str(path)))
     model.eval()
     return model, {meta["hand"]: hand}, meta
 
 
 def load_checkpoint(path: Path) -> tuple[TROGraspModel, dict[str, HandModel], dict]:
-    meta = _metadata(path)
+    meta = checkpoint_metadata(path)
     if "preset" not in meta or "hands" not in meta:
         raise ValueError(f"{path}: not a T(R,O) checkpoint (metadata lacks preset/hands)")
     tensors = load_file(str(path))
