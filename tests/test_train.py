@@ -2,6 +2,8 @@
 
 import json
 
+import os
+
 import numpy as np
 import pytest
 import torch
@@ -44,6 +46,11 @@ def test_trains_checkpoints_resumes_and_samples(synthetic_dataset, tmp_path):
     def validation(generator):  # a real generator over the model being trained
         grasps = generator.generate(np.random.default_rng(0).normal(0, 0.03, (128, 3)), "leap", 2)
         calls.append(generator.proposer.model is trainer.model)
+        # a checkout replacing the log mid-run (same rows, a new file): the rows after it must land in it
+        log = tmp_path / "run" / "log.csv"
+        replaced = log.with_suffix(".replaced")
+        replaced.write_text(log.read_text())
+        os.replace(replaced, log)
         return {"leap_ik_error_mm": float(grasps.ik_error.mean() * 1e3)}
 
     trainer = Trainer(config, validation)

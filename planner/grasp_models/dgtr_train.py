@@ -231,20 +231,14 @@ class DSMTTrainer:
 
     def run(self) -> Path:
         """DSMT's epochs from where `resume` left the trainer; a log.csv row and a checkpoint per epoch."""
-        import csv
-
         from tqdm import tqdm
+
+        from planner.grasp_models.training_log import append_row
 
         log = self.out / "log.csv"
         self.out.mkdir(parents=True, exist_ok=True)
         for _ in tqdm(range(self.epoch, self.config.epochs), desc="DSMT epochs", initial=self.epoch,
                       total=self.config.epochs):
-            row = self.run_epoch()
-            new = not log.is_file()
-            with log.open("a", newline="") as f:
-                writer = csv.DictWriter(f, fieldnames=list(row))
-                if new:
-                    writer.writeheader()
-                writer.writerow(row)
+            append_row(log, self.run_epoch())
             self.checkpoint()
         return self.out / "last.safetensors"

@@ -13,7 +13,6 @@ kept beside the last as best.safetensors.
 from __future__ import annotations
 
 import contextlib
-import csv
 import json
 import os
 import time
@@ -30,6 +29,7 @@ from planner.grasp_data.dataset import FORMAT_VERSION as DATASET_VERSION
 from planner.grasp_data.loader import GraspDataset
 from planner.grasp_models.ema import WeightAverage
 from planner.grasp_models.patch_vqvae import load_patch_vqvae
+from planner.grasp_models.training_log import append_row
 from planner.grasp_models.weights import build_model, denoiser_tensors, save_checkpoint
 
 
@@ -242,20 +242,15 @@ class Trainer:
         log = self.out / "log.csv"
         if self.rank == 0:
             self.out.mkdir(parents=True, exist_ok=True)
-        new = not log.is_file()
-        with log.open("a", newline="") if self.rank == 0 else contextlib.nullcontext() as f:
-            writer = csv.writer(f) if f is not None else None
-            if writer is not None and new:
-                writer.writerow(["epoch", "step", "loss", "lr", "seconds", "validation"])
-            while self.epoch < self.config.epochs:
-                start = time.monotonic()
-                loss = self.train_epoch()
-                if self.rank == 0:
-                    metrics = self.validate() if self._validation_due() else {}
-                    writer.writerow([self.epoch, self.step, f"{loss:.6f}", self.scheduler.get_last_lr()[0],
-                                     f"{time.monotonic() - start:.1f}", json.dumps(metrics) if metrics else ""])
-                    f.flush()
-                    self.checkpoint(metrics)
-                if self.world > 1:
-                    torch.distributed.barrier()  # ranks wait for rank 0's validation and checkpoint
+        while self.epoch < self.config.epochs:
+            start = time.monotonic()
+            loss = self.train_epoch()
+            if self.rank == 0:
+                metrics = self.validate() if self._validation_due() else {}
+                append_row(log, {"epoch": self.epoch, "step": self.step, "loss": f"{loss:.6f}",
+                                 "lr": self.scheduler.get_last_lr()[0], "seconds": f"{time.monotonic() - start:.1f}",
+                                 "validation": json.dumps(metrics) if metrics else ""})
+                self.checkpoint(metrics)
+            if self.world > 1:
+                torch.distributed.barrier()  # ranks wait for rank 0's validation and checkpoint
         return self.out / "last.safetensors"
