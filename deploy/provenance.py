@@ -41,10 +41,20 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def checkout_path(path: Path) -> str:
+    """`path` relative to the checkout when it lies inside it (a bench run from a temporary worktree names
+    the file as the repository does, not as /tmp/...), else as given."""
+    try:
+        return str(Path(path).resolve().relative_to(REPO))
+    except ValueError:
+        return str(path)
+
+
 def provenance(checkpoint: Path | None = None, **config) -> dict:
-    """A record for a result file: commit, machine, the checkpoint and its sha256, and `config` as given."""
+    """A record for a result file: commit, machine, the checkpoint (its path in the checkout) and its sha256,
+    and `config` as given."""
     record = dict(commit=git_commit(), machine=dict(platform=platform.platform(), cpu=cpu_model(), cpus=os.cpu_count()),
                   config=config)
     if checkpoint is not None:
-        record["checkpoint"] = dict(path=str(checkpoint), sha256=file_sha256(checkpoint))
+        record["checkpoint"] = dict(path=checkout_path(checkpoint), sha256=file_sha256(checkpoint))
     return record

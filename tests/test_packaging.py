@@ -56,3 +56,16 @@ def test_grasp_model_results_name_the_shipped_weights_or_are_marked_history():
         checkpoint = record.get("checkpoint") or record.get("provenance", {}).get("checkpoint")
         assert checkpoint, f"{path.name} names no checkpoint"
         assert checkpoint["sha256"] in shipped, f"{path.name}: weights {checkpoint['sha256'][:12]} are not in the repository"
+
+
+def test_a_result_names_its_checkpoint_as_the_repository_does(tmp_path):
+    """Provenance records a checkpoint inside the checkout by its path there (a bench run from a temporary
+    worktree would otherwise name /tmp/...), one outside by the path given, each with its hash."""
+    from deploy.provenance import REPO, provenance
+
+    shipped = REPO / "planner" / "grasp_models" / "checkpoints" / "tro_leap.safetensors"
+    assert provenance(shipped)["checkpoint"]["path"] == "planner/grasp_models/checkpoints/tro_leap.safetensors"
+    outside = tmp_path / "w.safetensors"
+    outside.write_bytes(b"weights")
+    record = provenance(outside)["checkpoint"]
+    assert record["path"] == str(outside) and len(record["sha256"]) == 64
