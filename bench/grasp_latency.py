@@ -38,7 +38,7 @@ import torch  # noqa: E402
 
 from core.object_set import named_object  # noqa: E402
 from core.objects import surface_points  # noqa: E402
-from deploy.provenance import REPO, file_sha256, provenance  # noqa: E402
+from deploy.provenance import REPO, checkout_path, file_sha256, provenance  # noqa: E402
 from planner.grasp_models import SHIPPED_CHECKPOINTS, model_checkpoint  # noqa: E402
 from planner.grasp_models.inference import GraspGenerator  # noqa: E402
 from planner.grasp_models.config import FOLLOWING, FOLLOWING_REFINE, ABTTAConfig, SamplingConfig  # noqa: E402
@@ -209,7 +209,7 @@ def main() -> None:
                         closed_loop=dict(candidates=CANDIDATES, sampling=asdict(FOLLOWING),
                                          refine=asdict(FOLLOWING_REFINE)))
     if dgtr is not None:
-        record["dgtr"] = dict(path=str(dgtr), sha256=file_sha256(dgtr))
+        record["dgtr"] = dict(path=checkout_path(dgtr), sha256=file_sha256(dgtr))
     args.out.write_text(json.dumps(dict(record, load_average=load, rows=rows, baseline=baseline,
                                         following_speedup_over_baseline=speedup, conditioned_success=scores), indent=2))
     print(f"wrote {args.out}")
