@@ -59,10 +59,11 @@ TOP = 4
 
 
 def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, big_batch: int,
-        refine: ABTTAConfig | None, partial: bool, lift: bool = False, robust: int = 0, complete: str = "none") -> dict:
+        refine: ABTTAConfig | None, partial: bool, lift: bool = False, robust: int = 0, complete: str = "none",
+        split: str = "test") -> dict:
     generator = GraspGenerator.from_checkpoint(checkpoint, refine=refine)
     model = generator.hands[hand]
-    ids = [r.id for r in load_object_set().recipes("test")][:objects]
+    ids = [r.id for r in load_object_set().recipes(split)][:objects]
     rng = np.random.default_rng(0)
     modes = ["unconditioned", f"top {TOP} of {grasps}"] + (["conditioned"] if generator.conditioned else [])
     rows, timing = {m: [] for m in modes}, {m: [] for m in modes}
@@ -86,7 +87,8 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
                     for k in range(min(grasps, 4))]
             timing["conditioned"] += [c.seconds for c in cond]
             rows["conditioned"].append((object_id, shape, cond))
-    report = dict(hand=hand, objects=len(ids), grasps_per_object=grasps, refine=None if refine is None else asdict(refine),
+    report = dict(hand=hand, split=split, objects=len(ids), grasps_per_object=grasps,
+                  refine=None if refine is None else asdict(refine),
                   partial=partial, complete=complete)
     for mode, entries in rows.items():
         grasp_list, quality = [], []
@@ -155,6 +157,7 @@ def main() -> None:
     parser.add_argument("--checkpoint", type=Path, help="default: the shipped T(R,O) checkpoint for --hand")
     parser.add_argument("--hand", default="leap")
     parser.add_argument("--objects", type=int, default=30)
+    parser.add_argument("--split", default="test", help="the object split (choose settings and models on val, report on test)")
     parser.add_argument("--grasps", type=int, default=16)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--big-batch", type=int, default=128)
@@ -175,8 +178,8 @@ def main() -> None:
     args.checkpoint = model_checkpoint("tro", args.checkpoint, args.hand)
     common = (args.checkpoint, args.hand, args.objects, args.grasps, args.workers, args.big_batch)
     refine = ABTTAConfig(penetration_margin=args.penetration_margin)
-    report = {"model alone": run(*common, None, args.partial, args.lift, args.robust, args.complete),
-              "model + AB-TTA": run(*common, refine, args.partial, args.lift, args.robust, args.complete)}
+    report = {"model alone": run(*common, None, args.partial, args.lift, args.robust, args.complete, args.split),
+              "model + AB-TTA": run(*common, refine, args.partial, args.lift, args.robust, args.complete, args.split)}
     print(f"{'':<16} {'mode':<14} {'success':>8} {'Q1':>6} {'pen mm':>7} {'eta_np':>6} {'eta_tb':>6} {'joint std':>9} "
           f"{'s/call':>7}")
     for name, part in report.items():
@@ -192,7 +195,7 @@ def main() -> None:
     optimiser = report["model alone"].get("optimiser_seconds_per_validated_grasp")
     if optimiser is not None:
         print(f"optimiser: {optimiser:.2f} s per validated grasp")
-    report["provenance"] = provenance(args.checkpoint, hand=args.hand, objects=args.objects, grasps=args.grasps,
+    report["provenance"] = provenance(args.checkpoint, hand=args.hand, split=args.split, objects=args.objects, grasps=args.grasps,
                                       partial=args.partial, complete=args.complete, penetration_margin=args.penetration_margin, lift=args.lift,
                                       robust=args.robust, sampling=asdict(SamplingConfig()),
                                       torch=torch.__version__)
