@@ -336,11 +336,13 @@ def hand_losses(hand, self_penetration, pred: GraspSet, target: GraspSet, matche
     """The hand-shape terms over every matched prediction, each averaged over the hands: `chamfer` between the
     predicted and the target hand's surface samples (m^2), `self_penetration`
     (core.robots.hand_model.SelfPenetration), `penetration` (the depths of the object points inside the
-    predicted hand, m, summed per hand) and `distance` (the hand's contact candidates within
-    `contact_threshold` (tau, m) of the object: their mean distance, m; 0 for a hand with none near).
-    Depths, not the paper's squared depths: squared, a hand 1 cm deep feels a hundredth of the push and the
-    distance term pulled forty times harder than penetration pushed. The distance averaged over the
-    candidates it counts, not summed: summed it grows as more fingers come near, so it pulls hands in.
+    predicted hand, m, summed per hand) and `distance` (Eq. 1: the distances of the hand's contact candidates
+    within `contact_threshold` (tau, m) of the object, summed per hand).
+    Depths, not the paper's squared depths: squared, the push fades to nothing at the surface (a point 1 mm
+    deep pushes a tenth as hard as one 1 cm deep) while Eq. 1's pull does not; linear, each point inside
+    pushes with the same 50 per metre and the two meet at the surface. Summed as Eq. 1 has it, not averaged
+    over the candidates: averaged, the push won and left hands 8 mm off the object (on the validation objects,
+    13 % success with AB-TTA against 70 % summed; docs/benchmarks.md).
     `hand`: the HandModel whose joint order the grasps use; the chamfer term uses every `chamfer_stride`-th
     surface sample (all 2,176 of the LEAP hand's, for 128 hands a batch, took 10 GB)."""
     rows, cols, objects = [], [], []
@@ -366,12 +368,11 @@ def hand_losses(hand, self_penetration, pred: GraspSet, target: GraspSet, matche
     inside = hand.signed_distance(cloud, predicted).clamp(max=0.0)
     tips = hand.contact_candidates(predicted)
     near = torch.cdist(tips, cloud).amin(-1)
-    counted = (near < contact_threshold).to(near.dtype)
     return {
         "chamfer": (d.amin(2).mean(1) + d.amin(1).mean(1)).mean(),
         "self_penetration": self_penetration(predicted).mean(),
         "penetration": (-inside).sum(1).mean(),
-        "distance": ((near * counted).sum(1) / counted.sum(1).clamp(min=1.0)).mean(),
+        "distance": (near * (near < contact_threshold)).sum(1).mean(),
     }
 
 
