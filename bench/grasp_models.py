@@ -1,6 +1,8 @@
 """Grasp model benchmark on the object set's test objects (never trained on),
 judged by the twin's harness: success rate, Q1, penetration, eta_np / eta_tb,
-diversity (joint std, delta_t / delta_r / delta_q), time per grasp and
+diversity (joint std; delta_t / delta_r / delta_q over the successes of all
+objects pooled, and as the paper counts them, over each object's grasps then
+averaged over objects), time per grasp and
 throughput, for unconditioned sampling, its best 4 by contacts and penetration
 on the cloud (DGTR's DGTR*) and, for T(R,O), conditioned sampling; for the
 model alone and with AB-TTA refinement, beside the grasp-synthesis
@@ -90,12 +92,15 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
     report = dict(hand=hand, split=split, objects=len(ids), grasps_per_object=grasps,
                   refine=None if refine is None else asdict(refine),
                   partial=partial, complete=complete)
+    limits = np.stack([model.kinematics.lower.numpy(), model.kinematics.upper.numpy()], 1)
     for mode, entries in rows.items():
-        grasp_list, quality = [], []
+        grasp_list, quality, per_object = [], [], []
         for object_id, shape, gen in entries:
             gens = gen if isinstance(gen, list) else [gen]
             wrist = np.concatenate([g.wrist_pose for g in gens])
             joints = np.concatenate([g.joints for g in gens])
+            # the paper's occupancy: over each object's own grasps (all of them), then averaged over objects
+            per_object.append(occupancy_deltas(wrist[:, :3, 3], wrist[:, :3, :3], joints, joint_limits=limits))
             grasp_list += [Grasp(object_id, w, dict(zip(model.joint_names, map(float, q)))) for w, q in zip(wrist, joints)]
             pts, nrm = surface_points(shape, 2048, seed=0)
             quality.append(evaluate_quality(model, joints, wrist, pts, nrm))
@@ -124,7 +129,6 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
             lifted["robust_trials_passed"] = float(np.mean([v.passed / v.trials for v in verdicts]))
         joints_all = np.array([[g.joints[n] for n in model.joint_names] for g in grasp_list])
         wrist_all = np.array([g.wrist_pose for g in grasp_list])
-        limits = np.stack([model.kinematics.lower.numpy(), model.kinematics.upper.numpy()], 1)
         ok = success.astype(bool)
         deltas = occupancy_deltas(wrist_all[ok, :3, 3], wrist_all[ok, :3, :3], joints_all[ok], joint_limits=limits) if ok.any() else {}
         report[mode] = dict(
@@ -134,6 +138,7 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
             non_penetration_ratio=float(np.mean(np.concatenate([q.penetration for q in quality]) < MAX_PENETRATION)),
             torque_balance_ratio=float(np.mean(np.concatenate([q.q1 for q in quality]) > 0)),
             joint_std=joint_std(joints_all[ok]) if ok.sum() > 1 else 0.0, **deltas,
+            **{f"{k}_per_object": float(np.mean([d[k] for d in per_object])) for k in per_object[0]},
             seconds_per_call=float(np.median(timing[mode])), **lifted,
         )
     # throughput at batch 16 and a large batch
@@ -181,13 +186,14 @@ def main() -> None:
     report = {"model alone": run(*common, None, args.partial, args.lift, args.robust, args.complete, args.split),
               "model + AB-TTA": run(*common, refine, args.partial, args.lift, args.robust, args.complete, args.split)}
     print(f"{'':<16} {'mode':<14} {'success':>8} {'Q1':>6} {'pen mm':>7} {'eta_np':>6} {'eta_tb':>6} {'joint std':>9} "
-          f"{'s/call':>7}")
+          f"{'s/call':>7} {'delta t/r/q per object':>22}")
     for name, part in report.items():
         for mode in (m for m, r in part.items() if isinstance(r, dict) and "success_rate" in r):
             r = part[mode]
             print(f"{name:<16} {mode:<14} {r['success_rate']:>8.1%} {r['q1']:>6.3f} {r['penetration_mm']:>7.2f} "
                   f"{r['non_penetration_ratio']:>6.1%} {r['torque_balance_ratio']:>6.1%} "
-                  f"{r['joint_std']:>9.3f} {r['seconds_per_call']:>7.3f}"
+                  f"{r['joint_std']:>9.3f} {r['seconds_per_call']:>7.3f} "
+                  f"{r['delta_t_per_object']:>10.2f} / {r['delta_r_per_object']:.2f} / {r['delta_q_per_object']:.2f}"
                   + (f"  robust {r['robust_success_rate']:.1%}" if "robust_success_rate" in r else "")
                   + (f"  lift {r['lift_success_rate']:.1%} {r['lift_outcomes']}" if "lift_success_rate" in r else ""))
         for key in (k for k in part if k.startswith("batch_")):
