@@ -1,7 +1,9 @@
 # DGTR for the LEAP hand, the longer run issue 20 asks for: the shipped recipe (dgtr_leap_cpu.yaml) with
-# three times the dynamic-matching stage and twice the others (7,000 steps; the shipped model's 2,500 left
-# every grasp too deep in the object). One CPU thread, ~7 h, resumable across sessions:
+# three times the dynamic-matching stage and twice the others (7,000 steps; at the shipped model's 2,500 the
+# regression loss was still falling). One CPU thread, 1.5-3 h for its 55 epochs, resumable across sessions:
 #   deploy train dgtr --config configs/models/dgtr_leap_cpu_long.yaml     (resumes from `out`)
+# Its first 15 epochs are the recipe run's (the same data, seed and constant learning rate), so it begins at
+# that run's DMT end; the static matches are recorded again at the end of its own dynamic stage (epoch 45).
 dataset: data/grasps
 hand: leap
 preset: cpu
@@ -14,6 +16,7 @@ penetration_epochs: 15
 steps_per_epoch: 100
 penetration_weight: 50.0
 distance_weight: 10.0
+start_from: data/checkpoints/dgtr_leap_cpu/dmt.safetensors
 lr: 3.0e-4
 partial_fraction: 0.5
 seed: 0
