@@ -307,7 +307,7 @@ def test_an_unconditioned_model_is_steered_to_the_approach_by_selection():
 
     assert len(kept.joints) == 16
     np.testing.assert_allclose(np.sort(angles(kept)), np.sort(angles(every))[:16], atol=5e-4)  # the nearest 16 of 64 (arccos near 0: float32 link poses)
-    assert angles(kept)[0] < 1e-3  # the preferred grasp itself is among them
+    assert angles(kept)[0] < 2e-3  # the preferred grasp itself is among them (float32 poses: arccos resolves ~1e-3 rad near 0)
     with pytest.raises(ValueError, match="needs palms"):
         generator.generate(cloud, "leap", 4, oversample=2)
 
