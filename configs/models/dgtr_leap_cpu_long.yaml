@@ -1,9 +1,10 @@
-# DGTR for the LEAP hand, the longer run issue 20 asks for: the shipped recipe (dgtr_leap_cpu.yaml) with
+# DGTR for the LEAP hand, the longer run issue 20 asks for: the recipe (dgtr_leap_cpu.yaml) with
 # three times the dynamic-matching stage and twice the others (7,000 steps; at the shipped model's 2,500 the
 # regression loss was still falling). One CPU thread, 1.5-3 h for its 55 epochs, resumable across sessions:
 #   deploy train dgtr --config configs/models/dgtr_leap_cpu_long.yaml     (resumes from `out`)
 # Its first 15 epochs are the recipe run's (the same data, seed and constant learning rate), so it begins at
-# that run's DMT end; the static matches are recorded again at the end of its own dynamic stage (epoch 45).
+# that run's DMT end. Hungarian matching in every stage, as the shipped model (chosen over static matching on
+# the validation objects: 94.4 % against 70.3 % with AB-TTA).
 dataset: data/grasps
 hand: leap
 preset: cpu
@@ -17,6 +18,7 @@ steps_per_epoch: 100
 penetration_weight: 50.0
 distance_weight: 10.0
 start_from: data/checkpoints/dgtr_leap_cpu/dmt.safetensors
+static_matching: false
 lr: 3.0e-4
 partial_fraction: 0.5
 seed: 0
