@@ -1,4 +1,4 @@
-# The DSMT ablation of the paper's Table 3: DGTR without static matching. It begins at the end of the
+# The DSMT ablation of the paper's Table 4 ("w/o Static"): DGTR without static matching; the shipped model. It begins at the end of the
 # recipe run's dynamic stage (dgtr_leap_cpu.yaml, the same DMT) and trains SMW and SMPT with Hungarian
 # matching every step, the matching instability logged throughout:
 #   deploy train dgtr --config configs/models/dgtr_leap_cpu_no_static.yaml   (once the recipe run has passed epoch 15)

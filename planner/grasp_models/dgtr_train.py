@@ -50,7 +50,7 @@ class DSMTConfig:
     steps_per_epoch: int = 50
     """Batches per epoch (the dataset's objects are few; an epoch is a fixed number of steps)."""
     static_matching: bool = True
-    """False: the ablation of the paper's Table 3 (DSMT without static matching): Hungarian matching every
+    """False: the ablation of the paper's Table 4 ("w/o Static"): Hungarian matching every
     step in every stage, the penetration stage included, its instability logged throughout."""
     penetration_weight: float = 50.0
     """lambda_6 in SMPT (the paper's 50), on the penetration depths (planner.grasp_models.dgtr.hand_losses)."""
