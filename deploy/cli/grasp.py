@@ -63,9 +63,13 @@ def cmd_grasp(args) -> int:
     np.savez_compressed(args.out / "grasps.npz", wrist_pose=grasps.wrist_pose, joints=grasps.joints,
                         link_poses=grasps.link_poses, ik_error=grasps.ik_error, object_points=cloud)
     png = plot_grasps(args.out / "grasps.png", cloud, grasps, generator.hands[args.hand])
-    print(f"{args.n} {args.hand} grasps for {name} in {grasps.seconds:.2f} s (including IK"
-          f"{'' if args.no_refine else ' and AB-TTA'}); "
-          f"IK residual median {np.median(grasps.ik_error) * 1e3:.2f} mm, max {grasps.ik_error.max() * 1e3:.2f} mm")
+    if args.model == "dgtr":  # joints and wrist predicted directly: no IK to report
+        print(f"{args.n} {args.hand} grasps for {name} in {grasps.seconds:.2f} s (one pass per 16"
+              f"{'' if args.no_refine else ', then AB-TTA'})")
+    else:
+        print(f"{args.n} {args.hand} grasps for {name} in {grasps.seconds:.2f} s (including IK"
+              f"{'' if args.no_refine else ' and AB-TTA'}); "
+              f"IK residual median {np.median(grasps.ik_error) * 1e3:.2f} mm, max {grasps.ik_error.max() * 1e3:.2f} mm")
     print(f"wrote {args.out / 'grasps.json'} (deploy eval grasps reads it), grasps.npz, {png}")
     return 0
 
