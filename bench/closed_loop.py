@@ -28,7 +28,7 @@ from core.object_set import load_object_set  # noqa: E402
 from core.object_set import named_object  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
 from planner.grasp_data.loader import object_cloud  # noqa: E402
-from planner.grasp_models import model_checkpoint  # noqa: E402
+from planner.grasp_models import SHIPPED_CHECKPOINTS, model_checkpoint  # noqa: E402
 from planner.grasp_models.config import FOLLOWING, FOLLOWING_REFINE  # noqa: E402
 from planner.grasp_models.inference import GeneratedGrasps, GraspGenerator, contact_ranking  # noqa: E402
 from sim_twin.evaluate import evaluate_grasps  # noqa: E402
@@ -39,14 +39,18 @@ from sim_twin.object_motion import ConstantVelocity, RandomPerturbation  # noqa:
 CANDIDATES = 4
 """Grasps proposed per update (validation: 4 with g_s 0.2 held 95 % of the closed loops, 1 held 85 %)."""
 
+DGTR_CANDIDATES = 16
+"""DGTR's proposals per update: one forward pass of its 16 queries."""
+
 
 def best_of(generator: GraspGenerator, cloud: np.ndarray, hand: str, candidates: int, seed: int,
             condition: np.ndarray | None, previous: GeneratedGrasps | None = None):
     """One grasp of `candidates` proposals: unconditioned, the best by contacts and penetration on the cloud
     (DGTR*'s ranking); conditioned, of those the ranking puts first (clear of the cloud, then most contacts) the
-    one whose palm is nearest the condition's, so that the target moves no more than it must. `previous`: the
-    last target carried into the object's frame, ranked beside the proposals (kept unless they outrank it)."""
-    cond = None if condition is None else np.repeat(condition[None], candidates, 0)
+    one whose palm is nearest the condition's, so that the target moves no more than it must. A model that
+    takes no condition (DGTR) is conditioned by that choice alone. `previous`: the last target carried into
+    the object's frame, ranked beside the proposals (kept unless they outrank it)."""
+    cond = None if condition is None or not generator.conditioned else np.repeat(condition[None], candidates, 0)
     grasps = generator.generate(cloud, hand, candidates, seed=seed, condition=cond)
     if previous is not None:
         grasps = replace(grasps, **{f: np.concatenate([getattr(grasps, f), getattr(previous, f)])
@@ -99,7 +103,10 @@ def follow(start: GraspGenerator, updates: GraspGenerator, closing: GraspGenerat
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--checkpoint", type=Path, help="default: the shipped T(R,O) checkpoint for --hand")
+    parser.add_argument("--model", choices=sorted(SHIPPED_CHECKPOINTS), default="tro",
+                        help="tro: updates conditioned on the previous grasp; dgtr: unconditioned one-pass proposals, "
+                             "the one nearest the previous grasp kept")
+    parser.add_argument("--checkpoint", type=Path, help="default: the model's shipped checkpoint for --hand")
     parser.add_argument("--hand", default="leap")
     parser.add_argument("--objects", type=int, default=30)
     parser.add_argument("--steps", type=int, default=30)
@@ -113,8 +120,9 @@ def main() -> None:
                         help="DDIM steps over the whole schedule for an update (those at or below t* run)")
     parser.add_argument("--refine-steps", type=int, default=FOLLOWING_REFINE.iterations,
                         help="AB-TTA steps per update (planner/grasp_models/config.py FOLLOWING_REFINE)")
-    parser.add_argument("--candidates", type=int, default=CANDIDATES,
-                        help="grasps proposed per update, the best by contacts and penetration kept")
+    parser.add_argument("--candidates", type=int, default=None,
+                        help=f"grasps proposed per update, the best by contacts and penetration kept (default: {CANDIDATES} "
+                             f"for tro, one pass ({DGTR_CANDIDATES}) for dgtr)")
     parser.add_argument("--closing-refine-steps", type=int, default=None,
                         help="AB-TTA steps of the last update, the grasp the hand closes on (default: --refine-steps)")
     parser.add_argument("--closing-candidates", type=int, default=None,
@@ -123,7 +131,8 @@ def main() -> None:
                         help="rank the last target, carried with the object, beside each update's proposals")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "closed_loop.json")
     args = parser.parse_args()
-    args.checkpoint = model_checkpoint("tro", args.checkpoint, args.hand)
+    args.checkpoint = model_checkpoint(args.model, args.checkpoint, args.hand)
+    args.candidates = args.candidates or (DGTR_CANDIDATES if args.model == "dgtr" else CANDIDATES)
     sampling = replace(FOLLOWING, guidance_strength=args.guidance, condition_t=args.condition_t,
                        condition_steps=args.condition_steps)
     refine = replace(FOLLOWING_REFINE, iterations=args.refine_steps)
@@ -163,7 +172,7 @@ def main() -> None:
               f"{c['palm_deg_median']:>11.1f} / {c['palm_deg_p90']:<8.1f} {c['wrist_mm_median']:>11.1f} / {c['wrist_mm_p90']:<8.1f}")
     mean_closed = float(np.mean([table[f"{m} closed"] for m in motions]))
     print(f"closed loop averaged over both motions: {mean_closed:.1%}")
-    record = provenance(args.checkpoint, hand=args.hand, split=args.split, objects=len(ids), steps=args.steps,
+    record = provenance(args.checkpoint, model=args.model, hand=args.hand, split=args.split, objects=len(ids), steps=args.steps,
                         sampling=asdict(sampling), refine=asdict(refine), candidates=args.candidates,
                         closing_refine=asdict(closing_refine), closing_candidates=closing_candidates,
                         keep_target=args.keep_target)
