@@ -188,9 +188,11 @@ class DSMTTrainer:
                 "train": asdict(self.config), "dgtr": asdict(self.model.config)}
         path = save_checkpoint(self.model, self.out / "last.safetensors", meta)
         state = self.out / "trainer_state.pt"
+        tmp = state.with_suffix(".tmp")  # written whole, then renamed: a run stopped mid-write still resumes
         torch.save(dict(optimiser=self.optimiser.state_dict(), epoch=self.epoch, rng=self.rng.bit_generator.state,
                         static=self.static.as_dict(), previous={k: m.tolist() for k, m in self.previous.items()}),
-                   state)
+                   tmp)
+        tmp.replace(state)
         stage = self.config.stage_end(self.epoch)
         if stage:
             shutil.copyfile(path, self.out / f"{stage}.safetensors")
