@@ -54,6 +54,17 @@ def validations(run: Path, hand: str) -> list[dict]:
     return rows
 
 
+def finished_steps(run: Path, epochs: int) -> int | None:
+    """The steps of a run whose log reaches its last epoch (it is not trained again: the repository keeps
+    finished runs' logs and weights, not their trainer states), else None."""
+    log = run / "log.csv"
+    if not log.is_file():
+        return None
+    with log.open() as f:
+        rows = list(csv.DictReader(f))
+    return int(rows[-1]["step"]) if rows and int(rows[-1]["epoch"]) >= epochs else None
+
+
 def plot(path: Path, curve: list[dict], title: str) -> Path:
     plt = pyplot()
 
@@ -93,12 +104,17 @@ def main() -> None:
     curve = []
     for size in sorted(args.sizes):
         config = size_config(base, size, args.steps, args.root)
-        validation = HarnessValidation(config.hands, config.validation_objects, config.validation_grasps)
-        trainer = Trainer(config, validation)
-        print(f"{size:,} grasps: {config.epochs} epochs, {trainer.epoch} done -> {config.out}")
-        trainer.run()
+        steps = finished_steps(Path(config.out), config.epochs)
+        if steps is None:
+            validation = HarnessValidation(config.hands, config.validation_objects, config.validation_grasps)
+            trainer = Trainer(config, validation)
+            print(f"{size:,} grasps: {config.epochs} epochs, {trainer.epoch} done -> {config.out}")
+            trainer.run()
+            steps = trainer.step
+        else:
+            print(f"{size:,} grasps: {config.epochs} epochs, finished -> {config.out}")
         v = validations(Path(config.out), hand)
-        curve.append(dict(size=size, epochs=config.epochs, steps=trainer.step, out=config.out, validations=v,
+        curve.append(dict(size=size, epochs=config.epochs, steps=steps, out=config.out, validations=v,
                           last_success=v[-1]["success"], best_success=max(r["success"] for r in v)))
     print(f"{'grasps':>7} {'steps':>6} {'last':>6} {'best':>6}")
     for run in curve:
