@@ -215,24 +215,22 @@ def test_dsmt_runs_its_three_stages_records_static_matches_and_resumes(tmp_path)
         meta = f.metadata()
     assert json.loads(meta["model"]) == "dgtr" and json.loads(meta["epoch"]) == 3
     again = DSMTTrainer(config, shards, ObjectClouds(load_object_set(), points=128))
-    assert again.resume() and again.epoch == 3 and again.static.as_dict() == trainer.static.as_dict()
+    assert again.resumed and again.epoch == 3 and again.static.as_dict() == trainer.static.as_dict()
     assert {p.name for p in (tmp_path / "run").iterdir()} >= {"dmt.safetensors", "dmt_state.pt", "smw.safetensors",
                                                                "smw_state.pt"}  # each stage's end kept
     # the ablation without static matching, begun at the run's DMT end: each later stage matched dynamically
     ablation = DSMTTrainer(replace(config, out=str(tmp_path / "ablation"), static_matching=False, steps_per_epoch=3,
                                    start_from=str(tmp_path / "run" / "dmt.safetensors")),
                            shards, ObjectClouds(load_object_set(), points=128))
-    assert ablation.resume() and ablation.epoch == 1
+    assert ablation.resumed and ablation.epoch == 1
     ablation.run()
     rows = list(csv.DictReader((tmp_path / "ablation" / "log.csv").open()))
     assert [r["stage"] for r in rows] == ["smw", "smpt"] and float(rows[0]["matching_instability"]) >= 0
-    missing = DSMTTrainer(replace(config, out=str(tmp_path / "other"), start_from=str(tmp_path / "nowhere.safetensors")),
-                          shards, ObjectClouds(load_object_set(), points=128))
     with pytest.raises(FileNotFoundError, match="nowhere_state.pt"):
-        missing.resume()
-    other = DSMTTrainer(replace(config, preset="cpu"), shards, ObjectClouds(load_object_set(), points=128))
-    with pytest.raises(ValueError, match="another DGTR config"):
-        other.resume()  # a run's folder holds a model of another shape: refused by name, not a state-dict error
+        DSMTTrainer(replace(config, out=str(tmp_path / "other"), start_from=str(tmp_path / "nowhere.safetensors")),
+                    shards, ObjectClouds(load_object_set(), points=128))
+    with pytest.raises(ValueError, match="another DGTR config"):  # a run's folder holds a model of another shape:
+        DSMTTrainer(replace(config, preset="cpu"), shards, ObjectClouds(load_object_set(), points=128))  # refused by name
 
 
 def test_a_dgtr_checkpoint_generates_and_refines_like_tro(tmp_path, capsys):

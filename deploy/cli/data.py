@@ -113,7 +113,6 @@ def cmd_train_dgtr(args) -> int:
         if not shards:
             raise FileNotFoundError(f"no {config.hand} training grasps under {config.dataset}")
         trainer = DSMTTrainer(config, shards, ObjectClouds(load_object_set()))
-        trainer.resume()
     except (ConfigError, FileNotFoundError, ValueError) as exc:
         print(f"deploy: error: {exc}", file=sys.stderr)
         return 2

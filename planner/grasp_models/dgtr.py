@@ -70,7 +70,7 @@ class DGTRConfig:
     @classmethod
     def from_metadata(cls, preset: str, saved: dict | None) -> "DGTRConfig":
         """The config a checkpoint was trained with: its preset, with the fields its metadata records. A
-        field missing from older metadata takes the value those checkpoints were trained with (`LEGACY`)."""
+        field missing from older metadata takes the value those checkpoints were trained with (`LEGACY_FIELDS`)."""
         saved = saved or {}
         known = {f.name for f in fields(cls)} - {"encoder"}
         changes = {k: v for k, v in {**LEGACY_FIELDS, **saved}.items() if k in known}

@@ -127,6 +127,7 @@ class DSMTTrainer:
         self.epoch = 0
         self.rng = np.random.default_rng(config.seed)
         self.out = Path(config.out)
+        self.resumed = self._resume()  # continues a run: its own checkpoint in `out`, or `start_from`
 
     def _batch(self, ids: list[str]) -> torch.Tensor:
         partial = [self.rng.uniform() < self.config.partial_fraction for _ in ids]
@@ -199,7 +200,7 @@ class DSMTTrainer:
             shutil.copyfile(state, self.out / f"{stage}_state.pt")
         return path
 
-    def resume(self) -> bool:
+    def _resume(self) -> bool:
         """Continue from the checkpoint in `out`, if there is one, else begin at `start_from` if given; False
         when the run starts afresh."""
         if (self.out / "trainer_state.pt").is_file():
@@ -232,7 +233,7 @@ class DSMTTrainer:
         self.previous = {k: np.asarray(m) for k, m in state["previous"].items()}
 
     def run(self) -> Path:
-        """DSMT's epochs from where `resume` left the trainer; a log.csv row and a checkpoint per epoch."""
+        """DSMT's epochs from where the trainer resumed; a log.csv row and a checkpoint per epoch."""
         from tqdm import tqdm
 
         from planner.grasp_models.training_log import append_row
