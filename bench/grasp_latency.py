@@ -41,9 +41,9 @@ from core.object_set import named_object  # noqa: E402
 from core.objects import surface_points  # noqa: E402
 from deploy.provenance import REPO, checkout_path, file_sha256, provenance  # noqa: E402
 from planner.grasp_models import SHIPPED_CHECKPOINTS, model_checkpoint  # noqa: E402
-from planner.grasp_models.inference import GraspGenerator, contact_ranking  # noqa: E402
+from planner.grasp_models.inference import GraspGenerator  # noqa: E402
 from planner.grasp_models.config import FOLLOWING, FOLLOWING_REFINE, ABTTAConfig, SamplingConfig  # noqa: E402
-from bench.closed_loop import CANDIDATES, DGTR_CANDIDATES  # noqa: E402
+from bench.closed_loop import CANDIDATES, DGTR_CANDIDATES, best_of  # noqa: E402
 from bench.grasp_models import turned_about_palm  # noqa: E402
 
 BASELINE_REV = "8e90111"
@@ -198,19 +198,21 @@ def main() -> None:
             batch = [generator.generate(cloud, args.hand, 16, seed=k).seconds for k in range(args.calls)]
             rows[name] = dict(grasps16_s=float(np.median(batch)), grasps16_min_s=float(np.min(batch)))
             print(f"{name:<16} {rows[name]['grasps16_s']:>14.3f}")
-        # DGTR's closed-loop update (bench/closed_loop.py --model dgtr): one pass, FOLLOWING_REFINE, the ranking
+        # DGTR's closed-loop update, as bench/closed_loop.py --model dgtr runs it (best_of: one pass,
+        # FOLLOWING_REFINE, the ranking, the proposal nearest the previous grasp)
         follower = GraspGenerator.from_checkpoint(dgtr, refine=FOLLOWING_REFINE)
+        previous = follower.generate(cloud, args.hand, 1, seed=0).link_poses[0]
         for k in range(2):  # warm-up: the refinement's gradient graph is recorded on a shape's second use
-            follower.generate(cloud, args.hand, DGTR_CANDIDATES, seed=k)
+            best_of(follower, cloud, args.hand, DGTR_CANDIDATES, k, previous)
 
         def dgtr_update(seed: int) -> float:
             start = time.perf_counter()
-            contact_ranking(follower.generate(cloud, args.hand, DGTR_CANDIDATES, seed=seed), cloud, follower.hands[args.hand])
+            best_of(follower, cloud, args.hand, DGTR_CANDIDATES, seed, previous)
             return time.perf_counter() - start
 
         loop = [dgtr_update(k) for k in range(args.calls)]
         rows["DGTR closed-loop update"] = dict(update_ms=float(np.median(loop) * 1e3), update_min_ms=float(np.min(loop) * 1e3))
-        print(f"DGTR closed-loop update ({DGTR_CANDIDATES} proposals, FOLLOWING_REFINE, ranked): "
+        print(f"DGTR closed-loop update ({DGTR_CANDIDATES} proposals, FOLLOWING_REFINE, ranked, nearest kept): "
               f"{rows['DGTR closed-loop update']['update_ms']:.0f} ms")
     scores = None
     if args.score_objects:
