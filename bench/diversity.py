@@ -102,6 +102,8 @@ def main() -> None:
     floats = lambda v: tuple(float(x) for x in v.split(","))  # noqa: E731
     parser.add_argument("--lambdas", type=floats, default=LAMBDAS, help="comma-separated noise scales")
     parser.add_argument("--guidance", type=floats, default=GUIDANCE, help="comma-separated guidance strengths")
+    parser.add_argument("--guidance-lambda", type=float, default=SamplingConfig().noise_scale,
+                        help="the noise scale of the guidance sweep's conditioned runs")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "diversity.json")
@@ -111,7 +113,7 @@ def main() -> None:
     ids = [r.id for r in load_object_set().recipes("val")][:args.objects]
     base = SamplingConfig()
     settings = [("unconditioned", replace(base, noise_scale=v)) for v in args.lambdas] + \
-               [("conditioned", replace(base, guidance_strength=v)) for v in args.guidance]
+               [("conditioned", replace(base, noise_scale=args.guidance_lambda, guidance_strength=v)) for v in args.guidance]
     rows = []
     print(f"{'mode':<14} {'lambda':>6} {'g_s':>5} {'AB-TTA':>6} {'success':>8} {'std all':>8} {'std ok':>7} {'pen mm':>7}")
     for mode, sampling in tqdm(settings, desc="settings", unit="setting"):
