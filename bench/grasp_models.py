@@ -20,7 +20,7 @@ import json
 import os
 import resource
 import sys
-from dataclasses import asdict
+from dataclasses import asdict, fields, replace
 from pathlib import Path
 
 # run as a script, this file's folder comes first on sys.path and bench/drivers.py would hide the drivers package
@@ -157,6 +157,18 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
     return report
 
 
+def refine_setting(text: str) -> tuple[str, float]:
+    """One `--refine FIELD=VALUE`: an AB-TTA setting (planner/grasp_models/config.py ABTTAConfig) by name."""
+    name, _, value = text.partition("=")
+    kinds = {f.name: f.type for f in fields(ABTTAConfig)}
+    if name not in kinds or not value:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected FIELD=VALUE with FIELD one of {', '.join(kinds)}")
+    try:
+        return name, (int(value) if kinds[name] == "int" else float(value))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: {name} takes a{'n int' if kinds[name] == 'int' else ' number'}") from None
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--checkpoint", type=Path, help="default: the shipped T(R,O) checkpoint for --hand")
@@ -170,8 +182,10 @@ def main() -> None:
     parser.add_argument("--complete", choices=("none", "refine", "model"), default="none",
                         help="with --partial: the view completed behind it by mirror symmetry (perception.shape_completion) "
                              "for AB-TTA (refine) or for the model and AB-TTA (model)")
-    parser.add_argument("--penetration-margin", type=float, default=ABTTAConfig().penetration_margin,
-                        help="AB-TTA's clearance margin, m (the twin pipeline's grasp node uses 0)")
+    parser.add_argument("--refine", type=refine_setting, action="append", default=[], metavar="FIELD=VALUE",
+                        help="an AB-TTA setting other than its default, e.g. --refine penetration_margin=0 (the twin "
+                             "pipeline's grasp node runs without the clearance margin); repeatable; sweep on --split val")
+    parser.add_argument("--refined-only", action="store_true", help="only the rows with AB-TTA (for settings sweeps)")
     parser.add_argument("--lift", action="store_true",
                         help="also run each grasp through the lift check (planner/motion/lift_check.py: table, gravity, the "
                              "pipeline's executor; a few seconds per grasp)")
@@ -182,9 +196,10 @@ def main() -> None:
     args = parser.parse_args()
     args.checkpoint = model_checkpoint("tro", args.checkpoint, args.hand)
     common = (args.checkpoint, args.hand, args.objects, args.grasps, args.workers, args.big_batch)
-    refine = ABTTAConfig(penetration_margin=args.penetration_margin)
-    report = {"model alone": run(*common, None, args.partial, args.lift, args.robust, args.complete, args.split),
-              "model + AB-TTA": run(*common, refine, args.partial, args.lift, args.robust, args.complete, args.split)}
+    refine = replace(ABTTAConfig(), **dict(args.refine))
+    report = {} if args.refined_only else \
+        {"model alone": run(*common, None, args.partial, args.lift, args.robust, args.complete, args.split)}
+    report["model + AB-TTA"] = run(*common, refine, args.partial, args.lift, args.robust, args.complete, args.split)
     print(f"{'':<16} {'mode':<14} {'success':>8} {'Q1':>6} {'pen mm':>7} {'eta_np':>6} {'eta_tb':>6} {'joint std':>9} "
           f"{'s/call':>7} {'delta t/r/q per object':>22}")
     for name, part in report.items():
@@ -198,11 +213,11 @@ def main() -> None:
                   + (f"  lift {r['lift_success_rate']:.1%} {r['lift_outcomes']}" if "lift_success_rate" in r else ""))
         for key in (k for k in part if k.startswith("batch_")):
             print(f"{name:<16} {key:<14} {part[key]['grasps_per_second']:.1f} grasps/s")
-    optimiser = report["model alone"].get("optimiser_seconds_per_validated_grasp")
+    optimiser = report["model + AB-TTA"].get("optimiser_seconds_per_validated_grasp")
     if optimiser is not None:
         print(f"optimiser: {optimiser:.2f} s per validated grasp")
     report["provenance"] = provenance(args.checkpoint, hand=args.hand, split=args.split, objects=args.objects, grasps=args.grasps,
-                                      partial=args.partial, complete=args.complete, penetration_margin=args.penetration_margin, lift=args.lift,
+                                      partial=args.partial, complete=args.complete, refine=asdict(refine), lift=args.lift,
                                       robust=args.robust, sampling=asdict(SamplingConfig()),
                                       torch=torch.__version__)
     args.out.parent.mkdir(parents=True, exist_ok=True)
