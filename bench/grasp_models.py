@@ -38,7 +38,7 @@ from perception.shape_completion import completed_points  # noqa: E402
 from planner.grasp_data.loader import object_view  # noqa: E402
 from planner.grasp_models import model_checkpoint  # noqa: E402
 from planner.grasp_models.inference import GraspGenerator, contact_ranking  # noqa: E402
-from planner.grasp_models.config import ABTTAConfig, SamplingConfig  # noqa: E402
+from planner.grasp_models.config import FOLLOWING, ABTTAConfig, SamplingConfig  # noqa: E402
 from planner.metrics import MAX_PENETRATION, evaluate_quality, joint_std, occupancy_deltas  # noqa: E402
 from sim_twin.evaluate import evaluate_grasps, evaluate_robust  # noqa: E402
 from sim_twin.harness import Grasp, RobustConfig  # noqa: E402
@@ -62,8 +62,8 @@ TOP = 4
 
 def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, big_batch: int,
         refine: ABTTAConfig | None, partial: bool, lift: bool = False, robust: int = 0, complete: str = "none",
-        split: str = "test") -> dict:
-    generator = GraspGenerator.from_checkpoint(checkpoint, refine=refine)
+        split: str = "test", sampling: SamplingConfig = SamplingConfig()) -> dict:
+    generator = GraspGenerator.from_checkpoint(checkpoint, refine=refine, sampling=sampling)
     model = generator.hands[hand]
     ids = [r.id for r in load_object_set().recipes(split)][:objects]
     rng = np.random.default_rng(0)
@@ -185,6 +185,10 @@ def main() -> None:
     parser.add_argument("--refine", type=refine_setting, action="append", default=[], metavar="FIELD=VALUE",
                         help="an AB-TTA setting other than its default, e.g. --refine penetration_margin=0 (the twin "
                              "pipeline's grasp node runs without the clearance margin); repeatable; sweep on --split val")
+    parser.add_argument("--following", action="store_true",
+                        help="conditioned grasps from the closed loop's sampler (FOLLOWING: g_s 0.2, 6 denoising steps from "
+                             "t*) instead of the default one (the pipeline's approach conditioning, g_s 0.5); the "
+                             "unconditioned grasps are the same")
     parser.add_argument("--refined-only", action="store_true", help="only the rows with AB-TTA (for settings sweeps)")
     parser.add_argument("--lift", action="store_true",
                         help="also run each grasp through the lift check (planner/motion/lift_check.py: table, gravity, the "
@@ -197,9 +201,10 @@ def main() -> None:
     args.checkpoint = model_checkpoint("tro", args.checkpoint, args.hand)
     common = (args.checkpoint, args.hand, args.objects, args.grasps, args.workers, args.big_batch)
     refine = replace(ABTTAConfig(), **dict(args.refine))
+    sampling = FOLLOWING if args.following else SamplingConfig()
     report = {} if args.refined_only else \
-        {"model alone": run(*common, None, args.partial, args.lift, args.robust, args.complete, args.split)}
-    report["model + AB-TTA"] = run(*common, refine, args.partial, args.lift, args.robust, args.complete, args.split)
+        {"model alone": run(*common, None, args.partial, args.lift, args.robust, args.complete, args.split, sampling)}
+    report["model + AB-TTA"] = run(*common, refine, args.partial, args.lift, args.robust, args.complete, args.split, sampling)
     print(f"{'':<16} {'mode':<14} {'success':>8} {'Q1':>6} {'pen mm':>7} {'eta_np':>6} {'eta_tb':>6} {'joint std':>9} "
           f"{'s/call':>7} {'delta t/r/q per object':>22}")
     for name, part in report.items():
@@ -218,7 +223,7 @@ def main() -> None:
         print(f"optimiser: {optimiser:.2f} s per validated grasp")
     report["provenance"] = provenance(args.checkpoint, hand=args.hand, split=args.split, objects=args.objects, grasps=args.grasps,
                                       partial=args.partial, complete=args.complete, refine=asdict(refine), lift=args.lift,
-                                      robust=args.robust, sampling=asdict(SamplingConfig()),
+                                      robust=args.robust, sampling=asdict(sampling),
                                       torch=torch.__version__)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))
