@@ -11,7 +11,9 @@ class SamplingConfig:
     steps: int = 20
     """DDIM steps M over the whole schedule (a conditioned run starts part-way, at t*)."""
     noise_scale: float = 0.2
-    """lambda: the share of DDPM's noise each step injects (0: deterministic DDIM)."""
+    """lambda: the share of DDPM's noise each step injects (0: deterministic DDIM). It sets the grasps' own
+    diversity: on the validation objects with AB-TTA (bench/diversity.py, 160 grasps) 0.2 succeeds most, 88 %
+    at a joint std of 0.16 rad; 0.4: 85 %, 0.26 rad; 1.0: 66 %, 0.41 rad (the noise moves hands off grasps)."""
     guidance_strength: float = 0.5
     """g_s: the palm-orientation guidance step, ramped up over the run (the paper gives no value). It trades
     following the condition for success. On the validation objects with AB-TTA (20 x 4 grasps, each started
