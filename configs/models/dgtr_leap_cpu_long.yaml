@@ -1,4 +1,5 @@
-# DGTR for the LEAP hand, the longer run issue 20 asks for: the recipe (dgtr_leap_cpu.yaml) with
+# DGTR for the LEAP hand, the longer run issue 20 asked for (finished 2026-12-24, not shipped: on the validation
+# objects 56.9 / 71.2 / 85.0 % alone / + AB-TTA / DGTR* against the shipped recipe's 53.4 / 94.4 / 100 %): the recipe (dgtr_leap_cpu.yaml) with
 # three times the dynamic-matching stage and twice the others (7,000 steps; at the shipped model's 2,500 the
 # regression loss was still falling). One CPU thread, 1.5-3 h for its 55 epochs, resumable across sessions:
 #   deploy train dgtr --config configs/models/dgtr_leap_cpu_long.yaml     (resumes from `out`)
