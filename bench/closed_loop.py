@@ -29,7 +29,7 @@ from core.object_set import named_object  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
 from planner.grasp_data.loader import object_cloud  # noqa: E402
 from planner.grasp_models import SHIPPED_CHECKPOINTS, model_checkpoint  # noqa: E402
-from planner.grasp_models.config import FOLLOWING, FOLLOWING_REFINE  # noqa: E402
+from planner.grasp_models.config import FOLLOWING, FOLLOWING_REFINE, ABTTAConfig  # noqa: E402
 from planner.grasp_models.inference import GeneratedGrasps, GraspGenerator, contact_ranking  # noqa: E402
 from sim_twin.evaluate import evaluate_grasps  # noqa: E402
 from sim_twin.harness import Grasp  # noqa: E402
@@ -123,8 +123,9 @@ def main() -> None:
     parser.add_argument("--candidates", type=int, default=None,
                         help=f"grasps proposed per update, the best by contacts and penetration kept (default: {CANDIDATES} "
                              f"for tro, one pass ({DGTR_CANDIDATES}) for dgtr)")
-    parser.add_argument("--closing-refine-steps", type=int, default=None,
-                        help="AB-TTA steps of the last update, the grasp the hand closes on (default: --refine-steps)")
+    parser.add_argument("--closing-refine-steps", type=int, default=ABTTAConfig().iterations,
+                        help="AB-TTA steps of the last update, the grasp the hand closes on: in full, as the first grasp "
+                             "(validation: 92.5 %% with 30 for T(R,O) where 10 held 85.0 %%; DGTR 97.5 %% either way)")
     parser.add_argument("--closing-candidates", type=int, default=None,
                         help="grasps proposed by the last update (default: --candidates)")
     parser.add_argument("--keep-target", action="store_true",
@@ -138,7 +139,7 @@ def main() -> None:
     refine = replace(FOLLOWING_REFINE, iterations=args.refine_steps)
     start = GraspGenerator.from_checkpoint(args.checkpoint)  # the first grasp, from noise
     generator = GraspGenerator.from_checkpoint(args.checkpoint, sampling=sampling, refine=refine)
-    closing_refine = replace(refine, iterations=args.closing_refine_steps or args.refine_steps)
+    closing_refine = replace(refine, iterations=args.closing_refine_steps)
     closing = generator if closing_refine == refine else \
         GraspGenerator.from_checkpoint(args.checkpoint, sampling=sampling, refine=closing_refine)
     closing_candidates = args.closing_candidates or args.candidates

@@ -87,4 +87,6 @@ class ABTTAConfig:
 FOLLOWING_REFINE = ABTTAConfig(iterations=10)
 """AB-TTA of a closed loop's update (bench/closed_loop.py, bench/grasp_latency.py): each update starts from the
 previous refined grasp carried with the object, so it has less to correct than a grasp from noise, and a third
-of the steps (10, one re-pick) is a third of the refinement's time, its largest share of an update."""
+of the steps (10, one re-pick) is a third of the refinement's time, its largest share of an update. The grasp
+the hand closes on, the last update, is refined in full (ABTTAConfig()): on the validation objects that took
+T(R,O)'s hand-only closed loop from 85.0 to 92.5 % (bench/closed_loop.py --closing-refine-steps)."""
