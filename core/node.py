@@ -70,6 +70,12 @@ class Node:
             raise TypeError(f"{cls.__name__}.Params must be a dataclass")
         return from_dict(cls.Params, data, source, field)
 
+    @classmethod
+    def needed_inputs(cls, params: Any) -> dict[str, str]:
+        """Input ports these params cannot work without, each with why: the graph refuses a node that leaves one
+        unsubscribed (a setting that would otherwise do nothing, silently)."""
+        return {}
+
     def start(self) -> None:
         """Open devices, load models; called once in the node's own thread before any message."""
 

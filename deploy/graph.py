@@ -313,7 +313,10 @@ def validate(graph: GraphConfig, source: str | Path) -> None:
             if getattr(graph, key) and key in spec.params:
                 raise ConfigError(source, f"{where}.params.{key}", f"the graph sets {key}: {getattr(graph, key)} once "
                                   f"for every node; drop it here")
-        cls.make_params(graph.node_params(name, cls), source, f"{where}.params")
+        params = cls.make_params(graph.node_params(name, cls), source, f"{where}.params")
+        for port, why in cls.needed_inputs(params).items():
+            if port not in spec.subscribes:
+                raise ConfigError(source, f"{where}.subscribes", f"{why}: subscribe its {port!r} input")
     env_of: dict[str, dict[str, tuple[str, str]]] = {}  # process -> variable -> (value, node)
     for name, spec in graph.nodes.items():
         for key, value in spec.env.items():

@@ -76,6 +76,23 @@ def test_twin_pipeline_with_the_grasp_model_runs_to_a_verdict(tmp_path):
     assert any(t.state == "tracking" for t in tracks)
 
 
+def test_a_setting_that_needs_an_unwired_input_is_refused(tmp_path):
+    """complete_view mirrors the view from the camera's pose, which only the tf input brings: without it the
+    setting would do nothing, silently, so the graph says what to wire."""
+    from deploy.cli.common import GRAPHS
+
+    text = (GRAPHS / "twin_tro_grasp.yaml").read_text()
+    assert "complete_view" not in text
+    completed = text.replace("params: {count: 16, closed_loop: true,", "params: {count: 16, complete_view: true, closed_loop: true,")
+    assert completed != text
+    path = tmp_path / "completed.yaml"
+    path.write_text(completed)
+    with pytest.raises(ConfigError, match=r"nodes\.grasps\.subscribes.*complete_view.*subscribe its 'tf' input"):
+        load_graph(path)
+    path.write_text(completed.replace("subscribes: {track: /object/track}", "subscribes: {track: /object/track, tf: /tf}"))
+    assert load_graph(path).nodes["grasps"].subscribes["tf"].topic == "/tf"
+
+
 def test_hardware_graph_is_wired(capsys, tmp_path):
     from deploy.cli.common import GRAPHS
 

@@ -127,9 +127,10 @@ class GraspModelParams:
     """AB-TTA keeps the hand out of, and in contact with, the view completed behind it - its mirror image,
     both dropped onto the table (perception.shape_completion.completed_points, the solid the motion node's
     lift prediction simulates) - rather than the visible points alone, which let fingers sink into the side
-    the camera never saw. Needs the tf input (the camera's pose in the base frame); until it arrives, the
-    view alone. Off by default: it lifts the harness's one-view success with AB-TTA from 52.5 to 87.5 %
-    (10 test objects x 8), but in the twin pipeline it lifted 15 of the first 18 placements where the
+    the camera never saw. Needs the tf input (the camera's pose in the base frame; a graph without it is
+    refused); until the first transforms arrive, the view alone. Off by default: it lifts the harness's
+    one-view success with AB-TTA from 62.1 to 85.0 % (30 test objects x 8, bench/grasp_models.py --partial
+    --complete refine), but in the twin pipeline (older weights) it lifted 15 of the first 18 placements where the
     visible points alone lift all 18 - the three failures boxes, whose generous mirrored back pushes the
     fingers off them (bench/results/pipeline_complete_view_first18.json)."""
     camera_frame: str = "camera_depth_optical_frame"
@@ -143,6 +144,11 @@ class GraspModelNode(Node):
     Params = GraspModelParams
     inputs = {"track": ObjectTrack, "tf": Transforms}
     outputs = {"grasps": GraspCandidates}
+
+    @classmethod
+    def needed_inputs(cls, params: GraspModelParams) -> dict[str, str]:
+        return {"tf": "complete_view mirrors the view across the camera's line of sight, from the camera's pose"} \
+            if params.complete_view else {}
 
     def start(self) -> None:
         import torch
