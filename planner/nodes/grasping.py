@@ -130,9 +130,10 @@ class GraspModelParams:
     the camera never saw. Needs the tf input (the camera's pose in the base frame; a graph without it is
     refused); until the first transforms arrive, the view alone. Off by default: it lifts the harness's
     one-view success with AB-TTA from 62.1 to 85.0 % (30 test objects x 8, bench/grasp_models.py --partial
-    --complete refine), but in the twin pipeline (older weights) it lifted 15 of the first 18 placements where the
-    visible points alone lift all 18 - the three failures boxes, whose generous mirrored back pushes the
-    fingers off them (bench/results/pipeline_complete_view_first18.json)."""
+    --complete refine), but in the twin pipeline it lifts fewer: 42 of the 50 placements against 44 with the
+    view alone, the same weights on the same machine (bench/results/pipeline_complete_view_e65e5bd.json,
+    pipeline_073f43e.json; with the weights before, 15 of the first 18 against 18: boxes, whose generous
+    mirrored back pushes the fingers off them)."""
     camera_frame: str = "camera_depth_optical_frame"
     """The camera's frame in the tf input (complete_view mirrors the view across its line of sight)."""
 
