@@ -160,13 +160,14 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
 def refine_setting(text: str) -> tuple[str, float]:
     """One `--refine FIELD=VALUE`: an AB-TTA setting (planner/grasp_models/config.py ABTTAConfig) by name."""
     name, _, value = text.partition("=")
-    kinds = {f.name: f.type for f in fields(ABTTAConfig)}
-    if name not in kinds or not value:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected FIELD=VALUE with FIELD one of {', '.join(kinds)}")
+    defaults = {f.name: getattr(ABTTAConfig(), f.name) for f in fields(ABTTAConfig)}
+    if name not in defaults or not value:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected FIELD=VALUE with FIELD one of {', '.join(defaults)}")
+    kind = type(defaults[name])  # int or float, as the default is
     try:
-        return name, (int(value) if kinds[name] == "int" else float(value))
+        return name, kind(value)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: {name} takes a{'n int' if kinds[name] == 'int' else ' number'}") from None
+        raise argparse.ArgumentTypeError(f"{text!r}: {name} takes a{'n int' if kind is int else ' number'}") from None
 
 
 def main() -> None:
