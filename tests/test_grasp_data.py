@@ -1,3 +1,4 @@
+import shutil
 from dataclasses import replace
 
 import numpy as np
@@ -13,8 +14,10 @@ from planner.grasp_data.dataset import DatasetError, ObjectGrasps, list_shards, 
 from planner.grasp_data.loader import GraspDataset, visible_points
 from planner.grasp_data.object_field import ObjectField
 from planner.grasp_data.pipeline import generate
+from planner.grasp_data.robust_labels import load_robust_labels
 from planner.grasp_data.synthesis import GraspSynthesizer, SynthesisConfig, net_wrench_energy
 from sim_twin.evaluate import RefiningValidator
+from sim_twin.harness import Grasp, RobustConfig, RobustHarness
 
 SMALL = SynthesisConfig(batch=6, iterations=60)
 
@@ -118,6 +121,38 @@ def test_a_limited_loader_keeps_nested_seeded_subsets(dataset):
     assert small._index == GraspDataset(root, "leap", "train", points=64, limit=2)._index  # seeded
     with pytest.raises(ValueError, match=f"limit: {len(every) + 1} grasps asked for"):
         GraspDataset(root, "leap", "train", points=64, limit=len(every) + 1)
+
+
+def test_robust_labels_filter_the_training_grasps_and_stale_labels_are_refused(dataset, tmp_path, capsys):
+    """`deploy data robust` labels each grasp with the twin's robust verdict (resumable); the loader's
+    robust_only keeps the robust ones; a shard without labels, or changed since, is a clear error."""
+    root, _, _ = dataset
+    for path in list_shards(root, "leap", "train"):
+        (tmp_path / "leap" / "train").mkdir(parents=True, exist_ok=True)
+        shutil.copy(path, tmp_path / "leap" / "train" / path.name)
+    with pytest.raises(DatasetError, match="deploy data robust"):
+        GraspDataset(tmp_path, "leap", "train", points=64, robust_only=True)
+    assert main(["data", "robust", str(tmp_path), "--trials", "1"]) == 0
+    assert "2 shards labelled, 0 already were" in capsys.readouterr().out
+    paths = list_shards(tmp_path, "leap", "train")
+    shards = [ObjectGrasps.load(p) for p in paths]
+    labels = [load_robust_labels(p, len(s)) for p, s in zip(paths, shards)]
+    harness = RobustHarness(load_assembly("leap"), config=RobustConfig(trials=1))
+    first = shards[0]
+    verdict = harness.evaluate(Grasp(first.object_id, first.wrist_pose[0], dict(zip(first.joint_names, map(float, first.joints[0])))), 0)
+    assert (labels[0].robust[0], labels[0].passed[0], labels[0].trials) == (verdict.robust, verdict.passed, 1)
+    robust = int(sum(lab.robust.sum() for lab in labels))
+    if robust:
+        kept = GraspDataset(tmp_path, "leap", "train", points=64, robust_only=True)
+        assert len(kept) == robust
+        assert all(labels[s].robust[g] for s, g in kept._index)
+    assert main(["data", "robust", str(tmp_path), "--trials", "1"]) == 0
+    assert "0 shards labelled, 2 already were" in capsys.readouterr().out
+    assert main(["data", "info", str(tmp_path), "--png", str(tmp_path / "hist.png")]) == 0
+    assert f"train: {robust} of {sum(len(s) for s in shards)} labelled grasps" in capsys.readouterr().out
+    paths[0].write_bytes(paths[1].read_bytes())  # another shard's grasps under the labelled name
+    with pytest.raises(DatasetError, match="sha256 changed"):
+        load_robust_labels(paths[0], len(ObjectGrasps.load(paths[0])))
 
 
 def test_data_info_prints_tables_and_writes_png(dataset, capsys, tmp_path):

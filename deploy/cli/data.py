@@ -68,6 +68,51 @@ def cmd_data_generate(args) -> int:
     return 0
 
 
+def cmd_data_robust(args) -> int:
+    from dataclasses import asdict
+
+    import numpy as np
+    from tqdm import tqdm
+
+    from planner.grasp_data.dataset import DatasetError, ObjectGrasps, list_shards
+    from planner.grasp_data.robust_labels import RobustLabels, load_robust_labels, shard_sha256
+    from sim_twin.harness import Grasp, RobustConfig, RobustHarness
+
+    shards = list_shards(args.path, args.hand, args.split)[args.shard[0]::args.shard[1]]
+    if not shards:
+        print(f"deploy: error: no {args.hand} shards for split {args.split!r} under {args.path}", file=sys.stderr)
+        return 2
+    todo = []
+    for path in shards:
+        try:
+            grasps = ObjectGrasps.load(path)
+        except DatasetError as exc:
+            print(f"deploy: error: {exc}", file=sys.stderr)
+            return 2
+        try:
+            if load_robust_labels(path, len(grasps)).trials != args.trials:
+                todo.append((path, grasps))
+        except DatasetError:  # missing or stale: (re)label
+            todo.append((path, grasps))
+    config = RobustConfig(trials=args.trials)
+    harness = RobustHarness(load_assembly(args.hand), config=config)
+    robust = total = 0
+    with tqdm(total=sum(len(g) for _, g in todo), desc=f"robust labels ({len(shards) - len(todo)} shards done)",
+              unit="grasp") as bar:
+        for path, shard in todo:
+            verdicts = []
+            for i in range(len(shard)):  # the verdict is seeded by the grasp's index in its shard
+                grasp = Grasp(shard.object_id, shard.wrist_pose[i], dict(zip(shard.joint_names, map(float, shard.joints[i]))))
+                verdicts.append(harness.evaluate(grasp, i))
+                bar.update()
+            RobustLabels(np.array([v.robust for v in verdicts]), np.array([v.passed for v in verdicts]), config.trials,
+                         asdict(config), shard_sha256(path)).save(path)
+            robust, total = robust + sum(v.robust for v in verdicts), total + len(verdicts)
+    print(f"{len(todo)} shards labelled, {len(shards) - len(todo)} already were; "
+          f"{robust} of {total} grasps robust ({robust / max(total, 1):.0%})")
+    return 0
+
+
 def cmd_data_info(args) -> int:
     from planner.grasp_data.dataset import DatasetError
     from planner.grasp_data.info import dataset_report
@@ -153,6 +198,14 @@ def add_commands(sub) -> None:
                      help="one Ray task per object across a cluster (ADDRESS: 'auto', 'ray://head:10001'; "
                           "alone: a local Ray); needs `pip install ray`")
     gen.set_defaults(func=cmd_data_generate)
+    robust = data_sub.add_parser("robust", help="label each grasp with the twin's robust verdict (a sidecar file per "
+                                                "shard, which TrainConfig.robust_only filters by; resumable)")
+    robust.add_argument("path", type=Path, nargs="?", default=DEFAULT_DATASET)
+    robust.add_argument("--hand", default="leap")
+    robust.add_argument("--split", default="train", choices=("train", "val", "test", "all"))
+    robust.add_argument("--trials", type=int, default=4, help="perturbed trials per grasp (the bench's --robust 4)")
+    robust.add_argument("--shard", type=_shard, default=(0, 1), help="i/n: this process takes shards i, i+n, ...")
+    robust.set_defaults(func=cmd_data_robust)
     info = data_sub.add_parser("info", help="grasps per hand, split and object, pass rates, metrics, histogram PNG")
     info.add_argument("path", type=Path, nargs="?", default=DEFAULT_DATASET)
     info.add_argument("--hand", default=None, help="one hand (default: every hand in the dataset)")

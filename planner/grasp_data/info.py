@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.grasp_data.dataset import SPLITS_ON_DISK, ObjectGrasps, list_shards
+from planner.grasp_data.dataset import SPLITS_ON_DISK, DatasetError, ObjectGrasps, list_shards
+from planner.grasp_data.robust_labels import load_robust_labels
 from planner.metrics import joint_std, occupancy_deltas
 
 
@@ -24,7 +25,9 @@ def dataset_report(root: Path, hand: str | None = None, png: Path | None = None)
         raise FileNotFoundError(f"no grasp shards under {root}" + (f" for hand {hand!r}" if hand else ""))
     lines = [f"dataset {root}"]
     for h in hands:
-        shards = [ObjectGrasps.load(p) for p in list_shards(root, h)]
+        paths = list_shards(root, h)
+        shards = [ObjectGrasps.load(p) for p in paths]
+        labels = [_labels(p, len(s)) for p, s in zip(paths, shards)]
         lines += ["", f"hand {h}: {sum(len(s) for s in shards)} grasps over {_objects(shards)} objects"]
         lines.append(f"  {'split':<7}{'objects':>8}{'grasps':>8}{'candidates':>11}{'pass':>7}")
         for split in SPLITS_ON_DISK:
@@ -32,6 +35,13 @@ def dataset_report(root: Path, hand: str | None = None, png: Path | None = None)
             if part:
                 g, c = sum(len(s) for s in part), sum(s.candidates for s in part)
                 lines.append(f"  {split:<7}{_objects(part):>8}{g:>8}{c:>11}{g / max(c, 1):>7.0%}")
+        for split in SPLITS_ON_DISK:
+            part = [lab for s, lab in zip(shards, labels) if s.split == split and lab is not None]
+            if part:
+                robust, labelled = sum(int(lab.robust.sum()) for lab in part), sum(len(lab.robust) for lab in part)
+                lines.append(f"  robust verdict ({part[0].trials} trials, `deploy data robust`), {split}: {robust} of "
+                             f"{labelled} labelled grasps ({robust / max(labelled, 1):.0%}), "
+                             f"{len(part)} of {sum(s.split == split for s in shards)} shards labelled")
         by_family = defaultdict(list)
         for s in shards:
             by_family[s.family].append(s)
@@ -55,6 +65,13 @@ def dataset_report(root: Path, hand: str | None = None, png: Path | None = None)
             _histograms(shards, joints, out, h)
             lines.append(f"  histograms: {out}")
     return "\n".join(lines)
+
+
+def _labels(path: Path, grasps: int):
+    try:
+        return load_robust_labels(path, grasps)
+    except DatasetError:  # unlabelled (or stale): not counted
+        return None
 
 
 def _objects(shards: list[ObjectGrasps]) -> int:

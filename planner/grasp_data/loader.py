@@ -10,7 +10,8 @@ import numpy as np
 
 from core.object_set import ObjectSet, load_object_set
 from core.objects import surface_points
-from planner.grasp_data.dataset import ObjectGrasps, load_split
+from planner.grasp_data.dataset import ObjectGrasps, list_shards
+from planner.grasp_data.robust_labels import load_robust_labels
 
 DENSE_POINTS = 4096
 VIEWS_PER_OBJECT = 32
@@ -98,16 +99,23 @@ class GraspDataset:
     """Indexable over all grasps of a split; deterministic per (seed, index)."""
 
     def __init__(self, root: Path, hand: str, split: str, points: int = 512, partial: bool = False,
-                 seed: int = 0, objects: ObjectSet | None = None, limit: int = 0):
+                 seed: int = 0, objects: ObjectSet | None = None, limit: int = 0, robust_only: bool = False):
         """`limit` > 0 keeps that many of the split's grasps, drawn at random with `seed` from all its
-        objects; smaller limits give subsets of larger ones (the sets of a learning curve are nested)."""
-        self.shards: list[ObjectGrasps] = load_split(root, hand, split)
+        objects; smaller limits give subsets of larger ones (the sets of a learning curve are nested).
+        `robust_only`: only the grasps whose robust-verdict label (planner.grasp_data.robust_labels) passes;
+        every shard must be labelled."""
+        paths = list_shards(root, hand, split)
+        self.shards: list[ObjectGrasps] = [ObjectGrasps.load(p) for p in paths]
         if not self.shards:
             raise FileNotFoundError(f"no {hand} grasps for split {split!r} under {root}")
         self.partial = partial
         self.clouds = ObjectClouds(objects or load_object_set(), points, seed)
         self.seed = seed
-        self._index = [(s, g) for s, shard in enumerate(self.shards) for g in range(len(shard))]
+        keep = [load_robust_labels(p, len(shard)).robust if robust_only else np.ones(len(shard), dtype=bool)
+                for p, shard in zip(paths, self.shards)]
+        self._index = [(s, int(g)) for s, k in enumerate(keep) for g in np.flatnonzero(k)]
+        if not self._index:
+            raise ValueError(f"no {hand} {split} grasp passes the robust verdict under {root}")
         if limit:
             if not 0 < limit <= len(self._index):
                 raise ValueError(f"limit: {limit} grasps asked for, the {hand} {split} split holds {len(self._index)}")

@@ -47,6 +47,9 @@ class TrainConfig:
     train_grasps: int = 0
     """Train on this many of each hand's train grasps (a seeded draw over all objects; nested across sizes:
     the learning curve, bench/learning_curve.py); 0: all of them."""
+    robust_only: bool = False
+    """Train on the grasps that pass the twin's robust verdict only (labels: `deploy data robust`): about half
+    of the harness-valid grasps are marginal, and a model learns what it is shown."""
     partial_fraction: float = 0.5  # share of samples seen as one camera sees them
     point_jitter: float = 0.002  # m
     seed: int = 0
@@ -92,9 +95,9 @@ class Trainer:
             self.model.denoiser = DistributedDataParallel(self.denoiser)
         self.data = {
             h: (GraspDataset(Path(config.dataset), h, "train", config.points, partial=False, seed=config.seed,
-                             limit=config.train_grasps),
+                             limit=config.train_grasps, robust_only=config.robust_only),
                 GraspDataset(Path(config.dataset), h, "train", config.points, partial=True, seed=config.seed,
-                             limit=config.train_grasps))
+                             limit=config.train_grasps, robust_only=config.robust_only))
             for h in config.hands
         }
         self.optimiser = torch.optim.Adam(self.model.parameters(), lr=config.learning_rate)
