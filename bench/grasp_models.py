@@ -33,6 +33,7 @@ import torch  # noqa: E402
 from core.object_set import load_object_set  # noqa: E402
 from core.object_set import named_object
 from core.objects import surface_points  # noqa: E402
+from core.poses import pose_from_xyz_rpy  # noqa: E402
 from deploy.provenance import provenance  # noqa: E402
 from perception.shape_completion import completed_points  # noqa: E402
 from planner.grasp_data.loader import object_view  # noqa: E402
@@ -56,13 +57,19 @@ def turned_about_palm(poses: np.ndarray, degrees: float, rng: np.random.Generato
     return centre @ turn @ np.linalg.inv(centre) @ poses
 
 
+def turned_back(grasps, turn: np.ndarray):
+    """Grasps generated for the object seen turned by `turn`, in the object's own frame (for the harness)."""
+    back = np.linalg.inv(turn)
+    return replace(grasps, wrist_pose=back @ grasps.wrist_pose, link_poses=back @ grasps.link_poses)
+
+
 TOP = 4
 """DGTR*: the best TOP of each object's grasps by contacts and penetration on its cloud (DGTR's top 4 of 16)."""
 
 
 def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, big_batch: int,
         refine: ABTTAConfig | None, partial: bool, lift: bool = False, robust: int = 0, complete: str = "none",
-        split: str = "test", sampling: SamplingConfig = SamplingConfig()) -> dict:
+        split: str = "test", sampling: SamplingConfig = SamplingConfig(), yaw: bool = False) -> dict:
     generator = GraspGenerator.from_checkpoint(checkpoint, refine=refine, sampling=sampling)
     model = generator.hands[hand]
     ids = [r.id for r in load_object_set().recipes(split)][:objects]
@@ -78,20 +85,26 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
             refine_cloud = completed_points(cloud, viewpoint, table_z=None)
             if complete == "model":
                 cloud = refine_cloud[view_rng.choice(len(refine_cloud), generator.points, replace=False)]
-        free = generator.generate(cloud, hand, grasps, seed=1, refine_cloud=refine_cloud)
+        # the tracker's object frame has the base frame's axes: the pipeline's model sees an object at any yaw
+        turn = pose_from_xyz_rpy((0, 0, 0), (0, 0, view_rng.uniform(-np.pi, np.pi))) if yaw else np.eye(4)
+
+        def seen(points):
+            return None if points is None else points @ turn[:3, :3].T
+
+        free = turned_back(generator.generate(seen(cloud), hand, grasps, seed=1, refine_cloud=seen(refine_cloud)), turn)
         timing["unconditioned"].append(free.seconds)
         rows["unconditioned"].append((object_id, shape, free))
         timing[modes[1]].append(free.seconds)
         rows[modes[1]].append((object_id, shape, free.take(contact_ranking(free, cloud, model)[:TOP])))
         if generator.conditioned:
-            cond = [generator.generate(cloud, hand, 1, seed=2 + k, condition=turned_about_palm(free.link_poses[k], 30.0, rng),
-                                       refine_cloud=refine_cloud)
+            cond = [turned_back(generator.generate(seen(cloud), hand, 1, seed=2 + k, refine_cloud=seen(refine_cloud),
+                                                   condition=turn @ turned_about_palm(free.link_poses[k], 30.0, rng)), turn)
                     for k in range(min(grasps, 4))]
             timing["conditioned"] += [c.seconds for c in cond]
             rows["conditioned"].append((object_id, shape, cond))
     report = dict(hand=hand, split=split, objects=len(ids), grasps_per_object=grasps,
                   refine=None if refine is None else asdict(refine),
-                  partial=partial, complete=complete)
+                  partial=partial, complete=complete, yaw=yaw)
     limits = np.stack([model.kinematics.lower.numpy(), model.kinematics.upper.numpy()], 1)
     for mode, entries in rows.items():
         grasp_list, quality, per_object = [], [], []
@@ -190,6 +203,9 @@ def main() -> None:
                         help="conditioned grasps from the closed loop's sampler (FOLLOWING: g_s 0.2, 6 denoising steps from "
                              "t*) instead of the default one (the pipeline's approach conditioning, g_s 0.5); the "
                              "unconditioned grasps are the same")
+    parser.add_argument("--yaw", action="store_true",
+                        help="each object seen turned by a random yaw (as the pipeline's tracker frame sees an object "
+                             "placed at any yaw), its grasps turned back for the harness")
     parser.add_argument("--refined-only", action="store_true", help="only the rows with AB-TTA (for settings sweeps)")
     parser.add_argument("--lift", action="store_true",
                         help="also run each grasp through the lift check (planner/motion/lift_check.py: table, gravity, the "
@@ -204,8 +220,10 @@ def main() -> None:
     refine = replace(ABTTAConfig(), **dict(args.refine))
     sampling = FOLLOWING if args.following else SamplingConfig()
     report = {} if args.refined_only else \
-        {"model alone": run(*common, None, args.partial, args.lift, args.robust, args.complete, args.split, sampling)}
-    report["model + AB-TTA"] = run(*common, refine, args.partial, args.lift, args.robust, args.complete, args.split, sampling)
+        {"model alone": run(*common, None, args.partial, args.lift, args.robust, args.complete, args.split, sampling,
+                             args.yaw)}
+    report["model + AB-TTA"] = run(*common, refine, args.partial, args.lift, args.robust, args.complete, args.split, sampling,
+                                   args.yaw)
     print(f"{'':<16} {'mode':<14} {'success':>8} {'Q1':>6} {'pen mm':>7} {'eta_np':>6} {'eta_tb':>6} {'joint std':>9} "
           f"{'s/call':>7} {'delta t/r/q per object':>22}")
     for name, part in report.items():
@@ -224,7 +242,7 @@ def main() -> None:
         print(f"optimiser: {optimiser:.2f} s per validated grasp")
     report["provenance"] = provenance(args.checkpoint, hand=args.hand, split=args.split, objects=args.objects, grasps=args.grasps,
                                       partial=args.partial, complete=args.complete, refine=asdict(refine), lift=args.lift,
-                                      robust=args.robust, sampling=asdict(sampling),
+                                      robust=args.robust, sampling=asdict(sampling), yaw=args.yaw,
                                       torch=torch.__version__)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))
