@@ -170,17 +170,22 @@ def run(checkpoint: Path, hand: str, objects: int, grasps: int, workers: int, bi
     return report
 
 
-def refine_setting(text: str) -> tuple[str, float]:
-    """One `--refine FIELD=VALUE`: an AB-TTA setting (planner/grasp_models/config.py ABTTAConfig) by name."""
-    name, _, value = text.partition("=")
-    defaults = {f.name: getattr(ABTTAConfig(), f.name) for f in fields(ABTTAConfig)}
-    if name not in defaults or not value:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected FIELD=VALUE with FIELD one of {', '.join(defaults)}")
-    kind = type(defaults[name])  # int or float, as the default is
-    try:
-        return name, kind(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: {name} takes a{'n int' if kind is int else ' number'}") from None
+def config_setting(config: type):
+    """A parser of one `FIELD=VALUE` of the dataclass `config` (ABTTAConfig for --refine, SamplingConfig for
+    --sampling), the value of the field's own kind (its default's type)."""
+    defaults = {f.name: getattr(config(), f.name) for f in fields(config)}
+
+    def parse(text: str) -> tuple[str, object]:
+        name, _, value = text.partition("=")
+        if name not in defaults or not value:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected FIELD=VALUE with FIELD one of {', '.join(defaults)}")
+        kind = type(defaults[name])  # int, float or str, as the default is
+        try:
+            return name, kind(value)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: {name} takes a{'n int' if kind is int else ' number'}") from None
+
+    return parse
 
 
 def main() -> None:
@@ -196,13 +201,16 @@ def main() -> None:
     parser.add_argument("--complete", choices=("none", "refine", "model"), default="none",
                         help="with --partial: the view completed behind it by mirror symmetry (perception.shape_completion) "
                              "for AB-TTA (refine) or for the model and AB-TTA (model)")
-    parser.add_argument("--refine", type=refine_setting, action="append", default=[], metavar="FIELD=VALUE",
+    parser.add_argument("--refine", type=config_setting(ABTTAConfig), action="append", default=[], metavar="FIELD=VALUE",
                         help="an AB-TTA setting other than its default, e.g. --refine penetration_margin=0 (the twin "
                              "pipeline's grasp node runs without the clearance margin); repeatable; sweep on --split val")
     parser.add_argument("--following", action="store_true",
                         help="conditioned grasps from the closed loop's sampler (FOLLOWING: g_s 0.2, 6 denoising steps from "
                              "t*) instead of the default one (the pipeline's approach conditioning, g_s 0.5); the "
                              "unconditioned grasps are the same")
+    parser.add_argument("--sampling", type=config_setting(SamplingConfig), action="append", default=[],
+                        metavar="FIELD=VALUE", help="a sampler setting other than its default (after --following), e.g. "
+                                                    "--sampling steps=100; repeatable")
     parser.add_argument("--yaw", action="store_true",
                         help="each object seen turned by a random yaw (as the pipeline's tracker frame sees an object "
                              "placed at any yaw), its grasps turned back for the harness")
@@ -218,7 +226,7 @@ def main() -> None:
     args.checkpoint = model_checkpoint("tro", args.checkpoint, args.hand)
     common = (args.checkpoint, args.hand, args.objects, args.grasps, args.workers, args.big_batch)
     refine = replace(ABTTAConfig(), **dict(args.refine))
-    sampling = FOLLOWING if args.following else SamplingConfig()
+    sampling = replace(FOLLOWING if args.following else SamplingConfig(), **dict(args.sampling))
     report = {} if args.refined_only else \
         {"model alone": run(*common, None, args.partial, args.lift, args.robust, args.complete, args.split, sampling,
                              args.yaw)}
