@@ -106,7 +106,8 @@ def main() -> None:
         config = size_config(base, size, args.steps, args.root)
         steps = finished_steps(Path(config.out), config.epochs)
         if steps is None:
-            validation = HarnessValidation(config.hands, config.validation_objects, config.validation_grasps)
+            validation = HarnessValidation(config.hands, config.validation_objects, config.validation_grasps,
+                                           seeds=config.validation_seeds)
             trainer = Trainer(config, validation)
             print(f"{size:,} grasps: {config.epochs} epochs, {trainer.epoch} done -> {config.out}")
             trainer.run()

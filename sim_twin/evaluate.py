@@ -247,12 +247,17 @@ class RefiningValidator:
 
 
 class HarnessValidation:
-    """Training-time validation: grasps generated for val objects, judged by the harness."""
+    """Training-time validation: grasps generated for val objects, judged by the harness. `seeds` > 1 pools
+    the grasps of that many seeds (seed, seed + 1, ...: the clouds' points and the sampler's noise): the grasps
+    of one object pass or fail together, and one seed's 20 x 8 grasps span ~14 points from seed to seed
+    (bench/model_selection.py)."""
 
-    def __init__(self, hands: list[str], objects: int = 10, grasps_per_object: int = 8, seed: int = 0):
+    def __init__(self, hands: list[str], objects: int = 10, grasps_per_object: int = 8, seed: int = 0, seeds: int = 1):
         from core.object_set import load_object_set
 
-        self.hands, self.grasps_per_object, self.seed = hands, grasps_per_object, seed
+        if seeds < 1:
+            raise ValueError(f"validation seeds: {seeds}, need at least 1")
+        self.hands, self.grasps_per_object, self.seeds = hands, grasps_per_object, range(seed, seed + seeds)
         self.object_ids = [r.id for r in load_object_set().recipes("val")][:objects]
 
     def __call__(self, generator) -> dict[str, float]:
@@ -262,11 +267,12 @@ class HarnessValidation:
         metrics = {}
         for hand in self.hands:
             grasps: list[Grasp] = []
-            for object_id in self.object_ids:
-                cloud = surface_points(named_object(object_id), generator.points, seed=self.seed)[0]
-                generated = generator.generate(cloud, hand, self.grasps_per_object, seed=self.seed)
-                grasps += [Grasp(object_id, w, dict(zip(generated.joint_names, map(float, q))))
-                           for w, q in zip(generated.wrist_pose, generated.joints)]
+            for seed in self.seeds:
+                for object_id in self.object_ids:
+                    cloud = surface_points(named_object(object_id), generator.points, seed=seed)[0]
+                    generated = generator.generate(cloud, hand, self.grasps_per_object, seed=seed)
+                    grasps += [Grasp(object_id, w, dict(zip(generated.joint_names, map(float, q))))
+                               for w, q in zip(generated.wrist_pose, generated.joints)]
             results = evaluate_grasps(hand, grasps, progress=False)
             metrics[f"{hand}_success"] = float(np.mean([r.success for r in results]))
             metrics[f"{hand}_penetration_mm"] = float(np.mean([r.penetration for r in results]) * 1e3)

@@ -153,6 +153,14 @@ def test_harness_validation_judges_generated_grasps(synthetic_dataset, tmp_path)
         GraspGenerator(TROProposer(trainer.model, trainer.hand_models), trainer.hand_models))
     assert set(metrics) == {"leap_success", "leap_penetration_mm"}
     assert 0.0 <= metrics["leap_success"] <= 1.0 and metrics["leap_penetration_mm"] >= 0.0
+    # two seeds pool the grasps each seed alone validates (every verdict depends on its grasp alone)
+    generator = GraspGenerator(TROProposer(trainer.model, trainer.hand_models), trainer.hand_models, refine=None)
+    single = [HarnessValidation(["leap"], 1, 2, seed=s)(generator) for s in (3, 4)]
+    pooled = HarnessValidation(["leap"], 1, 2, seed=3, seeds=2)(generator)
+    for key in pooled:
+        assert pooled[key] == pytest.approx(np.mean([m[key] for m in single]))
+    with pytest.raises(ValueError, match="validation seeds: 0"):
+        HarnessValidation(["leap"], 1, 2, seeds=0)
 
 
 @pytest.mark.slow

@@ -20,4 +20,5 @@ point_jitter: 0.002
 seed: 0
 validate_every: 3
 validation_objects: 20
+validation_seeds: 2
 out: data/checkpoints/tro_leap_robust_cpu_wip

@@ -61,6 +61,9 @@ class TrainConfig:
     validate_every: int = 10  # epochs; 0 = never
     validation_objects: int = 10  # of the val split
     validation_grasps: int = 8  # per object, judged by the twin's harness
+    validation_seeds: int = 1
+    """Seeds a validation pools (each its own clouds and sampler noise): one seed's 20 x 8 grasps span ~14
+    points from seed to seed (bench/model_selection.py), so a run's best epoch is partly the luckiest."""
     patch_vqvae: str = ""
     """A pretrained patch VQ-VAE (`deploy train patches`) whose frozen tokens are the object patch features,
     as in the paper; empty: the patch encoder is learned end to end (the ablation)."""
