@@ -184,3 +184,18 @@ def test_ray_backend_makes_the_same_shards_as_a_local_run(dataset, tmp_path, mon
     assert not ray.is_initialized()
     again = generate_on_ray("leap", ids, RefiningValidator, tmp_path, SMALL, init_options=options)
     assert all(r.skipped for r in again)
+
+
+def test_the_committed_robust_labels_match_their_shards():
+    """Every label file in the repository's dataset names its shard's current content and grasp count."""
+    from pathlib import Path
+
+    from planner.grasp_data.robust_labels import labels_path
+
+    root = Path(__file__).resolve().parents[1] / "data" / "grasps"
+    labelled = [p for p in list_shards(root, "leap", "train") if labels_path(p).is_file()]
+    assert labelled, "no committed robust labels"
+    for path in labelled:
+        labels = load_robust_labels(path, len(ObjectGrasps.load(path)))
+        assert labels.trials == 4 and (labels.passed <= labels.trials).all()
+        assert not (labels.robust & (labels.passed < labels.trials)).any()  # robust: every trial held
