@@ -132,6 +132,9 @@ def test_robust_labels_filter_the_training_grasps_and_stale_labels_are_refused(d
         shutil.copy(path, tmp_path / "leap" / "train" / path.name)
     with pytest.raises(DatasetError, match="deploy data robust"):
         GraspDataset(tmp_path, "leap", "train", points=64, robust_only=True)
+    with pytest.raises(SystemExit):  # a verdict of no trials would pass every grasp
+        main(["data", "robust", str(tmp_path), "--trials", "0"])
+    assert "need at least 1" in capsys.readouterr().err
     assert main(["data", "robust", str(tmp_path), "--trials", "1"]) == 0
     assert "2 shards labelled, 0 already were" in capsys.readouterr().out
     paths = list_shards(tmp_path, "leap", "train")

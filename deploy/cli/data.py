@@ -21,6 +21,16 @@ def _shard(text: str) -> tuple[int, int]:
     return index, count
 
 
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value}: need at least 1")
+    return value
+
+
 def cmd_data_generate(args) -> int:
     import torch
 
@@ -90,9 +100,10 @@ def cmd_data_robust(args) -> int:
             print(f"deploy: error: {exc}", file=sys.stderr)
             return 2
         try:
-            if load_robust_labels(path, len(grasps)).trials != args.trials:
-                todo.append((path, grasps))
+            done = load_robust_labels(path, len(grasps)).trials == args.trials
         except DatasetError:  # missing or stale: (re)label
+            done = False
+        if not done:
             todo.append((path, grasps))
     config = RobustConfig(trials=args.trials)
     harness = RobustHarness(load_assembly(args.hand), config=config)
@@ -135,7 +146,7 @@ def cmd_train_grasp(args) -> int:
     try:
         config = from_dict(TrainConfig, load_yaml(args.config), args.config)
         validation = HarnessValidation(config.hands, config.validation_objects, config.validation_grasps,
-                                           seeds=config.validation_seeds)
+                                       seeds=config.validation_seeds)
         trainer = Trainer(config, validation if config.validate_every else None)
     except (ConfigError, FileNotFoundError, ValueError) as exc:
         print(f"deploy: error: {exc}", file=sys.stderr)
@@ -204,7 +215,7 @@ def add_commands(sub) -> None:
     robust.add_argument("path", type=Path, nargs="?", default=DEFAULT_DATASET)
     robust.add_argument("--hand", default="leap")
     robust.add_argument("--split", default="train", choices=("train", "val", "test", "all"))
-    robust.add_argument("--trials", type=int, default=4, help="perturbed trials per grasp (the bench's --robust 4)")
+    robust.add_argument("--trials", type=_positive, default=4, help="perturbed trials per grasp (the bench's --robust 4)")
     robust.add_argument("--shard", type=_shard, default=(0, 1), help="i/n: this process takes shards i, i+n, ...")
     robust.set_defaults(func=cmd_data_robust)
     info = data_sub.add_parser("info", help="grasps per hand, split and object, pass rates, metrics, histogram PNG")

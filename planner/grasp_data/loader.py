@@ -114,7 +114,7 @@ class GraspDataset:
         keep = [load_robust_labels(p, len(shard)).robust if robust_only else np.ones(len(shard), dtype=bool)
                 for p, shard in zip(paths, self.shards)]
         self._index = [(s, int(g)) for s, k in enumerate(keep) for g in np.flatnonzero(k)]
-        if not self._index:
+        if robust_only and not self._index:
             raise ValueError(f"no {hand} {split} grasp passes the robust verdict under {root}")
         if limit:
             if not 0 < limit <= len(self._index):
