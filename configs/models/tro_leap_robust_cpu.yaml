@@ -8,7 +8,7 @@ hands: [leap]
 preset: cpu
 init_from: planner/grasp_models/checkpoints/tro_leap.safetensors
 robust_only: true
-epochs: 15
+epochs: 24
 batch_size: 32
 learning_rate: 0.00025
 lr_decay: 0.5
