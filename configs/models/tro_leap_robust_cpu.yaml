@@ -1,4 +1,4 @@
-# The shipped LEAP model (tro_leap.safetensors, sha256 884c0625...) trained on with the train grasps that
+# The LEAP model shipped until 2026-12-24 (sha256 884c0625...) trained on with the train grasps that
 # pass the twin's robust verdict only (`robust_only`; labels: deploy data robust --hand leap --split train):
 # about half of the harness-valid grasps fail under 3 mm / 3 deg, a changed friction or mass, and a model
 # learns the marginal grasps it is shown. The weight-average run's schedule (tro_leap_ema_cpu.yaml).
@@ -6,7 +6,7 @@
 dataset: data/grasps
 hands: [leap]
 preset: cpu
-init_from: planner/grasp_models/checkpoints/tro_leap.safetensors
+init_from: data/checkpoints/tro_leap_ema_cpu_wip/best.safetensors  # 884c0625..., shipped until 2026-12-24 (this run's weights replaced it)
 robust_only: true
 epochs: 24
 batch_size: 32
