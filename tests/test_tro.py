@@ -15,7 +15,7 @@ from planner.grasp_models.tro_denoiser import DenoiserConfig
 from planner.grasp_models.tro_graph import (
     HandGraphSpec, denormalise_poses, link_link_edges, normalise_poses, object_link_edges, object_nodes,
 )
-from planner.grasp_models.tro_model import TROConfig, TROGraspModel
+from planner.grasp_models.tro_model import PenetrationTerm, TROConfig, TROGraspModel
 from tests.helpers import Collector, random_grasps
 
 
@@ -144,6 +144,46 @@ def test_the_samplers_traced_step_predicts_the_models_noise_on_its_current_weigh
         moved = model.predict_noise(psi, t, nodes, spec)
         assert torch.allclose(sampler.predict_noise(psi, t, nodes, model.context(nodes, spec)), moved, atol=1e-6)
         assert not torch.allclose(before, moved, atol=1e-3)
+
+
+def test_ddpm_predict_x0_inverts_add_noise():
+    scheduler = DDPMScheduler()
+    x0 = torch.randn(5, 7, 6, dtype=torch.float64)
+    noise = torch.randn_like(x0)
+    t = torch.tensor([0, 10, 300, 700, 999])
+    assert torch.allclose(scheduler.predict_x0(scheduler.add_noise(x0, noise, t), noise, t), x0, atol=1e-9)
+
+
+def test_penetration_term_counts_depth_beyond_its_margin(leap_model):
+    hand, _ = leap_model
+    _, poses = random_grasps(hand, 1, 3)
+    probe = torch.randn(1, 4000, 3, generator=torch.Generator().manual_seed(0)) * 0.05 + poses[:, 0, :3, 3]
+    depth = -hand.signed_distance(probe, poses)[0]
+    deep, shallow = probe[:, depth > 0.006], probe[:, (depth > 0.0005) & (depth < 0.0015)]
+    far = probe[:, depth < -0.05]
+    one = torch.ones(1)
+    assert deep.shape[1] > 0 and shallow.shape[1] > 0 and far.shape[1] > 0
+    assert PenetrationTerm(hand, far, 1.0)(poses, one) == 0
+    assert PenetrationTerm(hand, shallow, 1.0)(poses, one) == 0  # within the 2 mm margin: contact, not penetration
+    inside = PenetrationTerm(hand, deep, 1.0)(poses, one)
+    assert inside > 0.004 * deep.shape[1]
+    assert torch.isclose(PenetrationTerm(hand, deep, 3.0)(poses, one), 3 * inside)
+    assert PenetrationTerm(hand, deep, 1.0)(poses, torch.zeros(1)) == 0  # no weight at full noise
+
+
+def test_the_penetration_term_adds_to_eq15_and_trains_the_denoiser(leap_model):
+    hand, model = leap_model
+    cloud, poses = random_grasps(hand, 4, 5)
+    cloud = cloud * 0.2 + poses[:, :1, :3, 3]  # object points among the links: every grasp penetrates
+    nodes = model.object_nodes(cloud)
+    plain = model.loss(nodes, poses, "leap", torch.Generator().manual_seed(7))
+    zero = model.loss(nodes, poses, "leap", torch.Generator().manual_seed(7), PenetrationTerm(hand, cloud, 0.0))
+    with_term = model.loss(nodes, poses, "leap", torch.Generator().manual_seed(7), PenetrationTerm(hand, cloud, 10.0))
+    assert torch.isclose(zero, plain) and with_term > plain
+    model.zero_grad()
+    (with_term - plain).backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in model.denoiser.parameters())
+    model.zero_grad()
 
 
 def test_a_tiny_model_overfits_a_handful_of_grasps(leap_model):

@@ -37,6 +37,11 @@ class DDPMScheduler:
         abar = self.abar.to(x0)[t].reshape(-1, *([1] * (x0.ndim - 1)))
         return abar.sqrt() * x0 + (1 - abar).sqrt() * noise
 
+    def predict_x0(self, x_t: torch.Tensor, eps: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """The clean state that noise `eps` at steps t (B,) leaves as x_t (Eq. 14, batched): add_noise inverted."""
+        abar = self.abar.to(x_t)[t].reshape(-1, *([1] * (x_t.ndim - 1)))
+        return (x_t - (1 - abar).sqrt() * eps) / abar.sqrt()
+
 
 class DDIMScheduler:
     """Sampling side: M timesteps evenly spaced over [0, T), descending."""

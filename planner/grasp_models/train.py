@@ -30,6 +30,7 @@ from planner.grasp_data.loader import GraspDataset
 from planner.grasp_models.ema import WeightAverage
 from planner.grasp_models.patch_vqvae import load_patch_vqvae
 from planner.grasp_models.training_log import append_row
+from planner.grasp_models.tro_model import PenetrationTerm
 from planner.grasp_models.weights import build_model, denoiser_tensors, save_checkpoint
 
 
@@ -50,6 +51,9 @@ class TrainConfig:
     robust_only: bool = False
     """Train on the grasps that pass the twin's robust verdict only (labels: `deploy data robust`): about half
     of the harness-valid grasps are marginal, and a model learns what it is shown."""
+    penetration_weight: float = 0.0
+    """Weight of the physics term beside Eq. 15 (planner/grasp_models/tro_model.py, PenetrationTerm): the
+    batch's object points inside the hand at the denoised estimate; 0: Eq. 15 alone, the paper's loss."""
     partial_fraction: float = 0.5  # share of samples seen as one camera sees them
     point_jitter: float = 0.002  # m
     seed: int = 0
@@ -186,7 +190,10 @@ class Trainer:
             for hand in {h for h, _ in batch}:  # one graph per hand in a mixed batch
                 idx = np.array([i for h, i in batch if h == hand])
                 clouds, poses = self._batch(hand, idx)
-                loss = loss + self.model.loss(self.model.object_nodes(clouds), poses, hand) * len(idx) / len(batch)
+                penetration = (PenetrationTerm(self.hand_models[hand], clouds, self.config.penetration_weight)
+                               if self.config.penetration_weight else None)
+                loss = loss + self.model.loss(self.model.object_nodes(clouds), poses, hand,
+                                              penetration=penetration) * len(idx) / len(batch)
             self.optimiser.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(self.model.parameters(), 1.0)

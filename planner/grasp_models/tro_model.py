@@ -10,11 +10,12 @@ from dataclasses import dataclass, field, replace
 import torch
 from torch import nn
 
+from core.robots.hand_model import HandModel
 from planner.grasp_models.patch_vqvae import PatchVQVAE
 from planner.grasp_models.schedulers import DDPMScheduler, DiffusionSchedule
 from planner.grasp_models.tro_denoiser import DenoiserConfig, DenoiserContext, TRODenoiser
 from planner.grasp_models.tro_graph import (
-    HandGraphSpec, ObjectNodes, link_link_edges, normalise_poses, object_link_edges, object_nodes,
+    HandGraphSpec, ObjectNodes, denormalise_poses, link_link_edges, normalise_poses, object_link_edges, object_nodes,
 )
 
 
@@ -28,6 +29,26 @@ class TROConfig:
     diffusion: DiffusionSchedule = field(default_factory=DiffusionSchedule)
     gamma_p: float = 1.0
     gamma_r: float = 1.0
+
+
+@dataclass(frozen=True)
+class PenetrationTerm:
+    """A physics term beside Eq. 15 (as DexGrasp Anything trains its diffusion model): the object points inside
+    the hand at the denoised estimate of the batch's link poses, summed depth (m) per grasp, weighted by
+    abar_t, since the estimate says little at high noise. Eq. 15 alone leaves the model a few millimetres off
+    its data, and a few millimetres inside the object is where the model alone fails most."""
+
+    hand: HandModel
+    clouds: torch.Tensor  # (B, N, 3) the batch's object points, object frame (m)
+    weight: float
+    margin: float = 0.002
+    """Depth (m) left unpunished: the data's own grasps reach about 2 mm into the jittered clouds (contact);
+    the harness fails a grasp at 5 mm."""
+
+    def __call__(self, link_poses: torch.Tensor, abar: torch.Tensor) -> torch.Tensor:
+        """link_poses (B, L, 4, 4) estimated, abar (B,) -> the weighted term, a scalar."""
+        depth = (-self.hand.signed_distance(self.clouds, link_poses) - self.margin).clamp(min=0).sum(-1)
+        return self.weight * (abar * depth).mean()
 
 
 class TROGraspModel(nn.Module):
@@ -80,11 +101,18 @@ class TROGraspModel(nn.Module):
                              object_link_edges(psi_t, centres), link_link_edges(psi_t))
 
     def loss(self, nodes: ObjectNodes, link_poses: torch.Tensor, hand: str,
-             generator: torch.Generator | None = None) -> torch.Tensor:
-        """Eq. 15 on the hand's real links: link_poses (B, L_hand, 4, 4) in the object frame."""
+             generator: torch.Generator | None = None, penetration: PenetrationTerm | None = None) -> torch.Tensor:
+        """Eq. 15 on the hand's real links: link_poses (B, L_hand, 4, 4) in the object frame; plus
+        `penetration` at the denoised estimate (Eq. 14) when given."""
         spec = self.hands[hand]
         x0 = normalise_poses(link_poses, nodes)
         t = self.train_scheduler.sample_timesteps(len(x0), generator).to(x0.device)
         noise = torch.randn(x0.shape, generator=generator).to(x0)
-        err = (self.predict_noise(self.train_scheduler.add_noise(x0, noise, t), t, nodes, spec) - noise).square()
-        return (self.config.gamma_p * err[..., :3].mean() + self.config.gamma_r * err[..., 3:].mean())
+        x_t = self.train_scheduler.add_noise(x0, noise, t)
+        predicted = self.predict_noise(x_t, t, nodes, spec)
+        err = (predicted - noise).square()
+        loss = self.config.gamma_p * err[..., :3].mean() + self.config.gamma_r * err[..., 3:].mean()
+        if penetration is None:
+            return loss
+        x0_hat = self.train_scheduler.predict_x0(x_t, predicted, t)
+        return loss + penetration(denormalise_poses(x0_hat, nodes), self.train_scheduler.abar.to(x0)[t])
