@@ -8,7 +8,7 @@ preset: cpu
 init_from: data/checkpoints/tro_allegro_robust_cpu_wip/best.safetensors  # 21e744db..., shipped 2026-12-24
 robust_only: true
 penetration_weight: 10.0
-epochs: 15
+epochs: 24
 batch_size: 32
 learning_rate: 0.000125
 lr_decay: 0.5

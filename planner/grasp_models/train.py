@@ -54,6 +54,9 @@ class TrainConfig:
     penetration_weight: float = 0.0
     """Weight of the physics term beside Eq. 15 (planner/grasp_models/tro_model.py, PenetrationTerm): the
     batch's object points inside the hand at the denoised estimate; 0: Eq. 15 alone, the paper's loss."""
+    penetration_margin: float = 0.002
+    """Depth (m) the term leaves unpunished: the data's own grasps reach about 2 mm into the jittered clouds
+    (contact, which squeezes); the harness fails a grasp at 5 mm."""
     partial_fraction: float = 0.5  # share of samples seen as one camera sees them
     point_jitter: float = 0.002  # m
     seed: int = 0
@@ -190,7 +193,8 @@ class Trainer:
             for hand in {h for h, _ in batch}:  # one graph per hand in a mixed batch
                 idx = np.array([i for h, i in batch if h == hand])
                 clouds, poses = self._batch(hand, idx)
-                penetration = (PenetrationTerm(self.hand_models[hand], clouds, self.config.penetration_weight)
+                penetration = (PenetrationTerm(self.hand_models[hand], clouds, self.config.penetration_weight,
+                                               self.config.penetration_margin)
                                if self.config.penetration_weight else None)
                 loss = loss + self.model.loss(self.model.object_nodes(clouds), poses, hand,
                                               penetration=penetration) * len(idx) / len(batch)

@@ -41,9 +41,7 @@ class PenetrationTerm:
     hand: HandModel
     clouds: torch.Tensor  # (B, N, 3) the batch's object points, object frame (m)
     weight: float
-    margin: float = 0.002
-    """Depth (m) left unpunished: the data's own grasps reach about 2 mm into the jittered clouds (contact);
-    the harness fails a grasp at 5 mm."""
+    margin: float = 0.002  # m left unpunished (TrainConfig.penetration_margin)
 
     def __call__(self, link_poses: torch.Tensor, abar: torch.Tensor) -> torch.Tensor:
         """link_poses (B, L, 4, 4) estimated, abar (B,) -> the weighted term, a scalar."""
