@@ -15,7 +15,7 @@ from planner.grasp_models.tro_denoiser import DenoiserConfig
 from planner.grasp_models.tro_graph import (
     HandGraphSpec, denormalise_poses, link_link_edges, normalise_poses, object_link_edges, object_nodes,
 )
-from planner.grasp_models.tro_model import PenetrationTerm, TROConfig, TROGraspModel
+from planner.grasp_models.tro_model import PhysicsTerm, TROConfig, TROGraspModel
 from tests.helpers import Collector, random_grasps
 
 
@@ -163,12 +163,30 @@ def test_penetration_term_counts_depth_beyond_its_margin(leap_model):
     far = probe[:, depth < -0.05]
     one = torch.ones(1)
     assert deep.shape[1] > 0 and shallow.shape[1] > 0 and far.shape[1] > 0
-    assert PenetrationTerm(hand, far, 1.0)(poses, one) == 0
-    assert PenetrationTerm(hand, shallow, 1.0)(poses, one) == 0  # within the 2 mm margin: contact, not penetration
-    inside = PenetrationTerm(hand, deep, 1.0)(poses, one)
+    assert PhysicsTerm(hand, far, poses, 1.0)(poses, one) == 0
+    assert PhysicsTerm(hand, shallow, poses, 1.0)(poses, one) == 0  # within the 2 mm margin: contact, not penetration
+    inside = PhysicsTerm(hand, deep, poses, 1.0)(poses, one)
     assert inside > 0.004 * deep.shape[1]
-    assert torch.isclose(PenetrationTerm(hand, deep, 3.0)(poses, one), 3 * inside)
-    assert PenetrationTerm(hand, deep, 1.0)(poses, torch.zeros(1)) == 0  # no weight at full noise
+    assert torch.isclose(PhysicsTerm(hand, deep, poses, 3.0)(poses, one), 3 * inside)
+    assert PhysicsTerm(hand, deep, poses, 1.0)(poses, torch.zeros(1)) == 0  # no weight at full noise
+
+
+def test_contact_term_holds_the_grasps_contacts_at_the_estimate(leap_model):
+    """The palmar points that touch the cloud in the batch's grasp: zero while they touch at the estimate, their
+    summed distance when the estimate backs off; points that touch only at the estimate count nothing."""
+    hand, _ = leap_model
+    _, poses = random_grasps(hand, 1, 4)
+    candidates = hand.contact_candidates(poses)
+    cloud = candidates[:, :5] + 0.001  # five candidates touch (1.7 mm; a neighbour or two within 5 mm too)
+    one = torch.ones(1)
+    term = PhysicsTerm(hand, cloud, poses, 0.0, contact_weight=1.0)
+    held = term(poses, one)
+    assert held < 0.015
+    backed_off = poses.clone()
+    backed_off[..., :3, 3] += torch.tensor([0.0, 0.0, 0.02])
+    assert term(backed_off, one) > held + 5 * 0.015
+    untouched = PhysicsTerm(hand, cloud, backed_off, 0.0, contact_weight=1.0)  # the "grasp" touches nothing
+    assert untouched(poses, one) == 0
 
 
 def test_the_penetration_term_adds_to_eq15_and_trains_the_denoiser(leap_model):
@@ -177,8 +195,8 @@ def test_the_penetration_term_adds_to_eq15_and_trains_the_denoiser(leap_model):
     cloud = cloud * 0.2 + poses[:, :1, :3, 3]  # object points among the links: every grasp penetrates
     nodes = model.object_nodes(cloud)
     plain = model.loss(nodes, poses, "leap", torch.Generator().manual_seed(7))
-    zero = model.loss(nodes, poses, "leap", torch.Generator().manual_seed(7), PenetrationTerm(hand, cloud, 0.0))
-    with_term = model.loss(nodes, poses, "leap", torch.Generator().manual_seed(7), PenetrationTerm(hand, cloud, 10.0))
+    zero = model.loss(nodes, poses, "leap", torch.Generator().manual_seed(7), PhysicsTerm(hand, cloud, poses, 0.0))
+    with_term = model.loss(nodes, poses, "leap", torch.Generator().manual_seed(7), PhysicsTerm(hand, cloud, poses, 10.0))
     assert torch.isclose(zero, plain) and with_term > plain
     model.zero_grad()
     (with_term - plain).backward()

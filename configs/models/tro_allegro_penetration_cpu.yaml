@@ -1,6 +1,6 @@
 # The shipped Allegro model (robust-trained, sha256 21e744db...) trained on with the physics term beside
 # Eq. 15 that lifted the LEAP model alone (tro_leap_penetration_cpu.yaml): the object points inside the hand
-# at the denoised estimate of the link poses (`penetration_weight`; tro_model.py, PenetrationTerm).
+# at the denoised estimate of the link poses (`penetration_weight`; tro_model.py, PhysicsTerm).
 # Run and resume: deploy train grasp --config configs/models/tro_allegro_penetration_cpu.yaml
 dataset: data/grasps
 hands: [allegro]

@@ -1,6 +1,6 @@
 # The shipped LEAP model (robust-trained, sha256 52c6dc94...) trained on with a physics term beside Eq. 15:
 # the object points inside the hand at the denoised estimate of the link poses (`penetration_weight`;
-# planner/grasp_models/tro_model.py, PenetrationTerm). The model alone fails mostly by reaching 5 mm or more
+# planner/grasp_models/tro_model.py, PhysicsTerm). The model alone fails mostly by reaching 5 mm or more
 # into the object (45 % of its test grasps); Eq. 15 does not see millimetres, this term does.
 # Run and resume: deploy train grasp --config configs/models/tro_leap_penetration_cpu.yaml
 dataset: data/grasps

@@ -30,7 +30,7 @@ from planner.grasp_data.loader import GraspDataset
 from planner.grasp_models.ema import WeightAverage
 from planner.grasp_models.patch_vqvae import load_patch_vqvae
 from planner.grasp_models.training_log import append_row
-from planner.grasp_models.tro_model import PenetrationTerm
+from planner.grasp_models.tro_model import PhysicsTerm
 from planner.grasp_models.weights import build_model, denoiser_tensors, save_checkpoint
 
 
@@ -52,8 +52,11 @@ class TrainConfig:
     """Train on the grasps that pass the twin's robust verdict only (labels: `deploy data robust`): about half
     of the harness-valid grasps are marginal, and a model learns what it is shown."""
     penetration_weight: float = 0.0
-    """Weight of the physics term beside Eq. 15 (planner/grasp_models/tro_model.py, PenetrationTerm): the
+    """Weight of the penetration term beside Eq. 15 (planner/grasp_models/tro_model.py, PhysicsTerm): the
     batch's object points inside the hand at the denoised estimate; 0: Eq. 15 alone, the paper's loss."""
+    contact_weight: float = 0.0
+    """Weight of PhysicsTerm's contact term: the palmar points that touch the object in the batch's grasp,
+    their distance to it at the estimate (with penetration_weight; 0: off)."""
     penetration_margin: float = 0.002
     """Depth (m) the term leaves unpunished: the data's own grasps reach about 2 mm into the jittered clouds
     (contact, which squeezes); the harness fails a grasp at 5 mm."""
@@ -193,11 +196,11 @@ class Trainer:
             for hand in {h for h, _ in batch}:  # one graph per hand in a mixed batch
                 idx = np.array([i for h, i in batch if h == hand])
                 clouds, poses = self._batch(hand, idx)
-                penetration = (PenetrationTerm(self.hand_models[hand], clouds, self.config.penetration_weight,
-                                               self.config.penetration_margin)
-                               if self.config.penetration_weight else None)
+                cfg = self.config
+                physics = (PhysicsTerm(self.hand_models[hand], clouds, poses, cfg.penetration_weight, cfg.contact_weight,
+                                       cfg.penetration_margin) if cfg.penetration_weight or cfg.contact_weight else None)
                 loss = loss + self.model.loss(self.model.object_nodes(clouds), poses, hand,
-                                              penetration=penetration) * len(idx) / len(batch)
+                                              physics=physics) * len(idx) / len(batch)
             self.optimiser.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(self.model.parameters(), 1.0)

@@ -32,21 +32,33 @@ class TROConfig:
 
 
 @dataclass(frozen=True)
-class PenetrationTerm:
-    """A physics term beside Eq. 15 (as DexGrasp Anything trains its diffusion model): the object points inside
-    the hand at the denoised estimate of the batch's link poses, summed depth (m) per grasp, weighted by
-    abar_t, since the estimate says little at high noise. Eq. 15 alone leaves the model a few millimetres off
-    its data, and a few millimetres inside the object is where the model alone fails most."""
+class PhysicsTerm:
+    """Physics beside Eq. 15 (as DexGrasp Anything trains its diffusion model), at the denoised estimate of the
+    batch's link poses and weighted by abar_t, since the estimate says little at high noise: the object points
+    inside the hand (summed depth past `margin`, m) and, for the palmar points that touch the object in the
+    batch's own grasp, their distance to it at the estimate (summed, m). Eq. 15 alone leaves the model a few
+    millimetres off its data, and a few millimetres inside the object is where the model alone fails most; the
+    penetration term alone backs the fingers off their contacts (Q1 and torque balance fall), which the contact
+    term holds."""
 
     hand: HandModel
     clouds: torch.Tensor  # (B, N, 3) the batch's object points, object frame (m)
-    weight: float
+    link_poses: torch.Tensor  # (B, L, 4, 4) the batch's grasps
+    penetration_weight: float
+    contact_weight: float = 0.0
     margin: float = 0.002  # m left unpunished (TrainConfig.penetration_margin)
+    contact_distance: float = 0.005  # m: a palmar point this near the cloud touches it
 
-    def __call__(self, link_poses: torch.Tensor, abar: torch.Tensor) -> torch.Tensor:
-        """link_poses (B, L, 4, 4) estimated, abar (B,) -> the weighted term, a scalar."""
-        depth = (-self.hand.signed_distance(self.clouds, link_poses) - self.margin).clamp(min=0).sum(-1)
-        return self.weight * (abar * depth).mean()
+    def __call__(self, estimate: torch.Tensor, abar: torch.Tensor) -> torch.Tensor:
+        """estimate (B, L, 4, 4) link poses, abar (B,) -> the weighted terms, a scalar."""
+        depth = (-self.hand.signed_distance(self.clouds, estimate) - self.margin).clamp(min=0).sum(-1)
+        loss = self.penetration_weight * depth
+        if self.contact_weight:
+            with torch.no_grad():
+                touching = torch.cdist(self.hand.contact_candidates(self.link_poses), self.clouds).amin(-1) < self.contact_distance
+            gap = torch.cdist(self.hand.contact_candidates(estimate), self.clouds).amin(-1)
+            loss = loss + self.contact_weight * (gap * touching).sum(-1)
+        return (abar * loss).mean()
 
 
 class TROGraspModel(nn.Module):
@@ -99,9 +111,9 @@ class TROGraspModel(nn.Module):
                              object_link_edges(psi_t, centres), link_link_edges(psi_t))
 
     def loss(self, nodes: ObjectNodes, link_poses: torch.Tensor, hand: str,
-             generator: torch.Generator | None = None, penetration: PenetrationTerm | None = None) -> torch.Tensor:
+             generator: torch.Generator | None = None, physics: PhysicsTerm | None = None) -> torch.Tensor:
         """Eq. 15 on the hand's real links: link_poses (B, L_hand, 4, 4) in the object frame; plus
-        `penetration` at the denoised estimate (Eq. 14) when given."""
+        `physics` at the denoised estimate (Eq. 14) when given."""
         spec = self.hands[hand]
         x0 = normalise_poses(link_poses, nodes)
         t = self.train_scheduler.sample_timesteps(len(x0), generator).to(x0.device)
@@ -110,7 +122,7 @@ class TROGraspModel(nn.Module):
         predicted = self.predict_noise(x_t, t, nodes, spec)
         err = (predicted - noise).square()
         loss = self.config.gamma_p * err[..., :3].mean() + self.config.gamma_r * err[..., 3:].mean()
-        if penetration is None:
+        if physics is None:
             return loss
         x0_hat = self.train_scheduler.predict_x0(x_t, predicted, t)
-        return loss + penetration(denormalise_poses(x0_hat, nodes), self.train_scheduler.abar.to(x0)[t])
+        return loss + physics(denormalise_poses(x0_hat, nodes), self.train_scheduler.abar.to(x0)[t])
