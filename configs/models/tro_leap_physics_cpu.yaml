@@ -3,6 +3,8 @@
 # distance of the palmar points that touch the object in the batch's grasp. The penetration term alone
 # (tro_leap_penetration_cpu.yaml) lifted the model alone from 42.5 to 81.7 % on the harness but backed the
 # fingers off their contacts, and the twin pipeline fell from 48 to 43 of 50; the contact term holds them.
+# contact_weight 10, the first try: 42.2 % at epoch 3 (validation, the model alone), penetration 5.6 mm: the contact
+# term outweighed the penetration term (stopped at epoch 4; data/checkpoints/tro_leap_physics_c10_cpu_wip/log.csv).
 # Run and resume: deploy train grasp --config configs/models/tro_leap_physics_cpu.yaml
 dataset: data/grasps
 hands: [leap]
@@ -10,7 +12,7 @@ preset: cpu
 init_from: data/checkpoints/tro_leap_robust_cpu_wip/best.safetensors  # 52c6dc94..., shipped 2026-12-24
 robust_only: true
 penetration_weight: 10.0
-contact_weight: 10.0
+contact_weight: 2.5
 epochs: 12
 batch_size: 32
 learning_rate: 0.000125
