@@ -250,14 +250,19 @@ class HarnessValidation:
     """Training-time validation: grasps generated for val objects, judged by the harness. `seeds` > 1 pools
     the grasps of that many seeds (seed, seed + 1, ...: the clouds' points and the sampler's noise): the grasps
     of one object pass or fail together, and one seed's 20 x 8 grasps span ~14 points from seed to seed
-    (bench/model_selection.py)."""
+    (bench/model_selection.py). `robust_trials` > 0 adds each hand's robust verdict ("{hand}_robust");
+    `workers` judge in parallel (training waits for validation, so both cores may)."""
 
-    def __init__(self, hands: list[str], objects: int = 10, grasps_per_object: int = 8, seed: int = 0, seeds: int = 1):
+    def __init__(self, hands: list[str], objects: int = 10, grasps_per_object: int = 8, seed: int = 0, seeds: int = 1,
+                 robust_trials: int = 0, workers: int = 1):
         from core.object_set import load_object_set
 
         if seeds < 1:
             raise ValueError(f"validation seeds: {seeds}, need at least 1")
+        if robust_trials < 0:
+            raise ValueError(f"validation robust trials: {robust_trials}, need 0 (off) or more")
         self.hands, self.grasps_per_object, self.seeds = hands, grasps_per_object, range(seed, seed + seeds)
+        self.robust_trials, self.workers = robust_trials, workers
         self.object_ids = [r.id for r in load_object_set().recipes("val")][:objects]
 
     def __call__(self, generator) -> dict[str, float]:
@@ -273,7 +278,10 @@ class HarnessValidation:
                     generated = generator.generate(cloud, hand, self.grasps_per_object, seed=seed)
                     grasps += [Grasp(object_id, w, dict(zip(generated.joint_names, map(float, q))))
                                for w, q in zip(generated.wrist_pose, generated.joints)]
-            results = evaluate_grasps(hand, grasps, progress=False)
+            results = evaluate_grasps(hand, grasps, workers=self.workers, progress=False)
             metrics[f"{hand}_success"] = float(np.mean([r.success for r in results]))
             metrics[f"{hand}_penetration_mm"] = float(np.mean([r.penetration for r in results]) * 1e3)
+            if self.robust_trials:
+                verdicts = evaluate_robust(hand, grasps, RobustConfig(trials=self.robust_trials), self.workers, progress=False)
+                metrics[f"{hand}_robust"] = float(np.mean([v.robust for v in verdicts]))
         return metrics

@@ -101,6 +101,21 @@ def test_writes_the_weight_average_resumes_raw_weights_and_keeps_the_best_epoch(
         Trainer(TrainConfig(**{**config.__dict__, "out": str(tmp_path / "bad"), "ema_decay": 1.5}))
 
 
+def test_robust_validation_selects_the_best_epoch_by_the_robust_verdict(synthetic_dataset, tmp_path):
+    from safetensors import safe_open
+
+    # the plain harness rises every epoch; the robust verdict peaks at epoch 1
+    scores = iter([{"leap_success": 0.5, "leap_robust": 0.4}, {"leap_success": 0.8, "leap_robust": 0.2},
+                   {"leap_success": 0.9, "leap_robust": 0.3}])
+    config = TrainConfig(dataset=str(synthetic_dataset), preset="tiny", epochs=3, batch_size=4, points=128,
+                         out=str(tmp_path / "run"), validate_every=1, validation_robust_trials=2)
+    trainer = Trainer(config, lambda generator: next(scores))
+    trainer.run()
+    with safe_open(str(tmp_path / "run" / "best.safetensors"), framework="pt") as f:
+        assert json.loads(f.metadata()["epoch"]) == 1
+    assert trainer.best_validation == 0.4
+
+
 def test_init_from_starts_a_new_run_from_trained_weights(synthetic_dataset, tmp_path):
     base = TrainConfig(dataset=str(synthetic_dataset), preset="tiny", epochs=1, batch_size=4, points=128,
                        out=str(tmp_path / "first"), validate_every=0)
@@ -161,6 +176,11 @@ def test_harness_validation_judges_generated_grasps(synthetic_dataset, tmp_path)
         assert pooled[key] == pytest.approx(np.mean([m[key] for m in single]))
     with pytest.raises(ValueError, match="validation seeds: 0"):
         HarnessValidation(["leap"], 1, 2, seeds=0)
+    # the robust verdict beside the plain one: the same grasps, judged in two processes
+    robust = HarnessValidation(["leap"], 1, 2, seed=3, robust_trials=1, workers=2)(generator)
+    assert robust["leap_success"] == single[0]["leap_success"] and 0.0 <= robust["leap_robust"] <= 1.0
+    with pytest.raises(ValueError, match="robust trials: -1"):
+        HarnessValidation(["leap"], 1, 2, robust_trials=-1)
 
 
 @pytest.mark.slow

@@ -146,7 +146,8 @@ def cmd_train_grasp(args) -> int:
     try:
         config = from_dict(TrainConfig, load_yaml(args.config), args.config)
         validation = HarnessValidation(config.hands, config.validation_objects, config.validation_grasps,
-                                       seeds=config.validation_seeds)
+                                       seeds=config.validation_seeds, robust_trials=config.validation_robust_trials,
+                                       workers=config.validation_workers)
         trainer = Trainer(config, validation if config.validate_every else None)
     except (ConfigError, FileNotFoundError, ValueError) as exc:
         print(f"deploy: error: {exc}", file=sys.stderr)

@@ -74,6 +74,13 @@ class TrainConfig:
     validation_seeds: int = 1
     """Seeds a validation pools (each its own clouds and sampler noise): one seed's 20 x 8 grasps span ~14
     points from seed to seed (bench/model_selection.py), so a run's best epoch is partly the luckiest."""
+    validation_robust_trials: int = 0
+    """Also judge the validation grasps by the robust verdict under this many perturbations
+    (sim_twin.harness.RobustConfig) and keep the epoch that passes it most as best.safetensors (0: the plain
+    harness selects). The plain harness rewarded the penetration-trained weights' looser grasps that the twin
+    pipeline then knocked off the table; the robust verdict ordered them as the pipeline did. Costs about
+    `trials` times the plain validation."""
+    validation_workers: int = 1  # processes judging the validation grasps (training waits for them)
     patch_vqvae: str = ""
     """A pretrained patch VQ-VAE (`deploy train patches`) whose frozen tokens are the object patch features,
     as in the paper; empty: the patch encoder is learned end to end (the ablation)."""
@@ -235,13 +242,14 @@ class Trainer:
 
     def checkpoint(self, metrics: dict[str, float] | None = None) -> Path:
         """last.safetensors, the trainer state, and best.safetensors when `metrics` (this epoch's validation)
-        beat every earlier epoch's mean success over the hands."""
+        beat every earlier epoch's mean success over the hands (the robust verdict's, when validation runs it)."""
         meta = dict(preset=self.config.preset, hands=self.config.hands, dataset=self.config.dataset,
                     dataset_version=DATASET_VERSION, epoch=self.epoch, step=self.step, train=asdict(self.config),
                     weights="average" if self.average is not None else "raw")
         score = None
         if metrics:
-            score = float(np.mean([metrics[f"{h}_success"] for h in self.config.hands if f"{h}_success" in metrics] or [np.nan]))
+            key = "robust" if self.config.validation_robust_trials else "success"
+            score = float(np.mean([metrics[f"{h}_{key}"] for h in self.config.hands if f"{h}_{key}" in metrics] or [np.nan]))
         improved = score is not None and np.isfinite(score) and (self.best_validation is None or score > self.best_validation)
         with self._written_weights():
             path = save_checkpoint(self.denoiser, self.out / "last.safetensors", meta, self.model.patch_vqvae)
