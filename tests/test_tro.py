@@ -304,7 +304,8 @@ def test_grasp_model_node_closes_the_loop(tmp_path):
 
 def test_grasp_model_node_first_update_asks_for_the_approach(tmp_path):
     """The approach is set along the base frame's axes at the object's centre, whichever way the tracker's
-    object frame is turned: the condition's palm, mapped back to the base, sits where the bringup grasp says."""
+    object frame is turned: the condition's palm, mapped back to the base, sits where the approach says -
+    by default the hand config's approaches."""
     from scipy.spatial.transform import Rotation
 
     from core.messages import ObjectTrack
@@ -316,20 +317,22 @@ def test_grasp_model_node_first_update_asks_for_the_approach(tmp_path):
     path = save_checkpoint(model.denoiser, tmp_path / "tiny.safetensors", {"preset": "tiny", "hands": ["leap"]})
     node = GraspModelNode(GraspModelParams(checkpoint=str(path), count=2), Collector())
     node.start()
-    bringup = load_robot_config("leap", "hand").bringup_grasp
+    approaches = load_robot_config("leap", "hand").approaches
+    assert len(approaches) == 2
     palm = hands["leap"].link_names.index(hands["leap"].kinematics.assembly.palm_link)
     for yaw in (0.0, 1.2, -2.5):
         object_pose = np.eye(4)
         object_pose[:3, :3] = Rotation.from_euler("z", yaw).as_matrix()
         object_pose[:3, 3] = [0.5, 0.1, 0.08]
         condition = node.approach_condition(object_pose)
-        assert condition.shape == (1, len(hands["leap"].link_names), 4, 4)
-        in_base = object_pose @ condition[0, palm]
-        assert np.allclose(in_base[:3, 3], np.array([0.5, 0.1, 0.08]) + bringup.palm_xyz, atol=1e-5)
-        assert np.allclose(in_base[:3, :3], Rotation.from_euler("xyz", bringup.palm_rpy).as_matrix(), atol=1e-5)
+        assert condition.shape == (2, len(hands["leap"].link_names), 4, 4)
+        for k, approach in enumerate(approaches):
+            in_base = object_pose @ condition[k, palm]
+            assert np.allclose(in_base[:3, 3], np.array([0.5, 0.1, 0.08]) + approach.palm_xyz, atol=1e-5)
+            assert np.allclose(in_base[:3, :3], Rotation.from_euler("xyz", approach.palm_rpy).as_matrix(), atol=1e-5)
     # two approaches and the previous grasp share the batch evenly
     two = GraspModelNode(GraspModelParams(checkpoint=str(path), count=6, approaches=[
-        Approach((-0.065, 0.0, 0.05), (1.0472, 0.0, -1.5708)), Approach((-0.03, 0.0, 0.08), (0.35, 0.0, -1.5708))]),
+        Approach((-0.065, 0.0, 0.05), (1.5708, 0.0, -1.5708)), Approach((-0.03, 0.0, 0.08), (0.35, 0.0, -1.5708))]),
         Collector())
     two.start()
     track = ObjectTrack(1, "link_base", "tracking", "", object_pose, np.zeros((64, 3)))
@@ -337,6 +340,22 @@ def test_grasp_model_node_first_update_asks_for_the_approach(tmp_path):
     assert np.array_equal(two.conditions(track), approaches[[0, 0, 0, 1, 1, 1]])
     two.previous = approaches[1] + 1.0
     assert np.array_equal(two.conditions(track), np.stack([two.previous] * 2 + [approaches[0]] * 2 + [approaches[1]] * 2))
+    assert not np.allclose(approaches[0], node.approach_condition(object_pose)[0])  # the node's own, not the config's
+
+
+def test_each_hands_approaches_place_the_hand_alike():
+    """The hands' palm frames differ; their approaches are LEAP's carried by the offset between the two
+    bringup grasps of the same cylinder, so both hands start from the same side at the same tilt."""
+    from core.poses import pose_from_xyz_rpy
+    from core.robots.config import load_robot_config
+
+    leap, allegro = load_robot_config("leap", "hand"), load_robot_config("allegro", "hand")
+    offset = (np.linalg.inv(pose_from_xyz_rpy(leap.bringup_grasp.palm_xyz, leap.bringup_grasp.palm_rpy))
+              @ pose_from_xyz_rpy(allegro.bringup_grasp.palm_xyz, allegro.bringup_grasp.palm_rpy))
+    assert len(leap.approaches) == len(allegro.approaches) == 2
+    for a, b in zip(leap.approaches, allegro.approaches):
+        carried = pose_from_xyz_rpy(a.palm_xyz, a.palm_rpy) @ offset
+        np.testing.assert_allclose(pose_from_xyz_rpy(b.palm_xyz, b.palm_rpy), carried, atol=2e-4)
 
 
 def test_grasp_model_node_completes_the_view_behind_for_refinement(tmp_path):

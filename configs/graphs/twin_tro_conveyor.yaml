@@ -40,14 +40,10 @@ nodes:
   grasps:
     class: planner.nodes.grasping.GraspModelNode
     heartbeat_timeout_s: 30.0   # a sampling run on a CPU takes seconds
-    # every update is conditioned on approaches from the robot's side, so the forearm stays clear of the table -
-    # the bringup grasp's side approach pitched 30 deg down, and a steep one that gives flat objects (the
-    # composites) executable grasps - and on the previous best grasp (the closed loop), the batch split between
-    # them. With the motion node's lift prediction filtering the steep approach's bad grasps, two approaches
-    # lift more than one (docs/benchmarks.md)
-    params: {count: 16, closed_loop: true, approach: true, period_s: 1.0,
-             approaches: [{palm_xyz: [-0.065, 0.0, 0.05], palm_rpy: [1.0472, 0.0, -1.5708]},
-                          {palm_xyz: [-0.03, 0.0, 0.08], palm_rpy: [0.35, 0.0, -1.5708]}]}
+    # every update is conditioned on the hand's approaches from the robot's side (configs/robots/<hand>.yaml:
+    # a side one, the forearm clear of the table, and a steep one for flat objects) and on the previous best
+    # grasp (the closed loop), the batch split between them
+    params: {count: 16, closed_loop: true, approach: true, period_s: 1.0}
     subscribes: {track: /object/track}
     publishes: {grasps: /grasp/candidates}
   motion:

@@ -70,3 +70,9 @@ bringup_grasp:
   joints: {joint_0.0: 0.27, joint_1.0: 0.94, joint_2.0: 1.0, joint_3.0: 1.16, joint_4.0: -0.25, joint_5.0: 1.0,
            joint_6.0: 0.53, joint_7.0: 1.25, joint_8.0: 0.25, joint_9.0: 1.02, joint_10.0: 0.51, joint_11.0: 1.27,
            joint_12.0: 1.38, joint_13.0: -0.03, joint_14.0: 0.59, joint_15.0: 0.6}
+approaches:
+  # LEAP's two (configs/robots/leap.yaml), carried into this palm's frame by the offset between the two
+  # hands' bringup grasps of the same cylinder (the LEAP palm pose times inv(LEAP bringup) @ Allegro bringup):
+  # the side approach pitched 30 deg down and the steep one.
+  - {palm_xyz: [-0.0763, 0.0, 0.0104], palm_rpy: [1.5708, 0.5236, 0.0]}
+  - {palm_xyz: [-0.0641, 0.0, 0.0569], palm_rpy: [1.5708, 1.2208, 0.0]}

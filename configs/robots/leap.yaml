@@ -61,3 +61,10 @@ bringup_grasp:
   palm_xyz: [-0.065, 0.0, 0.05]
   palm_rpy: [1.5707963267948966, 0.0, -1.5707963267948966]
   joints: {"1": 0.6, "2": 0.9, "3": 0.6, "5": 0.6, "6": 0.9, "7": 0.6, "9": 0.6, "10": 0.9, "11": 0.6, "12": 0.8, "14": 0.4, "15": 0.4}
+approaches:
+  # What the grasp model's first update is conditioned on, the batch split between them: the bringup grasp's
+  # side approach pitched 30 deg down, so the forearm stays clear of the table, and a steep one that gives
+  # flat objects (the composites) executable grasps. With the motion node's lift prediction filtering the
+  # steep approach's bad grasps, the two lift more than one (docs/benchmarks.md).
+  - {palm_xyz: [-0.065, 0.0, 0.05], palm_rpy: [1.0472, 0.0, -1.5708]}
+  - {palm_xyz: [-0.03, 0.0, 0.08], palm_rpy: [0.35, 0.0, -1.5708]}

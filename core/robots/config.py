@@ -81,6 +81,17 @@ class BringupGrasp:
 
 
 @dataclass(frozen=True)
+class Approach:
+    """A palm pose a table-top grasp starts from (T(R,O) Sec. IV-C conditions its first update on it): the
+    palm link relative to the object's centre, along the robot base frame's axes."""
+
+    palm_xyz: tuple[float, float, float]
+    """The palm's position relative to the object's centre (m)."""
+    palm_rpy: tuple[float, float, float]
+    """The palm's orientation in the base frame (roll, pitch, yaw; rad)."""
+
+
+@dataclass(frozen=True)
 class RobotConfig:
     name: str
     kind: Literal["arm", "hand"]
@@ -98,6 +109,9 @@ class RobotConfig:
     """hand: the fingertip link of the finger that opposes the others; a grasp's close waits for it."""
     contact: ContactConfig | None = None
     bringup_grasp: BringupGrasp | None = None
+    approaches: list[Approach] = field(default_factory=list)
+    """hand: the approaches a grasp model's first update is conditioned on (the batch split between them);
+    each hand's own, as its palm frame is its own. Empty: the bringup grasp's palm."""
     source: str = ""
 
     @property
@@ -203,8 +217,8 @@ def validate_robot_config(cfg: RobotConfig) -> None:
     for name, d in cfg.driver.directions.items():
         if d not in (-1, 1):
             raise ConfigError(src, f"driver.directions.{name}", f"must be +1 or -1, got {d}")
-    if cfg.kind == "arm" and (cfg.mounts or cfg.fingertip_links or cfg.contact or cfg.bringup_grasp):
-        raise ConfigError(src, "mounts", "only hands have mounts, fingertip_links, contact and bringup_grasp")
+    if cfg.kind == "arm" and (cfg.mounts or cfg.fingertip_links or cfg.contact or cfg.bringup_grasp or cfg.approaches):
+        raise ConfigError(src, "mounts", "only hands have mounts, fingertip_links, contact, bringup_grasp and approaches")
     if cfg.bringup_grasp is not None:
         _check_joint_values(cfg, src, "bringup_grasp.joints", cfg.bringup_grasp.joints)
     if cfg.thumb_tip and cfg.thumb_tip not in cfg.fingertip_links:

@@ -16,6 +16,7 @@ import numpy as np
 from core.messages import GraspCandidates, Level, ObjectTrack, Transforms
 from core.node import Node
 from core.poses import pose_from_xyz_rpy
+from core.robots.config import Approach
 from planner.grasp_models.config import ABTTAConfig, SamplingConfig
 
 
@@ -79,14 +80,6 @@ class ScriptedGraspNode(Node):
 
 
 @dataclass(frozen=True)
-class Approach:
-    palm_xyz: tuple[float, float, float]
-    """The palm's position relative to the object's centre, along the base frame's axes (m)."""
-    palm_rpy: tuple[float, float, float]
-    """The palm's orientation in the base frame (roll, pitch, yaw; rad)."""
-
-
-@dataclass(frozen=True)
 class GraspModelParams:
     hand: str = "leap"
     model: str = "tro"
@@ -106,9 +99,9 @@ class GraspModelParams:
     """For a model that takes no condition (DGTR): propose this many times `count` grasps and keep the `count`
     whose palm is nearest an approach (a forward pass gives 16 for 65 ms, AB-TTA then refines only those kept)."""
     approaches: list[Approach] = field(default_factory=list)
-    """The approach hand statuses, the batch split evenly between them (a side approach for tall objects, a
-    steep one for flat ones, whose side grasps put the robot's wrist into the table); default: the hand
-    config's bringup_grasp."""
+    """The approach hand statuses, the batch split evenly between them; default: the hand config's approaches
+    (configs/robots/<hand>.yaml: a side approach for tall objects, a steep one for flat ones, whose side
+    grasps put the robot's wrist into the table), else its bringup grasp's palm."""
     threads: int = 1
     period_s: float = 0.0
     """At least this long between updates on the node's clock (0: one per track). In a lockstep graph
@@ -171,13 +164,15 @@ class GraspModelNode(Node):
         p = self.params
         if p.approach:
             hand = self.generator.hands[p.hand]
-            default = hand.kinematics.assembly.hand.config.bringup_grasp
-            if default is None and not p.approaches:
-                raise ValueError(f"grasp model: {p.hand}'s config has no bringup_grasp; give approaches in the "
-                                 "node's params, or approach: false")
+            config = hand.kinematics.assembly.hand.config
+            default = config.bringup_grasp
+            approaches = p.approaches or config.approaches
+            if default is None and not approaches:
+                raise ValueError(f"grasp model: {p.hand}'s config has neither approaches nor a bringup_grasp; give "
+                                 "approaches in the node's params, or approach: false")
             self.approach_joints = default.joints if default is not None else {}
-            self.approach_palms = [pose_from_xyz_rpy(a.palm_xyz, a.palm_rpy) for a in p.approaches] or [
-                pose_from_xyz_rpy(default.palm_xyz, default.palm_rpy)]
+            approaches = approaches or [Approach(default.palm_xyz, default.palm_rpy)]
+            self.approach_palms = [pose_from_xyz_rpy(a.palm_xyz, a.palm_rpy) for a in approaches]
 
     def approach_palm_poses(self, object_pose: np.ndarray) -> np.ndarray:
         """(A, 4, 4) the approaches' palm poses in the object frame of an object at `object_pose` (base <-
