@@ -18,6 +18,7 @@ table's plane and a turn of up to 30 deg about the vertical, each run smoothly o
 episode), with the same graph: the random-perturbation case as an object on a table can take it.
 
     python bench/pipeline.py --episodes 50 [--seed 0] [--graph configs/graphs/twin_tro_grasp.yaml] [--model tro|dgtr] [--checkpoint F]
+    python bench/pipeline.py --episodes 50 --hand allegro --out bench/results/pipeline_allegro.json
     python bench/pipeline.py --episodes 20 --conveyor 0.05 --out bench/results/pipeline_conveyor.json
     python bench/pipeline.py --episodes 20 --nudges --out bench/results/pipeline_nudges.json
 """
@@ -139,6 +140,8 @@ def main() -> None:
                         help="m/s: each object rides a conveyor across the robot's front (0: it rests on the table)")
     parser.add_argument("--nudges", action="store_true",
                         help="each object stands on a tray that nudges it at random (1.25 cm / 30 deg per 0.25 s)")
+    parser.add_argument("--hand", help="the hand on the twin (default: the graph's); its approaches and shipped "
+                        "weights come with it")
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--resume", action="store_true", help="keep the episodes already in --out, run the rest")
@@ -157,19 +160,20 @@ def main() -> None:
         moving = args.conveyor or args.nudges
         args.graph = REPO / "configs" / "graphs" / ("twin_tro_conveyor.yaml" if moving else "twin_tro_grasp.yaml")
     graph = load_graph(args.graph)
+    graph = replace(graph, hand=args.hand or graph.hand)
     model = graph.nodes.get("grasps")
     chosen = {k: v for k, v in (("model", args.model), ("checkpoint", args.checkpoint and str(args.checkpoint))) if v}
     if chosen:
         model = replace(model, params={**model.params, **chosen})
         graph = replace(graph, nodes={**graph.nodes, "grasps": model})
     checkpoint = model_checkpoint(model.params.get("model", "tro"), model.params.get("checkpoint"),
-                                  model.params.get("hand", "leap")) \
+                                  model.params.get("hand", graph.hand)) \
         if model is not None and model.cls == "planner.nodes.grasping.GraspModelNode" else None
-    record = provenance(checkpoint, graph=str(args.graph), model=model.params.get("model", "tro") if checkpoint else None,
+    record = provenance(checkpoint, graph=str(args.graph), hand=graph.hand, model=model.params.get("model", "tro") if checkpoint else None,
                         episodes=args.episodes, seed=args.seed,
                         placement=PLACEMENT, clock=graph.clock.mode, known_mesh=args.known_mesh, conveyor=args.conveyor,
                         nudges=NUDGES if args.nudges else None)
-    title = (f"{args.graph.name}{' (known mesh)' if args.known_mesh else ''}"
+    title = (f"{args.graph.name}, {graph.hand}{' (known mesh)' if args.known_mesh else ''}"
              f"{f', conveyor {100 * args.conveyor:.0f} cm/s' if args.conveyor else ''}"
              f"{', nudged 1.25 cm / 30 deg per 0.25 s' if args.nudges else ''}, seed {args.seed}")
     rows = json.loads(args.out.read_text())["episodes"] if args.resume and args.out.is_file() else []
