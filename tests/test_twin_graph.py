@@ -122,6 +122,27 @@ def test_hardware_graph_is_wired(capsys, tmp_path):
     assert "unknown hand 'nope'" in capsys.readouterr().err
 
 
+def test_the_twin_pipeline_takes_the_allegro_hand():
+    """`--hand allegro` on the twin pipeline: its grasp node loads the shipped Allegro weights and conditions on
+    the Allegro config's own approaches (its palm frame is not LEAP's)."""
+    from core.poses import pose_from_xyz_rpy
+    from core.robots.config import load_robot_config
+    from deploy.cli.common import GRAPHS
+    from planner.nodes.grasping import GraspModelNode
+    from tests.helpers import Collector
+
+    graph = replace(load_graph(GRAPHS / "twin_tro_grasp.yaml"), hand="allegro")
+    params = GraspModelNode.make_params(graph.node_params("grasps", GraspModelNode), GRAPHS / "twin_tro_grasp.yaml",
+                                        "grasps.params")
+    node = GraspModelNode(params, Collector())
+    node.start()
+    assert params.hand == "allegro" and set(node.generator.hands) >= {"allegro"}
+    expected = [pose_from_xyz_rpy(a.palm_xyz, a.palm_rpy) for a in load_robot_config("allegro", "hand").approaches]
+    leap = [pose_from_xyz_rpy(a.palm_xyz, a.palm_rpy) for a in load_robot_config("leap", "hand").approaches]
+    np.testing.assert_allclose(np.stack(node.approach_palms), np.stack(expected))
+    assert not np.allclose(np.stack(node.approach_palms)[:, :3, :3], np.stack(leap)[:, :3, :3], atol=0.1)
+
+
 def test_a_dry_run_plans_and_logs_commands_that_no_driver_receives(tmp_path):
     """The twin stands in for the drivers: it runs, reports its joints, and never gets a target; the motion
     node's commands are in the log under /dry_run."""
