@@ -3,6 +3,9 @@
 # the palmar points that touch the object in the batch's grasp held near it. The penetration term alone
 # (tro_allegro_penetration_cpu.yaml) lifted the model alone from 43.8 to 70.0 % on the harness but its
 # robust verdict with AB-TTA fell from 63.7 to 54.2 %: this run keeps the epoch the robust verdict passes most.
+# Stopped after epoch 5 (2026-12-24): at epoch 3 validation alone 51.3 %, robust verdict 25.6 %, penetration
+# 3.6 mm (the penetration term alone: 63.4 %, 0.5 mm at epoch 3), and the LEAP run with the same terms lifted
+# 42 of 50 in the twin pipeline (shipped 48); log: data/checkpoints/tro_allegro_physics_cpu_wip/log.csv.
 # Run and resume: deploy train grasp --config configs/models/tro_allegro_physics_cpu.yaml
 dataset: data/grasps
 hands: [allegro]
