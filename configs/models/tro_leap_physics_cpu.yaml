@@ -5,6 +5,10 @@
 # fingers off their contacts, and the twin pipeline fell from 48 to 43 of 50; the contact term holds them.
 # contact_weight 10, the first try: 42.2 % at epoch 3 (validation, the model alone), penetration 5.6 mm: the contact
 # term outweighed the penetration term (stopped at epoch 4; data/checkpoints/tro_leap_physics_c10_cpu_wip/log.csv).
+# Stopped after epoch 9 (2026-12-24): validation alone 80.6 / 75.6 / 67.5 % at epochs 3 / 6 / 9, penetration
+# 3.2 / 3.2 / 3.9 mm - the contact term pulls the fingers back in as training goes on; the best (epoch 3,
+# sha256 5d146725...) lifted 42 of 50 in the twin pipeline against the shipped weights' 48
+# (bench/results/pipeline_5d146725.json). The log runs to epoch 9; the trainer state kept is epoch 3's.
 # Run and resume: deploy train grasp --config configs/models/tro_leap_physics_cpu.yaml
 dataset: data/grasps
 hands: [leap]
