@@ -16,12 +16,9 @@ one won, or why none did.
 
 from __future__ import annotations
 
-import json
-import tempfile
 import time
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import placo
@@ -169,15 +166,10 @@ class WholeBodyIK:
         self.joint_names = assembly.joint_names
         self.arm_joints = assembly.arm.config.joint_names
         self.hand_joints = assembly.hand.config.joint_names
-        self.model = WholeBodyModel(assembly, config.collisions,
+        self.pairs = collision_pairs(assembly) if config.collisions else []
+        self.model = WholeBodyModel(assembly, self.pairs,
                                     _planning_urdf(assembly.urdf(visuals=False), config.table, assembly.root_link))
         self.robot = self.model.robot
-        self.pairs = collision_pairs(assembly) if config.collisions else []
-        if self.pairs:
-            with tempfile.TemporaryDirectory() as tmp:
-                path = Path(tmp) / "pairs.json"
-                path.write_text(json.dumps([list(p) for p in self.pairs]))
-                self.robot.load_collision_pairs(str(path))
         self.lower = np.array([j.lower for j in assembly.joints])
         self.upper = np.array([j.upper for j in assembly.joints])
         self.home = np.asarray(assembly.home(), dtype=float)
