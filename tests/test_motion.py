@@ -59,6 +59,17 @@ def test_ik_reaches_fk_targets(ik):
     assert ok >= 190
 
 
+def test_ik_checks_only_its_pairs_and_starts_quietly(assembly, capfd):
+    """PlaCo's default, every pair of links, it checks at the all-zero pose and prints (each neighbouring link,
+    the hand in the table) on every start of a motion node; the IK loads its pruned pairs alone."""
+    from core.robots.placo_model import WholeBodyModel
+
+    quiet = WholeBodyIK(assembly)
+    assert "self collisions" not in capfd.readouterr().out
+    assert len(quiet.pairs) > 0 and len(quiet.robot.distances()) >= len(quiet.pairs)  # each pair's geometries
+    assert len(WholeBodyModel(assembly).robot.distances()) == 0  # no pairs given: none checked
+
+
 def test_ik_reports_failure_not_a_wrong_answer(ik):
     palm = ik.forward(ik.home, [ik.assembly.palm_link])[ik.assembly.palm_link]
     far = palm.copy()
