@@ -38,8 +38,9 @@ class PhysicsTerm:
     inside the hand (summed depth past `margin`, m) and, for the palmar points that touch the object in the
     batch's own grasp, their distance to it at the estimate (summed, m). Eq. 15 alone leaves the model a few
     millimetres off its data, and a few millimetres inside the object is where the model alone fails most; the
-    penetration term alone backs the fingers off their contacts (Q1 and torque balance fall), which the contact
-    term holds."""
+    penetration term alone backs the fingers off their contacts (Q1 and torque balance fall). Neither term, nor
+    both, lifted more in the twin pipeline than Eq. 15 alone (docs/benchmarks.md, "A physics term in training"):
+    no shipped weights use them."""
 
     hand: HandModel
     clouds: torch.Tensor  # (B, N, 3) the batch's object points, object frame (m)
