@@ -178,7 +178,40 @@ def test_the_hand_clears_the_object_on_the_bringup_approach_and_not_on_one_throu
         return clearance.approach(plan, points)
 
     assert approach_gap((0.0, 0.0, 0.0)) > 0.001
-    print(approach_gap((0.0, 0.0, 0.0)), approach_gap((0.04, 0.0, 0.0)))
     assert approach_gap((0.0, 0.0, 0.0)) > approach_gap((0.04, 0.0, 0.0))
     far = clearance.at(check.ik.home[None], points + [5.0, 0.0, 0.0])
     assert far.shape == (1,) and far[0] > 3.0  # the hand at home, the object 5 m away
+
+
+def test_a_hand_that_starts_just_above_a_standing_object_rises_before_it_moves_on(check):
+    """Home hangs the fingers 14 cm over the table's near edge: the cylinder (12 cm) standing under them is 2 cm
+    below the hand. Any way on from there - straight or via the raised pre-grasp - sweeps the hand across its
+    top and knocks it over before the close; rising first (via_departure: palm straight up, then via the
+    raised pre-grasp) clears it, and the same grasp lifts it."""
+    from core.objects import surface_points
+    from core.robots.hand_model import HandModel
+    from core.safety import SafetyConfig, palm_workspace_check
+    from planner.motion.grasp_execution import plan_grasp, via_departure, via_raised_pregrasp
+    from planner.motion.object_clearance import HandObjectClearance
+    from planner.nodes.motion import MotionParams
+
+    ik, cylinder, xy = check.ik, named_object("cylinder"), (0.43, -0.04)
+    object_pose = np.eye(4)
+    object_pose[:3, 3] = [*xy, cylinder.half_height()]
+    points = surface_points(cylinder, 2000, seed=0)[0] + object_pose[:3, 3]
+    clearance = HandObjectClearance(ik, HandModel(load_assembly("leap")))
+    wrist, joints = bringup()
+    plan = plan_grasp(ik, check.palm_target(object_pose, wrist, joints), ik.home, check.config.plan)
+    assert clearance.at(plan.start[None], points)[0] < MotionParams().predict_depart_clearance
+    box = palm_workspace_check(check.assembly, SafetyConfig().workspace)
+    via = via_raised_pregrasp(plan, ik.joint_names, box, ik.clearance)
+    departing = via_departure(plan, ik, check.config.plan, box, ik.clearance)
+    assert [name for name, _, _ in departing.legs()][:4] == ["depart", "via", "pregrasp", "reach"]
+    palm = ik.assembly.palm_link
+    up = ik.forward(departing.depart, [palm])[palm] @ np.linalg.inv(ik.forward(plan.start, [palm])[palm])
+    assert np.allclose(up[:3, :3], np.eye(3), atol=1e-2) and up[:3, 3] == pytest.approx([0, 0, check.config.plan.depart_height], abs=2e-3)
+    assert clearance.approach(departing, points) > 0.03 > 0.0 > clearance.approach(via, points)
+    knocked = check(cylinder, wrist, joints, place_xy=xy, yaws=(0.0,), plan=via)
+    assert not knocked.success and knocked.approach_tilt > np.radians(45), knocked
+    lifted = check(cylinder, wrist, joints, place_xy=xy, yaws=(0.0,), plan=departing)
+    assert lifted.success and lifted.approach_pushed < 0.002 and lifted.phases[:4] == ("approach",) * 3 + ("grasp",), lifted

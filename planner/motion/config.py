@@ -16,6 +16,9 @@ class GraspPlanConfig:
     squeeze: float = 0.5
     """rad beyond the grasp joints, flexing the fingers further (the finger-flexion joints only)."""
     lift_height: float = 0.10
+    depart_height: float = 0.10
+    """m: a hand that starts near the object first rises this far, palm straight up, before it heads for the
+    raised pre-grasp (planner.motion.grasp_execution.via_departure)."""
 
 
 

@@ -56,14 +56,21 @@ class GraspPlan:
     approach_via: np.ndarray | None = None
     """Passed on the way to the pre-grasp when the straight path there is not clear (the retreat pose: the
     pre-grasp raised by the lift height); None: straight to the pre-grasp."""
+    depart: np.ndarray | None = None
+    """Passed first when the hand starts near the object (the start with the palm raised by the depart height,
+    straight up): the way on from there is clear of it; None: on from the start."""
+
+    def approach_waypoints(self) -> list[tuple[str, np.ndarray]]:
+        """(name, configuration) the approach passes through in order, the pre-grasp last."""
+        named = (("depart", self.depart), ("via", self.approach_via), ("pregrasp", self.pregrasp))
+        return [(name, q) for name, q in named if q is not None]
 
     def legs(self) -> list[tuple[str, np.ndarray, np.ndarray]]:
         """The straight joint-space segments the attempt moves along (phase-synchronised trajectories), named by
         where they end, the return to the start after a failure included."""
-        approach = [self.start, self.pregrasp] if self.approach_via is None else [self.start, self.approach_via, self.pregrasp]
-        names = ["pregrasp"] if self.approach_via is None else ["via", "pregrasp"]
-        points = approach + [self.reach, self.closed, self.lift, self.retreat, self.start]
-        names += ["reach", "closed", "lift", "retreat", "return"]
+        names, approach = zip(*self.approach_waypoints())
+        points = [self.start, *approach, self.reach, self.closed, self.lift, self.retreat, self.start]
+        names = [*names, "reach", "closed", "lift", "retreat", "return"]
         return [(name, a, b) for name, a, b in zip(names, points[:-1], points[1:])]
 
 
@@ -164,6 +171,24 @@ def via_raised_pregrasp(plan: GraspPlan, joint_names, check, clearance=None) -> 
     return None if blocked_leg(via, joint_names, check, clearance) else via
 
 
+def via_departure(plan: GraspPlan, ik: WholeBodyIK, config: GraspPlanConfig, check, clearance=None) -> GraspPlan | None:
+    """The plan leaving its start palm straight up by the depart height, then via the raised pre-grasp down
+    to the pre-grasp: for a hand that starts so near the object that any way on from the start brushes it.
+    None when the raised start has no IK solution or that path is blocked."""
+    if plan.depart is not None:
+        return None
+    hand_idx = [ik.joint_names.index(n) for n in ik.hand_joints]
+    palm = ik.forward(plan.start, [ik.assembly.palm_link])[ik.assembly.palm_link].copy()
+    palm[2, 3] += config.depart_height
+    solve = ik.solve(hand_target(ik, palm, plan.start[hand_idx]), plan.start)
+    if not solve.converged:
+        return None
+    depart = solve.joints.copy()
+    depart[hand_idx] = plan.start[hand_idx]
+    departing = replace(plan, depart=depart, approach_via=plan.retreat)
+    return None if blocked_leg(departing, ik.joint_names, check, clearance) else departing
+
+
 def with_clear_path(plan: GraspPlan, joint_names, check, clearance=None) -> tuple[GraspPlan, str]:
     """The plan itself when its path is clear; else the approach via the raised pre-grasp when that one is;
     else the plan and why its path is not (the first blocked leg)."""
@@ -258,8 +283,8 @@ class GraspExecutor:
         self._slipping_since: float | None = None
         self._object_start: float | None = None
         self._reported = 0
-        self._via = False
-        """Heading for the plan's approach_via (then down to the pre-grasp)."""
+        self._waypoints: list[str] = []
+        """The plan's approach waypoints (GraspPlan.approach_waypoints) still to reach, the one headed for first."""
         self._within_since: float | None = None
         """Following: since when the arm has been within arm_tolerance of its moving target."""
         self._blocked_reach = False
@@ -313,14 +338,17 @@ class GraspExecutor:
         else:
             self._go(now, Phase.RETREAT, reason, self.plan.retreat)
 
+    def _waypoint(self, name: str) -> np.ndarray:
+        return dict(self.plan.approach_waypoints())[name]
+
     def start(self, now: float, object_height: float | None = None) -> None:
         self._object_start = object_height
-        if self.plan.approach_via is not None:
-            self._via = True
-            self._go(now, Phase.APPROACH, "start: above the pre-grasp (the straight path is blocked or brushes the object)",
-                     self.plan.approach_via)
-        else:
-            self._go(now, Phase.APPROACH, "start: to the pre-grasp", self.plan.pregrasp)
+        self._waypoints = [name for name, _ in self.plan.approach_waypoints()]
+        first = self._waypoints[0]
+        why = {"depart": "start: up from the object first (the hand starts near it)",
+               "via": "start: above the pre-grasp (the straight path is blocked or brushes the object)",
+               "pregrasp": "start: to the pre-grasp"}[first]
+        self._go(now, Phase.APPROACH, why, self._waypoint(first))
 
     def retarget(self, plan: GraspPlan, rates: dict[str, np.ndarray] | None = None) -> None:
         """The plan moved with the object (planner.motion.moving_target.FollowedPlan): the trajectory heads for
@@ -331,7 +359,9 @@ class GraspExecutor:
         self.plan = plan
         speed = 1.0
         if self.phase == Phase.APPROACH:
-            name = "approach_via" if self._via else "pregrasp"
+            if self._waypoints[0] == "depart":  # rising from the start: not with the object
+                return
+            name = "approach_via" if self._waypoints[0] == "via" else "pregrasp"
             target = getattr(plan, name)
         elif self.phase == Phase.GRASP:
             name, target = "reach", plan.reach
@@ -352,10 +382,10 @@ class GraspExecutor:
         it has one and the arm has not yet passed the old one's. A failed attempt still returns to the start."""
         if self.phase != Phase.APPROACH:
             raise RuntimeError(f"a grasp is switched only during the approach, not in {self.phase.value}")
-        self.plan = replace(plan, start=self.plan.start)
+        self.plan = replace(plan, start=self.plan.start, depart=self.plan.depart)
         self._closing = self.plan.closed.copy()
-        self._via = self._via and plan.approach_via is not None
-        self.trajectory.set_target(self.plan.approach_via if self._via else self.plan.pregrasp)
+        self._waypoints = [name for name, _ in self.plan.approach_waypoints() if name in self._waypoints]
+        self.trajectory.set_target(self._waypoint(self._waypoints[0]))
 
     def _arrived(self, measured: np.ndarray, now: float) -> bool:
         s = self.trajectory.state
@@ -400,9 +430,10 @@ class GraspExecutor:
                 self._fail(now, "timeout", f"{self.phase.value} timed out after {elapsed:.1f} s")
             return state.position
         if self.phase == Phase.APPROACH and self._arrived(measured, now):
-            if self._via:
-                self._via = False
-                self._go(now, Phase.APPROACH, "above the pre-grasp: down to it", self.plan.pregrasp)
+            reached = self._waypoints.pop(0)
+            if self._waypoints:
+                why = {"depart": "up from the object: on", "via": "above the pre-grasp: down to it"}[reached]
+                self._go(now, Phase.APPROACH, why, self._waypoint(self._waypoints[0]))
             else:
                 self._go(now, Phase.GRASP, "at the pre-grasp", self.plan.reach)
         elif self.phase == Phase.GRASP and self._arrived(measured, now):

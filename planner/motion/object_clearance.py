@@ -12,7 +12,7 @@ import torch
 
 from planner.motion.grasp_execution import GraspPlan
 
-APPROACH_LEGS = ("via", "pregrasp")
+APPROACH_LEGS = ("depart", "via", "pregrasp")
 """GraspPlan.legs() that carry the open hand towards the pre-grasp (the next leg moves in to the grasp, and
 is meant to reach the object)."""
 

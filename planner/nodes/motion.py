@@ -63,6 +63,11 @@ class MotionParams:
     pre-grasp, and skipped when that passes as close. On the failed episodes' attempts the hand passed the
     solid by -9.4 to 0.1 mm where it knocked the real object over before the close (6 of 6), by 1.5 to 8.7 mm
     where it did not (4 of 4): the pre-grasp's open fingers are meant to be near the object."""
+    predict_depart_clearance: float = 0.03
+    """m: a hand that starts nearer the completed solid than this (home's fingers hang 14 cm over the table's
+    near edge; a standing bottle there is 1 cm below them) first rises palm up by the plan's depart height
+    (planner.motion.grasp_execution.via_departure), then comes via the raised pre-grasp: the first sideways
+    move from just above it knocked the bottle over, its solid passed by a few millimetres."""
     predict_sets: int = 2
     """Candidate sets in a row without a predicted hold before executing the closest anyway (each set is a new
     sampling; an attempt predicted to fail knocks the object over as often as not)."""
@@ -376,11 +381,17 @@ class MotionNode(Node):
             return
 
     def _clear_of_object(self, plan, solid: np.ndarray):
-        """(plan, "") with the plan, or the plan approached from above its pre-grasp, whose open hand passes the
-        completed solid's points by predict_approach_clearance on its way to the pre-grasp; else (plan, why)."""
-        from planner.motion.grasp_execution import via_raised_pregrasp
+        """(plan, "") with the plan - rising first from a start near the solid, or approached from above its
+        pre-grasp - whose open hand passes the completed solid's points by predict_approach_clearance on its
+        way to the pre-grasp; else (plan, why)."""
+        from planner.motion.grasp_execution import via_departure, via_raised_pregrasp
 
-        limit = self.params.predict_approach_clearance
+        p = self.params
+        limit = p.predict_approach_clearance
+        if self.object_clearance.at(plan.start[None], solid)[0] < p.predict_depart_clearance:
+            departing = via_departure(plan, self.ik, p.plan, self.guard.workspace, self.ik.clearance)
+            if departing is not None and self.object_clearance.approach(departing, solid) >= limit:
+                return departing, ""
         gap = self.object_clearance.approach(plan, solid)
         if gap >= limit:
             return plan, ""
