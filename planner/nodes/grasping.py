@@ -126,7 +126,8 @@ class GraspModelParams:
     --complete refine), but in the twin pipeline it lifts fewer: 42 of the 50 placements against 44 with the
     view alone, the same weights on the same machine (bench/results/pipeline_complete_view_e65e5bd.json,
     pipeline_073f43e.json; with the weights before, 15 of the first 18 against 18: boxes, whose generous
-    mirrored back pushes the fingers off them)."""
+    mirrored back pushes the fingers off them); with the shipped weights, 46 against 48
+    (pipeline_complete_view_52c6dc94.json)."""
     camera_frame: str = "camera_depth_optical_frame"
     """The camera's frame in the tf input (complete_view mirrors the view across its line of sight)."""
 
