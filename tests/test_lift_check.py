@@ -191,7 +191,7 @@ def test_a_hand_that_starts_just_above_a_standing_object_rises_before_it_moves_o
     from core.objects import surface_points
     from core.robots.hand_model import HandModel
     from core.safety import SafetyConfig, palm_workspace_check
-    from planner.motion.grasp_execution import plan_grasp, via_departure, via_raised_pregrasp
+    from planner.motion.grasp_execution import departure, plan_grasp, via_departure, via_raised_pregrasp
     from planner.motion.object_clearance import HandObjectClearance
     from planner.nodes.motion import MotionParams
 
@@ -205,7 +205,7 @@ def test_a_hand_that_starts_just_above_a_standing_object_rises_before_it_moves_o
     assert clearance.at(plan.start[None], points)[0] < MotionParams().predict_depart_clearance
     box = palm_workspace_check(check.assembly, SafetyConfig().workspace)
     via = via_raised_pregrasp(plan, ik.joint_names, box, ik.clearance)
-    departing = via_departure(plan, ik, check.config.plan, box, ik.clearance)
+    departing = via_departure(plan, departure(ik, plan.start, check.config.plan), ik.joint_names, box, ik.clearance)
     assert [name for name, _, _ in departing.legs()][:4] == ["depart", "via", "pregrasp", "reach"]
     palm = ik.assembly.palm_link
     up = ik.forward(departing.depart, [palm])[palm] @ np.linalg.inv(ik.forward(plan.start, [palm])[palm])

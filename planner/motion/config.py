@@ -18,7 +18,7 @@ class GraspPlanConfig:
     lift_height: float = 0.10
     depart_height: float = 0.10
     """m: a hand that starts near the object first rises this far, palm straight up, before it heads for the
-    raised pre-grasp (planner.motion.grasp_execution.via_departure)."""
+    raised pre-grasp (planner.motion.grasp_execution.departure, via_departure)."""
 
 
 

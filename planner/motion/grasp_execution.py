@@ -171,22 +171,28 @@ def via_raised_pregrasp(plan: GraspPlan, joint_names, check, clearance=None) -> 
     return None if blocked_leg(via, joint_names, check, clearance) else via
 
 
-def via_departure(plan: GraspPlan, ik: WholeBodyIK, config: GraspPlanConfig, check, clearance=None) -> GraspPlan | None:
-    """The plan leaving its start palm straight up by the depart height, then via the raised pre-grasp down
-    to the pre-grasp: for a hand that starts so near the object that any way on from the start brushes it.
-    None when the raised start has no IK solution or that path is blocked."""
-    if plan.depart is not None:
-        return None
+def departure(ik: WholeBodyIK, start: np.ndarray, config: GraspPlanConfig) -> np.ndarray | None:
+    """`start` with the palm raised straight up by the depart height, the hand as it is; None when the IK finds
+    no such configuration."""
     hand_idx = [ik.joint_names.index(n) for n in ik.hand_joints]
-    palm = ik.forward(plan.start, [ik.assembly.palm_link])[ik.assembly.palm_link].copy()
+    palm = ik.forward(start, [ik.assembly.palm_link])[ik.assembly.palm_link].copy()
     palm[2, 3] += config.depart_height
-    solve = ik.solve(hand_target(ik, palm, plan.start[hand_idx]), plan.start)
+    solve = ik.solve(hand_target(ik, palm, start[hand_idx]), start)
     if not solve.converged:
         return None
     depart = solve.joints.copy()
-    depart[hand_idx] = plan.start[hand_idx]
+    depart[hand_idx] = start[hand_idx]
+    return depart
+
+
+def via_departure(plan: GraspPlan, depart: np.ndarray, joint_names, check, clearance=None) -> GraspPlan | None:
+    """The plan leaving its start by `depart` (`departure` of its start), then via the raised pre-grasp down to
+    the pre-grasp: for a hand that starts so near the object that any way on from the start brushes it. None
+    when the plan already departs or that path is blocked."""
+    if plan.depart is not None:
+        return None
     departing = replace(plan, depart=depart, approach_via=plan.retreat)
-    return None if blocked_leg(departing, ik.joint_names, check, clearance) else departing
+    return None if blocked_leg(departing, joint_names, check, clearance) else departing
 
 
 def with_clear_path(plan: GraspPlan, joint_names, check, clearance=None) -> tuple[GraspPlan, str]:

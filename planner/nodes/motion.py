@@ -224,7 +224,7 @@ class MotionNode(Node):
         for r in ranked:
             self.io.report(Level.INFO, "grasp_ranking", f"candidate {r.index}: score {r.score:.3f}: {r.why}")
         why = Counter(r.why.split(":")[1].strip() if r.why.startswith("infeasible") else "" for r in ranked)
-        chosen = self._choose(self._plannable(ranked, targets, q, p.plan, why), grasps, why)
+        chosen = self._choose(self._plannable(ranked, targets, q, p.plan, why), grasps, why, q)
         if chosen == "wait":
             return
         if chosen is not None:
@@ -278,7 +278,7 @@ class MotionNode(Node):
                 continue
             yield r, plan
 
-    def _choose(self, plannable, grasps: GraspCandidates, why):
+    def _choose(self, plannable, grasps: GraspCandidates, why, q: np.ndarray):
         """The first plannable candidate; with predict_lift, the first whose lift simulated on the completed
         solid holds (at most predict_limit simulated), else "wait" for the next set, and after predict_sets
         sets the one whose simulation came closest. None: nothing plannable (the reasons counted in `why`)."""
@@ -298,12 +298,13 @@ class MotionNode(Node):
         else:
             self.predictor.set_parts(view_parts(self.cloud, self.camera))
         solid = completed_points(self.cloud, self.camera)
+        depart = self._departure(q, solid)
         closest, tried, start = None, 0, time.perf_counter()
         for r, plan in plannable:
             if tried >= self.params.predict_limit:
                 break
             k = r.index
-            plan, brush = self._clear_of_object(plan, solid)
+            plan, brush = self._clear_of_object(plan, solid, depart)
             if brush:
                 self.io.report(Level.INFO, "lift_prediction", f"candidate {k}: {brush}: not simulated")
                 why["brushes the object"] += 1
@@ -380,16 +381,25 @@ class MotionNode(Node):
                                                          "the newest update of the executed grasp")
             return
 
-    def _clear_of_object(self, plan, solid: np.ndarray):
-        """(plan, "") with the plan - rising first from a start near the solid, or approached from above its
-        pre-grasp - whose open hand passes the completed solid's points by predict_approach_clearance on its
+    def _departure(self, q: np.ndarray, solid: np.ndarray) -> np.ndarray | None:
+        """Where a hand that starts at `q` nearer the completed solid than predict_depart_clearance first rises
+        to (planner.motion.grasp_execution.departure); None when it starts clear of it (or cannot rise). The
+        same for every candidate of a set: they all start where the arm is."""
+        from planner.motion.grasp_execution import departure
+
+        if self.object_clearance.at(q[None], solid)[0] >= self.params.predict_depart_clearance:
+            return None
+        return departure(self.ik, q, self.params.plan)
+
+    def _clear_of_object(self, plan, solid: np.ndarray, depart: np.ndarray | None):
+        """(plan, "") with the plan - rising first to `depart` (a start near the solid), or approached from above
+        its pre-grasp - whose open hand passes the completed solid's points by predict_approach_clearance on its
         way to the pre-grasp; else (plan, why)."""
         from planner.motion.grasp_execution import via_departure, via_raised_pregrasp
 
-        p = self.params
-        limit = p.predict_approach_clearance
-        if self.object_clearance.at(plan.start[None], solid)[0] < p.predict_depart_clearance:
-            departing = via_departure(plan, self.ik, p.plan, self.guard.workspace, self.ik.clearance)
+        limit = self.params.predict_approach_clearance
+        if depart is not None:
+            departing = via_departure(plan, depart, self.ik.joint_names, self.guard.workspace, self.ik.clearance)
             if departing is not None and self.object_clearance.approach(departing, solid) >= limit:
                 return departing, ""
         gap = self.object_clearance.approach(plan, solid)
