@@ -202,6 +202,29 @@ def dry_run(graph: GraphConfig) -> GraphConfig:
     return replace(graph, nodes=nodes)
 
 
+BRINGUP_GRASP_CLASS = "planner.nodes.grasping.ScriptedGraspNode"
+
+
+def bringup(graph: GraphConfig) -> GraphConfig:
+    """The graph with every grasp generator (a node publishing GraspCandidates) replaced by the hand config's
+    bring-up grasp in the tracked object's frame, on the same topic: the first supervised grasp on new
+    hardware is one its operator can predict. Everything else (perception, the lift prediction, execution,
+    the drivers) runs as the graph says."""
+    nodes, replaced = {}, []
+    for name, spec in graph.nodes.items():
+        outputs = node_class(spec.cls).outputs
+        grasps = [p for p in spec.publishes if outputs[p].__name__ == "GraspCandidates"]
+        if grasps:
+            spec = NodeSpec(BRINGUP_GRASP_CLASS, publishes={"grasps": spec.publishes[grasps[0]]}, rate_hz=1.0,
+                            process=spec.process, host=spec.host)
+            replaced.append(name)
+        nodes[name] = spec
+    if not replaced:
+        raise ValueError(f"graph {graph.name}: no node publishes grasp candidates, so there is no grasp model "
+                         "for --bringup to replace")
+    return replace(graph, nodes=nodes)
+
+
 def graph_to_json(graph: GraphConfig) -> str:
     return json.dumps(dataclasses.asdict(graph), indent=1)
 

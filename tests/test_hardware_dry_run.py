@@ -1,7 +1,8 @@
 """`deploy run --dry-run` on the hardware graph, every device behind its protocol-level fake or its client
 library's stand-in: the LEAP hand on a fake Dynamixel bus (pty), the xArm behind the SDK's stand-in, the
-RealSense behind pyrealsense2's; perception, the grasp and the planner run, the drivers connect and report,
-and no motion command reaches a driver - the log holds what would have been sent."""
+RealSense behind pyrealsense2's; perception, the shipped grasp model, the lift prediction and the planner run,
+the drivers connect and report, and no motion command reaches a driver - the log holds what would have been
+sent."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import numpy as np
 import yaml
 
 from deploy.cli import main as deploy
-from deploy.mcap_log import read_log
+from deploy.mcap_log import read_log, status_events
 from drivers.fake_dynamixel import FakeDynamixelBus
 
 GRAPH = Path(__file__).resolve().parents[1] / "configs" / "graphs" / "grasp_xarm7_leap.yaml"
@@ -22,6 +23,7 @@ def test_a_hardware_dry_run_plans_on_the_fakes_and_moves_nothing(tmp_path, capsy
     spec["hosts"] = {"local": {"listen": ["private"]}}  # not the lab's fixed socket: a real run may hold it
     # on a loaded 2-core machine: the motion node's start-up (IK, collision model), a 100 Hz driver's heartbeat
     spec["startup_timeout_s"], spec["heartbeat_timeout_s"] = 90.0, 10.0
+    spec["nodes"]["motion"]["params"]["end_run"] = False  # the verdict comes only from a moving arm: run on
     spec["nodes"]["arm"]["class"] = "tests.graph_nodes.XArmNodeOnFakeController"
     spec["nodes"]["camera"]["class"] = "tests.graph_nodes.RealSenseNodeOnFakeCamera"
     log_path = tmp_path / "dry.mcap"
@@ -29,13 +31,19 @@ def test_a_hardware_dry_run_plans_on_the_fakes_and_moves_nothing(tmp_path, capsy
         spec["nodes"]["hand"]["params"]["driver"]["port"] = bus.port
         graph = tmp_path / "lab_on_fakes.yaml"
         graph.write_text(yaml.safe_dump(spec))
-        assert deploy(["run", "--graph", str(graph), "--dry-run", "--duration", "15", "--log", str(log_path)]) == 0
+        assert deploy(["run", "--graph", str(graph), "--dry-run", "--duration", "40", "--log", str(log_path)]) == 0
     assert "no driver receives them" in capsys.readouterr().out
     log = read_log(log_path)
     assert not log.topic("/arm/targets") and not log.topic("/hand/targets")  # nothing reached a driver
     planned = [log.decode(m).position for m in log.topic("/dry_run/arm/targets")]
-    assert len(planned) > 50 and np.abs(planned[-1] - planned[0]).max() > 0.05  # the approach was planned
+    assert len(planned) > 50 and np.abs(np.array(planned) - planned[0]).max() > 0.05  # the approach was planned
     for topic in ("/arm/state", "/hand/state"):  # the drivers read and reported, and nothing moved
         states = [log.decode(m).position for m in log.topic(topic)]
         assert len(states) > 50 and np.abs(states[-1] - states[0]).max() < 0.01, topic
     assert log.topic("/object/pose")  # perception found the box in the fake camera's depth
+    assert log.topic("/grasp/candidates")  # the model proposed grasps on its points
+    events = [e for e in status_events(log) if e.node == "motion"]
+    predicted = [e.message for e in events if e.event in ("lift_prediction", "lift_predicted")]
+    # the lift was simulated on the solid completed from the camera's view: the motion node found the camera
+    assert predicted and not any("no object cloud or camera pose" in m for m in predicted), predicted
+    assert any(e.event == "grasp_selected" for e in events)

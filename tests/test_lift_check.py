@@ -28,6 +28,23 @@ def test_the_bringup_grasp_lifts_the_cylinder(check):
     assert result.held_with, result
 
 
+def test_the_lift_check_runs_at_the_xarms_control_rate():
+    """The hardware graph's motion node cycles at the xArm's 100 Hz: the world steps its physics a whole number
+    of times per cycle, so the drivers' velocity guard sees the cycle the trajectory was planned for (at 240 Hz
+    physics a 10 ms cycle rounded to 8.3 ms, and every approach faulted at 1.8 rad/s); a world asked for a
+    cycle its physics cannot step says so."""
+    from planner.motion.lift_check import LiftCheckConfig
+
+    assembly = load_assembly("leap", "xarm7")
+    wrist, joints = bringup()
+    worlds = TwinGraspWorlds(assembly, control_hz=100.0)
+    result = LiftCheck(assembly, worlds, LiftCheckConfig(control_hz=100.0))(named_object("cylinder"), wrist, joints)
+    assert result.success and result.outcome == "lifted" and result.rise > 0.08, result
+    world = TwinGraspWorlds(assembly)(named_object("cylinder"), (0.5, 0.0), 0.0)
+    with pytest.raises(ValueError, match="not a whole number"):
+        world.step(0.01)
+
+
 def test_an_approach_that_runs_into_the_object_is_seen_before_the_close(check):
     wrist, joints = bringup((0.03, 0.0, 0.0))  # the palm's target 3 cm into the cylinder: the hand shoves it on the way in
     result = check(named_object("cylinder"), wrist, joints)

@@ -10,7 +10,7 @@ import pytest
 
 from core.config_loader import ConfigError
 from deploy.cli import main as deploy
-from deploy.cli.common import TWIN_GRAPH
+from deploy.cli.common import GRAPHS, TWIN_GRAPH
 from deploy.episodes import run_episode
 from deploy.graph import load_graph
 from deploy.mcap_log import read_log, status_events, summarise
@@ -19,7 +19,7 @@ from deploy.mcap_log import read_log, status_events, summarise
 def test_twin_graph_grasps_and_lifts_the_same_way_every_time(tmp_path):
     """In lockstep the episode is reproducible: run twice, the same phases at the same simulated times and
     the object on the same trajectory (within 1 mm; in practice identical)."""
-    runs = [run_episode(load_graph(TWIN_GRAPH), tmp_path / f"run{k}.mcap") for k in range(2)]
+    runs = [run_episode(load_graph(GRAPHS / "twin_scripted_grasp.yaml"), tmp_path / f"run{k}.mcap") for k in range(2)]
     phases = [[(e.stamp_ns, e.event) for e in r.result.events if e.node == "motion"] for r in runs]
     assert phases[0] == phases[1] and runs[0].verdict == runs[1].verdict
     logs = [read_log(tmp_path / f"run{k}.mcap") for k in range(2)]
@@ -122,6 +122,45 @@ def test_hardware_graph_is_wired(capsys, tmp_path):
     assert "unknown hand 'nope'" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("hand", ["leap", "allegro"])
+def test_the_hardware_graph_runs_the_pipeline_the_twin_measures(hand):
+    """`deploy run --robot xarm7 --hand H` plans as `deploy run --twin` (bench/pipeline.py's graph) does:
+    perception, the grasp model and the motion node with the same classes, params and inputs; only what the
+    clock and the camera dictate differs (the twin's 120 Hz state, its camera's frame name)."""
+    from deploy.graph import node_class
+
+    twin = replace(load_graph(TWIN_GRAPH), hand=hand)
+    lab = load_graph(GRAPHS / f"grasp_xarm7_{hand}.yaml")
+    assert lab.hand == hand
+    clocked = {"control_hz": (120, 100), "camera_frame": (None, "camera_color_optical_frame")}
+    for node in ("perception", "grasps", "motion"):
+        a, b = twin.nodes[node], lab.nodes[node]
+        assert a.cls == b.cls and set(a.subscribes) == set(b.subscribes), node
+        pa, pb = (g.node_params(node, node_class(a.cls)) for g in (twin, lab))
+        for key, (on_twin, on_lab) in clocked.items():
+            if key in pa or key in pb:
+                assert (pa.pop(key, None), pb.pop(key, None)) == (on_twin, on_lab), (node, key)
+        assert pa == pb, node
+
+
+def test_bringup_puts_the_hand_configs_grasp_in_place_of_the_model(tmp_path):
+    """`deploy run --bringup`: the grasp model's node becomes the scripted bring-up grasp on the same topic,
+    everything else as the graph says; a graph with no grasp model is refused by name."""
+    from deploy.graph import bringup, validate
+    from planner.nodes.grasping import ScriptedGraspNode
+
+    lab = load_graph(GRAPHS / "grasp_xarm7_allegro.yaml")
+    first = bringup(lab)
+    validate(first, GRAPHS / "grasp_xarm7_allegro.yaml")
+    grasps = first.nodes["grasps"]
+    assert grasps.cls == "planner.nodes.grasping.ScriptedGraspNode" and not grasps.subscribes
+    assert grasps.publishes == lab.nodes["grasps"].publishes and grasps.rate_hz > 0
+    assert {n: s for n, s in first.nodes.items() if n != "grasps"} == {n: s for n, s in lab.nodes.items() if n != "grasps"}
+    assert first.node_params("grasps", ScriptedGraspNode)["hand"] == "allegro"
+    with pytest.raises(ValueError, match="no node publishes grasp candidates"):
+        bringup(load_graph(GRAPHS / "bus_probe.yaml"))
+
+
 def test_the_twin_pipeline_takes_the_allegro_hand():
     """`--hand allegro` on the twin pipeline: its grasp node loads the shipped Allegro weights and conditions on
     the Allegro config's own approaches (its palm frame is not LEAP's)."""
@@ -145,14 +184,14 @@ def test_the_twin_pipeline_takes_the_allegro_hand():
 
 def test_a_dry_run_plans_and_logs_commands_that_no_driver_receives(tmp_path):
     """The twin stands in for the drivers: it runs, reports its joints, and never gets a target; the motion
-    node's commands are in the log under /dry_run."""
+    node's commands (planned for the bring-up grasp: quick to plan) are in the log under /dry_run."""
     import numpy as np
 
     from deploy.cli import main as deploy
     from deploy.mcap_log import read_log
 
     log_path = tmp_path / "dry.mcap"
-    assert deploy(["run", "--twin", "--dry-run", "--duration", "4", "--log", str(log_path)]) == 0
+    assert deploy(["run", "--twin", "--bringup", "--dry-run", "--duration", "4", "--log", str(log_path)]) == 0
     log = read_log(log_path)
     assert not log.topic("/arm/targets") and not log.topic("/hand/targets")
     planned = [log.decode(m).position for m in log.topic("/dry_run/arm/targets")]

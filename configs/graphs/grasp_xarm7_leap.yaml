@@ -1,8 +1,9 @@
 # Lab hardware: xArm7 + LEAP hand + RealSense D4xx.
 #   deploy run --robot xarm7 --hand leap          (this graph; edit ip, port, serial, extrinsic first)
 #   deploy drivers check --arm xarm7 --ip ...  /  --hand leap --port ...   (read the devices, move nothing)
-# Bring-up grasp: the LEAP config's bringup_grasp in the tracked object's frame (ScriptedGraspNode);
-# the T(R,O) node replaces `grasps` once the model is shipped.
+# The pipeline the twin measures (twin_tro_grasp.yaml): depth -> perception -> T(R,O) + AB-TTA -> whole-body IK
+# ranking -> lift prediction -> execution. `--bringup`: the LEAP config's bringup_grasp in the tracked object's
+# frame replaces the model (the first supervised grasp, docs/bringup.md).
 name: grasp_xarm7_leap
 robot: xarm7   # set once: every node with a robot or hand param gets these
 hand: leap
@@ -40,16 +41,28 @@ nodes:
       hand_state: /hand/state
     publishes: {track: /object/track, object_pose: /object/pose, object_cloud: /object/cloud}
   grasps:
-    class: planner.nodes.grasping.ScriptedGraspNode
-    rate_hz: 1
+    class: planner.nodes.grasping.GraspModelNode   # the shipped T(R,O) weights for the graph's hand
+    heartbeat_timeout_s: 30.0   # a sampling run on a CPU takes seconds
+    # as on the twin (twin_tro_grasp.yaml, what bench/pipeline.py measures): the first update conditioned on the
+    # hand config's approaches from the robot's side, then each on the previous best grasp (the closed loop)
+    params: {count: 16, closed_loop: true, approach: true, period_s: 1.0}
+    subscribes: {track: /object/track}
     publishes: {grasps: /grasp/candidates}
   motion:
     class: planner.nodes.motion.MotionNode
-    heartbeat_timeout_s: 10.0
-    params: {control_hz: 100, object_frame: object}
+    # ranking solves IK for every candidate, and predicting lifts simulates up to predict_limit of them in the
+    # same callback (about a second each on one core); the drivers hold meanwhile (nothing is moving)
+    heartbeat_timeout_s: 120.0
+    # predict_lift: a candidate is executed only if its lift, simulated on the solid completed from the camera's
+    # view, holds; a hand that starts just above the object rises first (docs/motion.md)
+    params: {control_hz: 100, object_frame: object, attempts: 3, predict_lift: true, predict_sets: 3,
+             camera_frame: camera_color_optical_frame,   # the RealSense node's frame (the twin's: depth)
+             end_run: true}   # the run ends at the verdict
     subscribes:
-      arm_state: {topic: /arm/state, queue: fifo, depth: 10}
       hand_state: /hand/state
+      tf: /tf
+      object_cloud: /object/cloud
       grasps: /grasp/candidates
       object_pose: /object/pose
+      arm_state: {topic: /arm/state, queue: fifo, depth: 10}   # every state is a control cycle
     publishes: {arm_targets: /arm/targets, hand_targets: /hand/targets}

@@ -11,7 +11,8 @@ REPO = Path(__file__).resolve().parents[2]
 
 DEFAULT_DATASET = REPO / "data" / "grasps"
 GRAPHS = REPO / "configs" / "graphs"
-TWIN_GRAPH = GRAPHS / "twin_scripted_grasp.yaml"
+TWIN_GRAPH = GRAPHS / "twin_tro_grasp.yaml"
+"""`deploy run --twin`: the hardware graphs' pipeline (perception, T(R,O), lift prediction, execution) on the twin."""
 
 
 def add_robot_args(parser: argparse.ArgumentParser) -> None:

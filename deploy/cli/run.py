@@ -22,7 +22,7 @@ def cmd_run(args) -> int:
     import tempfile
     from dataclasses import replace
 
-    from deploy.graph import DRY_RUN_PREFIX, dry_run, load_graph, node_class, validate
+    from deploy.graph import DRY_RUN_PREFIX, bringup, dry_run, load_graph, node_class, validate
     from deploy.launcher import ProcessLauncher
     from deploy.live_view import live_view_spec
     from deploy.preflight import format_checks, graph_checks, needs_hardware
@@ -42,6 +42,10 @@ def cmd_run(args) -> int:
             source = args.graph or TWIN_GRAPH
             graph = load_graph(source)
             graph = replace(graph, robot=args.robot or graph.robot, hand=args.hand or graph.hand)
+            if args.bringup:
+                graph = bringup(graph)
+                print(f"bring-up: the {graph.hand or 'hand'} config's bringup_grasp, in the tracked object's frame, "
+                      "replaces the grasp model")
             if args.dry_run:
                 graph = dry_run(graph)
                 print(f"dry run: joint commands go to {DRY_RUN_PREFIX}/..., no driver receives them")
@@ -176,7 +180,11 @@ def add_commands(sub) -> None:
     """The `run`, `doctor`, `estop` commands."""
     run = sub.add_parser("run", help="launch a node graph (one OS process per node group), recorded to MCAP")
     run.add_argument("--graph", type=Path, help="graph YAML (configs/graphs/); default with --twin: the twin graph")
-    run.add_argument("--twin", action="store_true", help="the SAPIEN digital twin instead of the hardware")
+    run.add_argument("--twin", action="store_true",
+                     help="the SAPIEN digital twin instead of the hardware (configs/graphs/twin_tro_grasp.yaml)")
+    run.add_argument("--bringup", action="store_true",
+                     help="the hand config's bring-up grasp instead of the grasp model: a first supervised grasp "
+                          "that moves as its operator expects")
     run.add_argument("--robot", default=None, help="the graph's arm, for every node (default: the graph's own)")
     run.add_argument("--hand", default=None, help="the graph's hand, for every node (default: the graph's own)")
     run.add_argument("--log", type=Path, help="MCAP path (default: runs/logs/run_<time>.mcap)")

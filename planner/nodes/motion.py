@@ -142,7 +142,7 @@ class MotionNode(Node):
             from core.robots.hand_model import HandModel
             from planner.motion.object_clearance import HandObjectClearance
 
-            self.predictor = LiftPrediction(self.assembly, TwinGraspWorlds(self.assembly),
+            self.predictor = LiftPrediction(self.assembly, TwinGraspWorlds(self.assembly, control_hz=p.control_hz),
                                             LiftCheckConfig(control_hz=p.control_hz, plan=p.plan, execution=p.execution))
             self.object_clearance = HandObjectClearance(self.ik, HandModel(load_assembly(p.hand)))
         self.verdict: str | None = None
