@@ -180,18 +180,54 @@ def check_realsense(node: str, serial: str = "", rs=None) -> list[Check]:
     return [Check(item, "ok", f"serial {serials[devices.index(device)]}" + (f", USB {usb}" if usb else ""))]
 
 
+def check_grasp_model(node: str, model: str, checkpoint: str, hand: str) -> list[Check]:
+    """The weights a grasp node will load: there, readable, trained for the hand, and - for the shipped file -
+    the weights its model card (and the benchmarks) describe."""
+    import re
+
+    from deploy.provenance import file_sha256
+    from planner.grasp_models import SHIPPED_CHECKPOINTS, model_checkpoint
+    from planner.grasp_models.weights import checkpoint_metadata
+
+    item = f"{node}: {model} weights for {hand}"
+    try:
+        path = model_checkpoint(model, checkpoint, hand)
+        meta = checkpoint_metadata(path)
+    except FileNotFoundError as exc:
+        return [Check(item, "fail", str(exc), "restore the shipped file (git checkout -- <path>) or set the grasp "
+                                              "node's params.checkpoint to weights you trained")]
+    except ValueError as exc:
+        return [Check(item, "fail", str(exc), "train one (deploy train) and set the grasp node's params.checkpoint"
+                      if "no shipped" in str(exc) else "the file is damaged: restore it or retrain")]
+    hands = meta.get("hands", [meta.get("hand")])
+    if hand not in hands:
+        return [Check(item, "fail", f"{path.name} is trained for {hands}, not {hand}",
+                      "set the grasp node's params.checkpoint to weights trained for this hand")]
+    digest = file_sha256(path)
+    card = path.with_suffix(".md")
+    if path.resolve() in {p.resolve() for p in SHIPPED_CHECKPOINTS.get(model, {}).values()} and card.is_file():
+        quoted = re.search(r"sha256: `([0-9a-f]{64})`", card.read_text())
+        if quoted is None or quoted.group(1) != digest:
+            return [Check(item, "warn", f"{path.name} sha256 {digest[:16]}... is not the weights {card.name} "
+                                        "describes", "restore the shipped file (git checkout -- <path>)")]
+        return [Check(item, "ok", f"{path.name}, sha256 {digest[:16]}... (as its model card)")]
+    return [Check(item, "ok", f"{path}, sha256 {digest[:16]}... (not a shipped file: no benchmark describes it)")]
+
+
 def graph_checks(graph, rs=None, xarm_api_factory: Callable | None = None, xarm_port: int = XARM_PORT) -> list[Check]:
-    """The checks of every device a graph's nodes open (`rs`, `xarm_api_factory`, `xarm_port`: where tests put
-    the fakes)."""
+    """The checks of every device a graph's nodes open and of the grasp model's weights (`rs`,
+    `xarm_api_factory`, `xarm_port`: where tests put the fakes)."""
     from deploy.graph import node_class
 
     checks = []
     for name, spec in graph.nodes.items():
-        if spec.cls not in DEVICE_NODES:
+        if spec.cls not in DEVICE_NODES + (GRASP_MODEL_NODE,):
             continue
         cls = node_class(spec.cls)
         p = cls.make_params(graph.node_params(name, cls), graph.name, f"nodes.{name}.params")  # the node's defaults
-        if spec.cls == "drivers.nodes.XArmNode":
+        if spec.cls == GRASP_MODEL_NODE:
+            checks += check_grasp_model(name, p.model, p.checkpoint, p.hand)
+        elif spec.cls == "drivers.nodes.XArmNode":
             checks += check_xarm(name, p.driver.ip, p.robot, xarm_port, xarm_api_factory)
         elif spec.cls == "drivers.nodes.LeapHandNode":
             checks += check_leap(name, p.driver.port, p.hand)
@@ -205,6 +241,8 @@ def graph_checks(graph, rs=None, xarm_api_factory: Callable | None = None, xarm_
 DEVICE_NODES = ("drivers.nodes.XArmNode", "drivers.nodes.LeapHandNode", "drivers.nodes.AllegroHandNode",
                 "perception.nodes.RealSenseNode")
 """The node classes that open a device, and so have preflight checks."""
+GRASP_MODEL_NODE = "planner.nodes.grasping.GraspModelNode"
+"""Checked too in a graph that needs hardware: the weights it loads."""
 
 
 def needs_hardware(graph) -> bool:

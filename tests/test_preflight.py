@@ -51,6 +51,33 @@ def test_a_missing_extra_a_missing_port_and_an_unreachable_arm_each_say_the_fix(
     assert table.endswith("preflight: 0 of 3 passed, 3 failed") and "fix: pip install" in table
 
 
+def test_the_grasp_models_weights_are_checked_before_a_run(tmp_path, monkeypatch):
+    """The weights a hardware graph's grasp node loads: the shipped ones pass with the hash their card quotes;
+    missing, damaged, trained for another hand, or no longer what the card describes each say so and how to
+    fix it."""
+    import shutil
+
+    from deploy.preflight import check_grasp_model
+    from planner.grasp_models import SHIPPED_CHECKPOINTS
+
+    shipped = check_grasp_model("grasps", "tro", "", "allegro")
+    assert [c.status for c in shipped] == ["ok"] and "21e744dbe208a200" in shipped[0].detail, shipped
+    missing = check_grasp_model("grasps", "tro", str(tmp_path / "none.safetensors"), "leap")
+    assert missing[0].status == "fail" and "not found" in missing[0].detail and "params.checkpoint" in missing[0].fix
+    damaged = tmp_path / "damaged.safetensors"
+    damaged.write_bytes(b"not a checkpoint")
+    assert "not a readable safetensors checkpoint" in check_grasp_model("grasps", "tro", str(damaged), "leap")[0].detail
+    other = check_grasp_model("grasps", "tro", str(SHIPPED_CHECKPOINTS["tro"]["allegro"]), "leap")
+    assert other[0].status == "fail" and "trained for ['allegro'], not leap" in other[0].detail
+    assert check_grasp_model("grasps", "dgtr", "", "allegro")[0].status == "fail"  # no shipped DGTR for it
+    copy = tmp_path / "tro_leap.safetensors"  # a shipped file that is no longer the card's
+    shutil.copy(SHIPPED_CHECKPOINTS["tro"]["leap"], copy)
+    copy.with_suffix(".md").write_text("- sha256: `" + "0" * 64 + "`\n")
+    monkeypatch.setitem(SHIPPED_CHECKPOINTS["tro"], "leap", copy)
+    changed = check_grasp_model("grasps", "tro", "", "leap")
+    assert changed[0].status == "warn" and "is not the weights tro_leap.md describes" in changed[0].detail
+
+
 def test_an_arm_in_error_is_named_with_the_recovery(controller_socket):
     def broken(ip):
         api = FakeXArmAPI(ip, is_radian=True, do_not_open=True)
@@ -76,6 +103,7 @@ def test_a_good_setup_passes_every_check(controller_socket, tmp_path):
     assert [c.status for c in checks] == ["ok"] * len(checks), format_checks(checks)
     items = " ".join(c.item for c in checks)
     assert "xArm at 127.0.0.1" in items and "LEAP hand motors" in items and "RealSense" in items
+    assert "grasps: tro weights for leap" in items
     assert any("16/16 motors answer" in c.detail for c in checks)
 
 

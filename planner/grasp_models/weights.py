@@ -56,14 +56,14 @@ def denoiser_tensors(tensors: dict[str, torch.Tensor]) -> dict[str, torch.Tensor
 
 
 def checkpoint_metadata(path: Path) -> dict:
-    from safetensors import safe_open
+    from safetensors import SafetensorError, safe_open
 
     if not Path(path).is_file():
         raise FileNotFoundError(f"checkpoint not found: {path}")
     try:
         with safe_open(str(path), framework="pt") as f:
             return {k: json.loads(v) for k, v in (f.metadata() or {}).items()}
-    except (OSError, ValueError, RuntimeError) as exc:  # safetensors raises SafetensorError, a RuntimeError
+    except (OSError, ValueError, SafetensorError) as exc:
         raise ValueError(f"{path}: not a readable safetensors checkpoint ({exc})") from exc
 
 
