@@ -23,7 +23,6 @@ def test_a_hardware_dry_run_plans_on_the_fakes_and_moves_nothing(tmp_path, capsy
     spec["hosts"] = {"local": {"listen": ["private"]}}  # not the lab's fixed socket: a real run may hold it
     # on a loaded 2-core machine: the motion node's start-up (IK, collision model), a 100 Hz driver's heartbeat
     spec["startup_timeout_s"], spec["heartbeat_timeout_s"] = 90.0, 10.0
-    spec["nodes"]["motion"]["params"]["end_run"] = False  # the verdict comes only from a moving arm: run on
     spec["nodes"]["arm"]["class"] = "tests.graph_nodes.XArmNodeOnFakeController"
     spec["nodes"]["camera"]["class"] = "tests.graph_nodes.RealSenseNodeOnFakeCamera"
     log_path = tmp_path / "dry.mcap"

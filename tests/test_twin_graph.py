@@ -126,13 +126,15 @@ def test_hardware_graph_is_wired(capsys, tmp_path):
 def test_the_hardware_graph_runs_the_pipeline_the_twin_measures(hand):
     """`deploy run --robot xarm7 --hand H` plans as `deploy run --twin` (bench/pipeline.py's graph) does:
     perception, the grasp model and the motion node with the same classes, params and inputs; only what the
-    clock and the camera dictate differs (the twin's 120 Hz state, its camera's frame name)."""
+    clock and the camera dictate differs (the twin's 120 Hz state, its camera's frame name), and a lab run goes
+    on after the verdict (stopping it disables the hand, which would drop what it holds)."""
     from deploy.graph import node_class
 
     twin = replace(load_graph(TWIN_GRAPH), hand=hand)
     lab = load_graph(GRAPHS / f"grasp_xarm7_{hand}.yaml")
     assert lab.hand == hand
-    clocked = {"control_hz": (120, 100), "camera_frame": (None, "camera_color_optical_frame")}
+    clocked = {"control_hz": (120, 100), "camera_frame": (None, "camera_color_optical_frame"),
+               "end_run": (True, None)}  # a twin episode ends at its verdict; the lab's hand holds on
     for node in ("perception", "grasps", "motion"):
         a, b = twin.nodes[node], lab.nodes[node]
         assert a.cls == b.cls and set(a.subscribes) == set(b.subscribes), node

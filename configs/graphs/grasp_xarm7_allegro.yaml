@@ -57,8 +57,9 @@ nodes:
     # predict_lift: a candidate is executed only if its lift, simulated on the solid completed from the camera's
     # view, holds; a hand that starts just above the object rises first (docs/motion.md)
     params: {control_hz: 100, object_frame: object, attempts: 3, predict_lift: true, predict_sets: 3,
-             camera_frame: camera_color_optical_frame,   # the RealSense node's frame (the twin's: depth)
-             end_run: true}   # the run ends at the verdict
+             camera_frame: camera_color_optical_frame}   # the RealSense node's frame (the twin's: depth)
+    # no end_run: the hand holds what it lifted until the operator stops the run (Ctrl-C, deploy estop), since
+    # stopping disables the drivers and a hand without torque drops the object
     subscribes:
       hand_state: /hand/state
       tf: /tf
