@@ -45,6 +45,26 @@ def test_the_lift_check_runs_at_the_xarms_control_rate():
         world.step(0.01)
 
 
+def test_a_predicted_hold_counts_only_when_it_was_not_luck(check):
+    """The motion node executes a candidate whose lift held on the completed solid unless the hold was luck: a
+    close that shoved the solid, an approach that tipped it, or a lift that began without the thumb (seed 1's
+    cylinder_021: held on the solid by two fingers, the true cylinder slipped out and rolled off the table)."""
+    from dataclasses import replace
+
+    from planner.nodes.motion import MotionParams, held_by_luck
+
+    wrist, joints = bringup()
+    held = check(named_object("cylinder"), wrist, joints)
+    params, thumb = MotionParams(), "thumb_tip_head"
+    assert held.success and thumb in held.lifted_with and held_by_luck(held, params, thumb) == ""
+    fingers = replace(held, lifted_with=tuple(f for f in held.lifted_with if f != thumb))
+    assert "without the thumb" in held_by_luck(fingers, params, thumb)
+    assert held_by_luck(fingers, replace(params, predict_needs_thumb=False), thumb) == ""
+    assert "shoving the object 80 mm" in held_by_luck(replace(held, pushed=0.08), params, thumb)
+    assert "tipped 3.0 deg" in held_by_luck(replace(held, approach_tilt=np.radians(3.0)), params, thumb)
+    assert held_by_luck(replace(fingers, success=False, outcome="slipped"), params, thumb) == ""  # not a hold at all
+
+
 def test_an_approach_that_runs_into_the_object_is_seen_before_the_close(check):
     wrist, joints = bringup((0.03, 0.0, 0.0))  # the palm's target 3 cm into the cylinder: the hand shoves it on the way in
     result = check(named_object("cylinder"), wrist, joints)

@@ -57,6 +57,10 @@ class MotionParams:
     """rad: likewise for a hold whose approach tipped the solid more than this before the close (the hand
     brushing it on the way in; planner.motion.lift_check.LiftResult.approach_tilt): the solid rocks back, the
     real object falls over."""
+    predict_needs_thumb: bool = True
+    """A predicted hold counts only if the thumb was among the fingers blocked when the lift began: the executor
+    lifts without it rather than let go, and a hold on the solid after that is luck (seed 1's cylinder_021: the
+    solid held by two fingers, the true cylinder slipped out and rolled off the table)."""
     predict_approach_clearance: float = 0.001
     """m: before simulating a candidate, the open hand on its way to the pre-grasp must pass the completed
     solid's points at least this far (planner.motion.object_clearance), else it is approached from above its
@@ -84,6 +88,20 @@ PREDICTED_NEARNESS = {"lifted": 4, "dropped": 3, "slipped": 2, "timeout": 1}
 """How near a prediction not counted came to a hold (a hold after a shove first; a missing outcome: not at
 all), then the less pushed; after an approach that leaves the object standing (a failed attempt that knocks
 it over leaves the next one a harder object)."""
+
+
+def held_by_luck(result, params: MotionParams, thumb: str | None) -> str:
+    """Why a hold predicted on the completed solid (planner.motion.lift_check.LiftResult) does not count, "" when
+    it does: the close shoved the solid further than predict_max_push, the approach tipped it more than
+    predict_max_approach_tilt, or the lift began without the thumb (predict_needs_thumb)."""
+    if not result.success:
+        return ""
+    if result.pushed > params.predict_max_push or result.approach_tilt > params.predict_max_approach_tilt:
+        return (f"after shoving the object {1e3 * result.pushed:.0f} mm (tipped "
+                f"{np.degrees(result.approach_tilt):.1f} deg on the way in)")
+    if params.predict_needs_thumb and thumb is not None and thumb not in result.lifted_with:
+        return f"after a close that ended without the thumb ({', '.join(result.lifted_with)})"
+    return ""
 
 
 class MotionNode(Node):
@@ -318,13 +336,9 @@ class MotionNode(Node):
             if via is not None:  # the same grasp approached from above its pre-grasp: clear of the object's side?
                 tried += 1
                 result, plan = self._predict(k, wrist, joints, via, " from above"), via
-            shoved = result.success and (result.pushed > self.params.predict_max_push
-                                         or result.approach_tilt > self.params.predict_max_approach_tilt)
-            if shoved:
-                self.io.report(Level.INFO, "lift_prediction", f"candidate {k}: held only after shoving the object "
-                                                              f"{1e3 * result.pushed:.0f} mm (tipped "
-                                                              f"{np.degrees(result.approach_tilt):.1f} deg on the way in): "
-                                                              "not counted")
+            luck = held_by_luck(result, self.params, self.assembly.hand.config.thumb_tip)
+            if luck:
+                self.io.report(Level.INFO, "lift_prediction", f"candidate {k}: held only {luck}: not counted")
             elif result.success:
                 self.unpredicted = 0
                 self.io.report(Level.INFO, "lift_predicted", f"candidate {k}: held on the completed solid, "
