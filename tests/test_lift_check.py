@@ -45,7 +45,7 @@ def test_the_lift_check_runs_at_the_xarms_control_rate():
         world.step(0.01)
 
 
-def test_a_predicted_hold_counts_only_when_it_was_not_luck(check):
+def test_a_predicted_hold_counts_only_when_it_was_not_luck():
     """The motion node executes a candidate whose lift held on the completed solid unless the hold was luck: a
     close that shoved the solid, an approach that tipped it, or a lift that began without the thumb (seed 1's
     cylinder_021: held on the solid by two fingers, the true cylinder slipped out and rolled off the table)."""
@@ -53,8 +53,9 @@ def test_a_predicted_hold_counts_only_when_it_was_not_luck(check):
 
     from planner.nodes.motion import MotionParams, held_by_luck
 
+    assembly = load_assembly("leap", "xarm7")  # its own check: the module's carries the IK's state between tests
     wrist, joints = bringup()
-    held = check(named_object("cylinder"), wrist, joints)
+    held = LiftCheck(assembly, TwinGraspWorlds(assembly))(named_object("cylinder"), wrist, joints)
     params, thumb = MotionParams(), "thumb_tip_head"
     assert held.success and thumb in held.lifted_with and held_by_luck(held, params, thumb) == ""
     fingers = replace(held, lifted_with=tuple(f for f in held.lifted_with if f != thumb))
