@@ -192,13 +192,15 @@ def check_grasp_model(node: str, model: str, checkpoint: str, hand: str) -> list
     item = f"{node}: {model} weights for {hand}"
     try:
         path = model_checkpoint(model, checkpoint, hand)
+    except ValueError as exc:  # no such model, or none shipped for this hand
+        return [Check(item, "fail", str(exc), "train one (deploy train) and set the grasp node's params.checkpoint")]
+    try:
         meta = checkpoint_metadata(path)
     except FileNotFoundError as exc:
         return [Check(item, "fail", str(exc), "restore the shipped file (git checkout -- <path>) or set the grasp "
                                               "node's params.checkpoint to weights you trained")]
     except ValueError as exc:
-        return [Check(item, "fail", str(exc), "train one (deploy train) and set the grasp node's params.checkpoint"
-                      if "no shipped" in str(exc) else "the file is damaged: restore it or retrain")]
+        return [Check(item, "fail", str(exc), "the file is damaged: restore it or retrain")]
     hands = meta.get("hands", [meta.get("hand")])
     if hand not in hands:
         return [Check(item, "fail", f"{path.name} is trained for {hands}, not {hand}",
