@@ -96,7 +96,7 @@ def test_a_setting_that_needs_an_unwired_input_is_refused(tmp_path):
 def test_hardware_graph_is_wired(capsys, tmp_path):
     from deploy.cli.common import GRAPHS
 
-    tro = load_graph(GRAPHS / "twin_tro_grasp.yaml")  # the full twin pipeline, waiting for a shipped model
+    tro = load_graph(GRAPHS / "twin_tro_grasp.yaml")  # the full twin pipeline (`deploy run --twin`)
     assert tro.nodes["grasps"].cls == "planner.nodes.grasping.GraspModelNode"
     assert tro.nodes["motion"].subscribes["object_pose"].topic == "/object/pose"
     graph = load_graph(GRAPHS / "grasp_xarm7_leap.yaml")  # classes, ports, topics and types check out
@@ -145,7 +145,7 @@ def test_the_hardware_graph_runs_the_pipeline_the_twin_measures(hand):
         assert pa == pb, node
 
 
-def test_bringup_puts_the_hand_configs_grasp_in_place_of_the_model(tmp_path):
+def test_bringup_puts_the_hand_configs_grasp_in_place_of_the_model():
     """`deploy run --bringup`: the grasp model's node becomes the scripted bring-up grasp on the same topic,
     everything else as the graph says; a graph with no grasp model is refused by name."""
     from deploy.graph import bringup, validate

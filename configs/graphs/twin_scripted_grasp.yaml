@@ -3,7 +3,7 @@
 # object centre); perception runs alongside on the twin's depth frames and
 # publishes its track, so the log shows both. Everything downstream (IK
 # ranking, planning, execution, Ruckig, command guards, logging) is the code
-# the full pipeline runs; the T(R,O) node replaces `grasps` once trained.
+# the full pipeline runs (twin_tro_grasp.yaml, `deploy run --twin`, has the model and tracked poses).
 #   deploy run --graph configs/graphs/twin_scripted_grasp.yaml --duration 20
 name: twin_scripted_grasp
 robot: xarm7   # set once: every node with a robot or hand param gets these
