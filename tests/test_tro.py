@@ -9,7 +9,7 @@ from core.robots.hand_model import HandModel
 from core.robots.kinematics import pose_matrix
 from planner.grasp_models.config import SamplingConfig
 from planner.grasp_models.sampling import TROSampler, palm_distance_gradient
-from planner.grasp_models.schedulers import DDIMScheduler, DDPMScheduler
+from planner.grasp_models.schedulers import DDIMScheduler, DDPMScheduler, TimestepDraw
 from planner.grasp_models.se3 import pose_to_vector, so3_exp, so3_log, vector_to_pose
 from planner.grasp_models.tro_denoiser import DenoiserConfig
 from planner.grasp_models.tro_graph import (
@@ -152,6 +152,18 @@ def test_ddpm_predict_x0_inverts_add_noise():
     noise = torch.randn_like(x0)
     t = torch.tensor([0, 10, 300, 700, 999])
     assert torch.allclose(scheduler.predict_x0(scheduler.add_noise(x0, noise, t), noise, t), x0, atol=1e-9)
+
+
+def test_a_low_noise_draw_puts_its_share_below_its_step_and_the_rest_uniform():
+    scheduler = DDPMScheduler()
+    generator = torch.Generator().manual_seed(0)
+    uniform = scheduler.sample_timesteps(40_000, generator)
+    biased = scheduler.sample_timesteps(40_000, generator, TimestepDraw(low_share=0.5, low_below=200))
+    assert abs(float((uniform < 200).float().mean()) - 0.2) < 0.01
+    assert abs(float((biased < 200).float().mean()) - (0.5 + 0.5 * 0.2)) < 0.01  # the share, plus the uniform half's
+    assert int(biased.min()) == 0 and int(biased.max()) == 999  # the uniform half still reaches every step
+    with pytest.raises(ValueError, match="low_share"):
+        TimestepDraw(low_share=1.5)
 
 
 def test_penetration_term_counts_depth_beyond_its_margin(leap_model):

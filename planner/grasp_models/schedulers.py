@@ -23,6 +23,22 @@ class DiffusionSchedule:
         return torch.cumprod(1 - betas, 0).to(dtype)
 
 
+@dataclass(frozen=True)
+class TimestepDraw:
+    """The training steps a batch is noised to: uniform over [0, T) (DDPM, the paper's Eq. 15), or with a
+    share `low_share` of the batch drawn from the low-noise steps [0, low_below), where DDIM's last steps
+    place the fingers to the millimetre (uniform draws give t < 100 to one sample in ten)."""
+
+    low_share: float = 0.0
+    low_below: int = 200
+
+    def __post_init__(self):
+        if not 0.0 <= self.low_share <= 1.0:
+            raise ValueError(f"low_share must be in [0, 1], got {self.low_share}")
+        if self.low_below < 1:
+            raise ValueError(f"low_below must be >= 1, got {self.low_below}")
+
+
 class DDPMScheduler:
     """Training side: q(x_t | x_0) = N(sqrt(abar_t) x_0, (1 - abar_t) I), t in [0, T)."""
 
@@ -30,8 +46,13 @@ class DDPMScheduler:
         self.schedule = schedule
         self.abar = schedule.alphas_cumprod()
 
-    def sample_timesteps(self, batch: int, generator: torch.Generator | None = None) -> torch.Tensor:
-        return torch.randint(0, self.schedule.steps, (batch,), generator=generator)
+    def sample_timesteps(self, batch: int, generator: torch.Generator | None = None,
+                         draw: TimestepDraw = TimestepDraw()) -> torch.Tensor:
+        t = torch.randint(0, self.schedule.steps, (batch,), generator=generator)
+        if draw.low_share == 0.0:
+            return t
+        low = torch.rand(batch, generator=generator) < draw.low_share
+        return torch.where(low, torch.randint(0, min(draw.low_below, self.schedule.steps), (batch,), generator=generator), t)
 
     def add_noise(self, x0: torch.Tensor, noise: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         abar = self.abar.to(x0)[t].reshape(-1, *([1] * (x0.ndim - 1)))

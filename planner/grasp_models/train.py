@@ -29,6 +29,7 @@ from planner.grasp_data.dataset import FORMAT_VERSION as DATASET_VERSION
 from planner.grasp_data.loader import GraspDataset
 from planner.grasp_models.ema import WeightAverage
 from planner.grasp_models.patch_vqvae import load_patch_vqvae
+from planner.grasp_models.schedulers import TimestepDraw
 from planner.grasp_models.training_log import append_row
 from planner.grasp_models.tro_model import PhysicsTerm
 from planner.grasp_models.weights import build_model, denoiser_tensors, save_checkpoint
@@ -60,6 +61,11 @@ class TrainConfig:
     penetration_margin: float = 0.002
     """Depth (m) the term leaves unpunished: the data's own grasps reach about 2 mm into the jittered clouds
     (contact, which squeezes); the harness fails a grasp at 5 mm."""
+    low_noise_share: float = 0.0
+    """Share of each batch noised to a step below `low_noise_below` instead of uniformly over [0, T)
+    (planner.grasp_models.schedulers.TimestepDraw): the last DDIM steps set the fingers' millimetres, and the
+    model alone fails mostly by penetration; 0: the paper's uniform draw."""
+    low_noise_below: int = 200
     partial_fraction: float = 0.5  # share of samples seen as one camera sees them
     point_jitter: float = 0.002  # m
     seed: int = 0
@@ -108,6 +114,7 @@ class Trainer:
         self.model, self.hand_models = build_model(config.preset, config.hands, vqvae)
         self.model.to(config.device)
         self.denoiser = self.model.denoiser
+        self.timesteps = TimestepDraw(config.low_noise_share, config.low_noise_below)
         if self.world > 1:
             from torch.nn.parallel import DistributedDataParallel
 
@@ -206,8 +213,8 @@ class Trainer:
                 cfg = self.config
                 physics = (PhysicsTerm(self.hand_models[hand], clouds, poses, cfg.penetration_weight, cfg.contact_weight,
                                        cfg.penetration_margin) if cfg.penetration_weight or cfg.contact_weight else None)
-                loss = loss + self.model.loss(self.model.object_nodes(clouds), poses, hand,
-                                              physics=physics) * len(idx) / len(batch)
+                loss = loss + self.model.loss(self.model.object_nodes(clouds), poses, hand, physics=physics,
+                                              timesteps=self.timesteps) * len(idx) / len(batch)
             self.optimiser.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(self.model.parameters(), 1.0)

@@ -12,7 +12,7 @@ from torch import nn
 
 from core.robots.hand_model import HandModel
 from planner.grasp_models.patch_vqvae import PatchVQVAE
-from planner.grasp_models.schedulers import DDPMScheduler, DiffusionSchedule
+from planner.grasp_models.schedulers import DDPMScheduler, DiffusionSchedule, TimestepDraw
 from planner.grasp_models.tro_denoiser import DenoiserConfig, DenoiserContext, TRODenoiser
 from planner.grasp_models.tro_graph import (
     HandGraphSpec, ObjectNodes, denormalise_poses, link_link_edges, normalise_poses, object_link_edges, object_nodes,
@@ -112,12 +112,13 @@ class TROGraspModel(nn.Module):
                              object_link_edges(psi_t, centres), link_link_edges(psi_t))
 
     def loss(self, nodes: ObjectNodes, link_poses: torch.Tensor, hand: str,
-             generator: torch.Generator | None = None, physics: PhysicsTerm | None = None) -> torch.Tensor:
-        """Eq. 15 on the hand's real links: link_poses (B, L_hand, 4, 4) in the object frame; plus
-        `physics` at the denoised estimate (Eq. 14) when given."""
+             generator: torch.Generator | None = None, physics: PhysicsTerm | None = None,
+             timesteps: TimestepDraw = TimestepDraw()) -> torch.Tensor:
+        """Eq. 15 on the hand's real links: link_poses (B, L_hand, 4, 4) in the object frame, noised to steps
+        drawn by `timesteps`; plus `physics` at the denoised estimate (Eq. 14) when given."""
         spec = self.hands[hand]
         x0 = normalise_poses(link_poses, nodes)
-        t = self.train_scheduler.sample_timesteps(len(x0), generator).to(x0.device)
+        t = self.train_scheduler.sample_timesteps(len(x0), generator, timesteps).to(x0.device)
         noise = torch.randn(x0.shape, generator=generator).to(x0)
         x_t = self.train_scheduler.add_noise(x0, noise, t)
         predicted = self.predict_noise(x_t, t, nodes, spec)
