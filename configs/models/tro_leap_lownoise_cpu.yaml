@@ -3,11 +3,13 @@
 # objects, 13 % success on train objects: it underfits, it does not memorise), and DDIM's last steps, which
 # place the fingers to the millimetre, get one uniform draw in ten. The control with the uniform draw:
 # tro_leap_uniform_cpu.yaml (same start, schedule and validation).
+# Result, 2026-12-25: within noise of the control (validation 34.1 vs 35.0 % at epoch 12), not shipped; docs/benchmarks.md,
+# "The low-noise steps in training".
 # Run and resume: deploy train grasp --config configs/models/tro_leap_lownoise_cpu.yaml
 dataset: data/grasps
 hands: [leap]
 preset: cpu
-init_from: planner/grasp_models/checkpoints/tro_leap.safetensors  # 52c6dc94..., shipped since 2026-12-24
+init_from: data/checkpoints/tro_leap_robust_cpu_wip/best.safetensors  # 52c6dc94..., tro_leap.safetensors since 2026-12-24
 robust_only: true
 low_noise_share: 0.5
 low_noise_below: 200

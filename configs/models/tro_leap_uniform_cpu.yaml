@@ -4,7 +4,7 @@
 dataset: data/grasps
 hands: [leap]
 preset: cpu
-init_from: planner/grasp_models/checkpoints/tro_leap.safetensors  # 52c6dc94..., shipped since 2026-12-24
+init_from: data/checkpoints/tro_leap_robust_cpu_wip/best.safetensors  # 52c6dc94..., tro_leap.safetensors since 2026-12-24
 robust_only: true
 epochs: 12
 batch_size: 32
