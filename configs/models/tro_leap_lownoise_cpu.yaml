@@ -3,7 +3,8 @@
 # objects, 13 % success on train objects: it underfits, it does not memorise), and DDIM's last steps, which
 # place the fingers to the millimetre, get one uniform draw in ten. The control with the uniform draw:
 # tro_leap_uniform_cpu.yaml (same start, schedule and validation).
-# Result, 2026-12-25: within noise of the control (validation 34.1 vs 35.0 % at epoch 12), not shipped; docs/benchmarks.md,
+# Result, 2026-12-25: within noise of the control (validation 34.1 vs 35.0 % at epoch 12; 35.6 vs 34.5 % on four
+# seeds, the shipped weights 39.2 %), not shipped; docs/benchmarks.md,
 # "The low-noise steps in training".
 # Run and resume: deploy train grasp --config configs/models/tro_leap_lownoise_cpu.yaml
 dataset: data/grasps
