@@ -133,6 +133,23 @@ def test_init_from_starts_a_new_run_from_trained_weights(synthetic_dataset, tmp_
         Trainer(TrainConfig(**{**base.__dict__, "out": str(tmp_path / "y"), "init_from": str(tmp_path / "none")}))
 
 
+def test_the_configs_timestep_draw_is_the_one_the_loss_trains_on(synthetic_dataset, tmp_path):
+    """Same seed, same batches: only the steps the batch is noised to differ, so the logged losses do too (with
+    the draw unwired they would be bit-identical); a share outside [0, 1] is refused before training."""
+    base = TrainConfig(dataset=str(synthetic_dataset), preset="tiny", epochs=1, batch_size=4, points=128,
+                       validate_every=0)
+
+    def first_loss(name: str, **draw) -> float:
+        Trainer(TrainConfig(**{**base.__dict__, "out": str(tmp_path / name), **draw})).run()
+        return float((tmp_path / name / "log.csv").read_text().splitlines()[1].split(",")[2])
+
+    uniform, again = first_loss("uniform"), first_loss("again")
+    assert uniform == again  # the run is deterministic, so a difference below is the draw's
+    assert first_loss("clean", low_noise_share=1.0, low_noise_below=1) != uniform  # every sample at t = 0
+    with pytest.raises(ValueError, match="low_share"):
+        Trainer(TrainConfig(**{**base.__dict__, "out": str(tmp_path / "bad"), "low_noise_share": 1.5}))
+
+
 def test_cli_reports_bad_configs(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({"preset": "cpu", "epochs": "many"}))
