@@ -173,14 +173,16 @@ def test_penetration_term_counts_depth_beyond_its_margin(leap_model):
     depth = -hand.signed_distance(probe, poses)[0]
     deep, shallow = probe[:, depth > 0.006], probe[:, (depth > 0.0005) & (depth < 0.0015)]
     far = probe[:, depth < -0.05]
-    one = torch.ones(1)
+    one, zero = torch.ones(1), torch.zeros(1, dtype=torch.long)
     assert deep.shape[1] > 0 and shallow.shape[1] > 0 and far.shape[1] > 0
-    assert PhysicsTerm(hand, far, poses, 1.0)(poses, one) == 0
-    assert PhysicsTerm(hand, shallow, poses, 1.0)(poses, one) == 0  # within the 2 mm margin: contact, not penetration
-    inside = PhysicsTerm(hand, deep, poses, 1.0)(poses, one)
+    assert PhysicsTerm(hand, far, poses, 1.0)(poses, one, zero) == 0
+    assert PhysicsTerm(hand, shallow, poses, 1.0)(poses, one, zero) == 0  # within the 2 mm margin: contact, not penetration
+    inside = PhysicsTerm(hand, deep, poses, 1.0)(poses, one, zero)
     assert inside > 0.004 * deep.shape[1]
-    assert torch.isclose(PhysicsTerm(hand, deep, poses, 3.0)(poses, one), 3 * inside)
-    assert PhysicsTerm(hand, deep, poses, 1.0)(poses, torch.zeros(1)) == 0  # no weight at full noise
+    assert torch.isclose(PhysicsTerm(hand, deep, poses, 3.0)(poses, one, zero), 3 * inside)
+    assert PhysicsTerm(hand, deep, poses, 1.0)(poses, torch.zeros(1), zero) == 0  # no weight at full noise
+    gated = PhysicsTerm(hand, deep, poses, 1.0, below=100)  # the term at low noise only
+    assert gated(poses, one, torch.tensor([99])) == inside and gated(poses, one, torch.tensor([100])) == 0
 
 
 def test_contact_term_holds_the_grasps_contacts_at_the_estimate(leap_model):
@@ -190,15 +192,15 @@ def test_contact_term_holds_the_grasps_contacts_at_the_estimate(leap_model):
     _, poses = random_grasps(hand, 1, 4)
     candidates = hand.contact_candidates(poses)
     cloud = candidates[:, :5] + 0.001  # five candidates touch (1.7 mm; a neighbour or two within 5 mm too)
-    one = torch.ones(1)
+    one, zero = torch.ones(1), torch.zeros(1, dtype=torch.long)
     term = PhysicsTerm(hand, cloud, poses, 0.0, contact_weight=1.0)
-    held = term(poses, one)
+    held = term(poses, one, zero)
     assert held < 0.015
     backed_off = poses.clone()
     backed_off[..., :3, 3] += torch.tensor([0.0, 0.0, 0.02])
-    assert term(backed_off, one) > held + 5 * 0.015
+    assert term(backed_off, one, zero) > held + 5 * 0.015
     untouched = PhysicsTerm(hand, cloud, backed_off, 0.0, contact_weight=1.0)  # the "grasp" touches nothing
-    assert untouched(poses, one) == 0
+    assert untouched(poses, one, zero) == 0
 
 
 def test_the_penetration_term_adds_to_eq15_and_trains_the_denoiser(leap_model):

@@ -61,6 +61,9 @@ class TrainConfig:
     penetration_margin: float = 0.002
     """Depth (m) the term leaves unpunished: the data's own grasps reach about 2 mm into the jittered clouds
     (contact, which squeezes); the harness fails a grasp at 5 mm."""
+    physics_below: int = 0
+    """The physics terms at steps t < this only (PhysicsTerm.below; 0: at every step): the estimate at higher
+    noise is a mean of grasps, and every margin tried there backed the fingers off (docs/benchmarks.md)."""
     low_noise_share: float = 0.0
     """Share of each batch noised to a step below `low_noise_below` instead of uniformly over [0, T)
     (planner.grasp_models.schedulers.TimestepDraw): the last DDIM steps set the fingers' millimetres, and the
@@ -212,7 +215,8 @@ class Trainer:
                 clouds, poses = self._batch(hand, idx)
                 cfg = self.config
                 physics = (PhysicsTerm(self.hand_models[hand], clouds, poses, cfg.penetration_weight, cfg.contact_weight,
-                                       cfg.penetration_margin) if cfg.penetration_weight or cfg.contact_weight else None)
+                                       cfg.penetration_margin, below=cfg.physics_below or None)
+                           if cfg.penetration_weight or cfg.contact_weight else None)
                 loss = loss + self.model.loss(self.model.object_nodes(clouds), poses, hand, physics=physics,
                                               timesteps=self.timesteps) * len(idx) / len(batch)
             self.optimiser.zero_grad()

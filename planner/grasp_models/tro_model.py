@@ -49,9 +49,12 @@ class PhysicsTerm:
     contact_weight: float = 0.0
     margin: float = 0.002  # m left unpunished (TrainConfig.penetration_margin)
     contact_distance: float = 0.005  # m: a palmar point this near the cloud touches it
+    below: int | None = None
+    """The terms at steps t < below only (None: every step): at higher noise the estimate is the mean of the
+    grasps the object allows, not one of them, and pushing a mean out of the object backs every grasp off."""
 
-    def __call__(self, estimate: torch.Tensor, abar: torch.Tensor) -> torch.Tensor:
-        """estimate (B, L, 4, 4) link poses, abar (B,) -> the weighted terms, a scalar."""
+    def __call__(self, estimate: torch.Tensor, abar: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """estimate (B, L, 4, 4) link poses, abar (B,) abar_t of their steps t (B,) -> the weighted terms, a scalar."""
         depth = (-self.hand.signed_distance(self.clouds, estimate) - self.margin).clamp(min=0).sum(-1)
         loss = self.penetration_weight * depth
         if self.contact_weight:
@@ -59,7 +62,8 @@ class PhysicsTerm:
                 touching = torch.cdist(self.hand.contact_candidates(self.link_poses), self.clouds).amin(-1) < self.contact_distance
             gap = torch.cdist(self.hand.contact_candidates(estimate), self.clouds).amin(-1)
             loss = loss + self.contact_weight * (gap * touching).sum(-1)
-        return (abar * loss).mean()
+        weight = abar if self.below is None else abar * (t < self.below)
+        return (weight * loss).mean()
 
 
 class TROGraspModel(nn.Module):
@@ -127,4 +131,4 @@ class TROGraspModel(nn.Module):
         if physics is None:
             return loss
         x0_hat = self.train_scheduler.predict_x0(x_t, predicted, t)
-        return loss + physics(denormalise_poses(x0_hat, nodes), self.train_scheduler.abar.to(x0)[t])
+        return loss + physics(denormalise_poses(x0_hat, nodes), self.train_scheduler.abar.to(x0)[t], t)
