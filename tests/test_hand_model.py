@@ -75,6 +75,20 @@ def test_signed_distance_sign_value_and_gradient(hand):
     assert torch.allclose(grad.norm(dim=-1)[d > 1e-4], torch.ones(1, dtype=torch.float64), atol=1e-6)
 
 
+def test_signed_distance_to_some_links_only(hand):
+    """The distance to a subset of the links is the nearest of those links' own distances; the whole hand's is
+    the nearest over all; no link counted: +inf (nothing to be inside)."""
+    poses = _random_poses(hand, 2, seed=4)
+    x = poses[:, :1, :3, 3] + 0.06 * torch.randn(2, 300, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(5))
+    links = torch.eye(len(hand.link_names), dtype=torch.bool)
+    each = torch.stack([hand.signed_distance(x, poses, links[k]) for k in range(len(links))])  # (L, B, N)
+    assert torch.allclose(each.amin(0), hand.signed_distance(x, poses))
+    tips = torch.tensor(["tip" in name for name in hand.link_names])
+    assert torch.allclose(hand.signed_distance(x, poses, ~tips), each[~tips].amin(0))
+    assert (hand.signed_distance(x, poses, tips) != hand.signed_distance(x, poses, ~tips)).any()
+    assert torch.isinf(hand.signed_distance(x, poses, torch.zeros(len(links), dtype=torch.bool))).all()
+
+
 def test_contact_candidates_on_palmar_surfaces(hand):
     contact = hand.kinematics.assembly.hand.config.contact
     assert hand.contact_points.shape == (len(contact.links) * contact.points_per_link, 3)

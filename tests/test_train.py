@@ -150,6 +150,24 @@ def test_the_configs_timestep_draw_is_the_one_the_loss_trains_on(synthetic_datas
         Trainer(TrainConfig(**{**base.__dict__, "out": str(tmp_path / "bad"), "low_noise_share": 1.5}))
 
 
+def test_the_penetration_term_counts_the_links_the_config_leaves_it(synthetic_dataset, tmp_path):
+    """Same seed, same batches: with every link exempt the term adds nothing (the loss is Eq. 15's to the bit),
+    with none it adds depth; a link no hand has is refused before training."""
+    base = TrainConfig(dataset=str(synthetic_dataset), preset="tiny", epochs=1, batch_size=4, points=128,
+                       validate_every=0, penetration_weight=10.0, penetration_margin=0.0)
+    links = HandModel(load_assembly("leap")).link_names
+
+    def first_loss(name: str, **change) -> float:
+        Trainer(TrainConfig(**{**base.__dict__, "out": str(tmp_path / name), **change})).run()
+        return float((tmp_path / name / "log.csv").read_text().splitlines()[1].split(",")[2])
+
+    eq15 = first_loss("eq15", penetration_weight=0.0)
+    assert first_loss("exempt", penetration_exempt=list(links)) == eq15
+    assert first_loss("counted") > eq15
+    with pytest.raises(ValueError, match="no link"):
+        Trainer(TrainConfig(**{**base.__dict__, "out": str(tmp_path / "bad"), "penetration_exempt": ["fingertip_9"]}))
+
+
 def test_cli_reports_bad_configs(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({"preset": "cpu", "epochs": "many"}))

@@ -134,13 +134,19 @@ class HandModel:
         rot = poses[:, self.contact_links, :3, :3]
         return (rot @ self.contact_points[..., None]).squeeze(-1) + poses[:, self.contact_links, :3, 3]
 
-    def signed_distance(self, points: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
-        """(B, N) signed distance from points (B, N, 3) to the hand, negative inside. Differentiable."""
+    def signed_distance(self, points: torch.Tensor, poses: torch.Tensor, links: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, N) signed distance from points (B, N, 3) to the hand, negative inside. Differentiable. `links`
+        (L,) bool over `link_names`: the links whose shapes count (None: all; +inf where none counts)."""
         best = None
         for packed, fn in ((self._boxes, "box"), (self._spheres, "sphere"), (self._cylinders, "cylinder")):
             if packed is None:
                 continue
             link_idx, origin, size = packed
+            if links is not None:
+                keep = links.to(link_idx.device)[link_idx]
+                if not keep.any():
+                    continue
+                link_idx, origin, size = link_idx[keep], origin[keep], size[keep]
             prim_pose = poses[:, link_idx] @ origin  # (B, P, 4, 4) world <- primitive
             # world -> primitive: p_local = (p - t) R, one batched matmul over (B, P)
             local = (points[:, None] - prim_pose[:, :, None, :3, 3]) @ prim_pose[..., :3, :3]
@@ -152,7 +158,7 @@ class HandModel:
                 d = cylinder_sdf(local, size[None, :, None, 0], size[None, :, None, 1] / 2)
             d = d.amin(1)
             best = d if best is None else torch.minimum(best, d)
-        return best
+        return best if best is not None else torch.full(points.shape[:2], torch.inf, dtype=points.dtype, device=points.device)
 
     @torch.no_grad()
     def penetration_depth(self, q: torch.Tensor, wrist: torch.Tensor, points) -> np.ndarray:

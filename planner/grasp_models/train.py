@@ -61,6 +61,9 @@ class TrainConfig:
     penetration_margin: float = 0.002
     """Depth (m) the term leaves unpunished: the data's own grasps reach about 2 mm into the jittered clouds
     (contact, which squeezes); the harness fails a grasp at 5 mm."""
+    penetration_exempt: list[str] = field(default_factory=list)
+    """Links (by name) the penetration term leaves alone, e.g. the fingertips: their few millimetres into the
+    object are the grasp's squeeze, and the term over the whole hand backed the thumb off (bench/penetration_links.py)."""
     physics_below: int = 0
     """The physics terms at steps t < this only (PhysicsTerm.below; 0: at every step): the estimate at higher
     noise is a mean of grasps, and every margin tried there backed the fingers off (docs/benchmarks.md)."""
@@ -118,6 +121,7 @@ class Trainer:
         self.model.to(config.device)
         self.denoiser = self.model.denoiser
         self.timesteps = TimestepDraw(config.low_noise_share, config.low_noise_below)
+        self.penetration_links = self._penetration_links()
         if self.world > 1:
             from torch.nn.parallel import DistributedDataParallel
 
@@ -140,6 +144,16 @@ class Trainer:
         self._resume()
         if config.ema_decay and self.average is None:
             self.average = WeightAverage(self.denoiser, config.ema_decay)
+
+    def _penetration_links(self) -> dict[str, torch.Tensor]:
+        """hand -> (L,) bool, the links the penetration term counts: all but `penetration_exempt`."""
+        exempt = set(self.config.penetration_exempt)
+        known = {name for model in self.hand_models.values() for name in model.link_names}
+        if exempt - known:
+            raise ValueError(f"penetration_exempt: no link {sorted(exempt - known)} in hands {self.config.hands}")
+        if not exempt:
+            return {}
+        return {h: torch.tensor([name not in exempt for name in m.link_names]) for h, m in self.hand_models.items()}
 
     @property
     def state_path(self) -> Path:
@@ -215,7 +229,8 @@ class Trainer:
                 clouds, poses = self._batch(hand, idx)
                 cfg = self.config
                 physics = (PhysicsTerm(self.hand_models[hand], clouds, poses, cfg.penetration_weight, cfg.contact_weight,
-                                       cfg.penetration_margin, below=cfg.physics_below or None)
+                                       cfg.penetration_margin, links=self.penetration_links.get(hand),
+                                       below=cfg.physics_below or None)
                            if cfg.penetration_weight or cfg.contact_weight else None)
                 loss = loss + self.model.loss(self.model.object_nodes(clouds), poses, hand, physics=physics,
                                               timesteps=self.timesteps) * len(idx) / len(batch)

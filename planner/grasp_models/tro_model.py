@@ -49,13 +49,16 @@ class PhysicsTerm:
     contact_weight: float = 0.0
     margin: float = 0.002  # m left unpunished (TrainConfig.penetration_margin)
     contact_distance: float = 0.005  # m: a palmar point this near the cloud touches it
+    links: torch.Tensor | None = None
+    """(L,) bool: the links whose depth the penetration term counts (None: all), e.g. all but the fingertips,
+    whose few millimetres into the object are the grasp's squeeze."""
     below: int | None = None
     """The terms at steps t < below only (None: every step): at higher noise the estimate is the mean of the
     grasps the object allows, not one of them, and pushing a mean out of the object backs every grasp off."""
 
     def __call__(self, estimate: torch.Tensor, abar: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """estimate (B, L, 4, 4) link poses, abar (B,) abar_t of their steps t (B,) -> the weighted terms, a scalar."""
-        depth = (-self.hand.signed_distance(self.clouds, estimate) - self.margin).clamp(min=0).sum(-1)
+        depth = (-self.hand.signed_distance(self.clouds, estimate, self.links) - self.margin).clamp(min=0).sum(-1)
         loss = self.penetration_weight * depth
         if self.contact_weight:
             with torch.no_grad():
