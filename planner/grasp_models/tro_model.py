@@ -39,8 +39,8 @@ class PhysicsTerm:
     batch's own grasp, their distance to it at the estimate (summed, m). Eq. 15 alone leaves the model a few
     millimetres off its data, and a few millimetres inside the object is where the model alone fails most; the
     penetration term alone backs the fingers off their contacts (Q1 and torque balance fall). Neither term, nor
-    both, lifted more in the twin pipeline than Eq. 15 alone (docs/benchmarks.md, "A physics term in training"):
-    no shipped weights use them."""
+    both, at any margin tried (2-4.5 mm) or at low noise only, lifted more in the twin pipeline than Eq. 15 alone
+    (docs/benchmarks.md, "A physics term in training", "The penetration term revisited"): no shipped weights use them."""
 
     hand: HandModel
     clouds: torch.Tensor  # (B, N, 3) the batch's object points, object frame (m)
