@@ -1,6 +1,7 @@
 """Where the model alone fails the harness's penetration limit: for each grasp reaching 5 mm or more into the
 object (the harness's measure: the object's surface samples inside the hand's collision shapes), the link
-that reaches deepest, and the depth of the fingertips against the rest of the hand.
+that reaches deepest, and the depth of the fingertips (the links named *tip*: LEAP's `fingertip*` links,
+Allegro's `link_*_tip` spheres) against the rest of the hand.
 
 A fingertip pressed a few millimetres in is a squeeze (AB-TTA relaxes it to the surface, the executor closes
 the hand past it again); a palm or a proximal link inside the object is a misplaced hand.
@@ -61,7 +62,7 @@ def main() -> int:
     hand = generator.hands[args.hand]
     ids = [r.id for r in load_object_set().recipes("test")][: args.objects]
     deepest, grasps, failing = Counter(), 0, 0
-    tips = [i for i, name in enumerate(hand.link_names) if "tip" in name]
+    tips = [i for i, name in enumerate(hand.link_names) if "tip" in name]  # the collision links of the fingertips
     tip_depth, rest_depth = [], []
     for i, object_id in enumerate(tqdm(ids, unit="object")):
         shape = named_object(object_id)
