@@ -17,7 +17,7 @@ from deploy.cli import main
 from planner.grasp_data.dataset import ObjectGrasps
 from planner.grasp_models.sampling import TROSampler
 from planner.grasp_models.train import TrainConfig, Trainer
-from planner.grasp_models.weights import load_checkpoint
+from planner.grasp_models.weights import build_model, load_checkpoint, save_checkpoint
 
 
 @pytest.fixture(scope="module")
@@ -131,6 +131,22 @@ def test_init_from_starts_a_new_run_from_trained_weights(synthetic_dataset, tmp_
         Trainer(TrainConfig(**{**base.__dict__, "preset": "cpu", "out": str(tmp_path / "x"), "init_from": str(trained)}))
     with pytest.raises(FileNotFoundError, match="init_from: no checkpoint"):
         Trainer(TrainConfig(**{**base.__dict__, "out": str(tmp_path / "y"), "init_from": str(tmp_path / "none")}))
+
+
+def test_init_from_a_shallower_model_grows_it_in_depth(synthetic_dataset, tmp_path):
+    """A "cpu_deep" run from a "cpu" checkpoint: the trained layers and the head's reading of them are the
+    checkpoint's, the added layers start as zero residuals; a model of another width is refused."""
+    shallow, _ = build_model("cpu", ["leap"])
+    path = save_checkpoint(shallow.denoiser, tmp_path / "cpu.safetensors", {"preset": "cpu", "hands": ["leap"]})
+    base = TrainConfig(dataset=str(synthetic_dataset), preset="cpu_deep", epochs=1, batch_size=4, points=128,
+                       out=str(tmp_path / "deep"), validate_every=0, init_from=str(path))
+    deep = Trainer(base).denoiser.state_dict()
+    trained = shallow.denoiser.state_dict()
+    assert torch.equal(deep["layers.3.robot_robot.q.weight"], trained["layers.3.robot_robot.q.weight"])
+    assert torch.equal(deep["head.0.weight"][:, :4 * 128], trained["head.0.weight"])
+    assert (deep["head.0.weight"][:, 4 * 128:] == 0).all() and (deep["layers.5.object_robot.node_mlp.2.weight"] == 0).all()
+    with pytest.raises(ValueError, match="grows only into a deeper one of the same width"):
+        Trainer(TrainConfig(**{**base.__dict__, "preset": "paper", "out": str(tmp_path / "wide")}))
 
 
 def test_the_configs_timestep_draw_is_the_one_the_loss_trains_on(synthetic_dataset, tmp_path):

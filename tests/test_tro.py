@@ -1,5 +1,7 @@
 """T(R,O) graph, schedulers and denoiser: invariants that could fail."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -11,7 +13,7 @@ from planner.grasp_models.config import SamplingConfig
 from planner.grasp_models.sampling import TROSampler, palm_distance_gradient
 from planner.grasp_models.schedulers import DDIMScheduler, DDPMScheduler, TimestepDraw
 from planner.grasp_models.se3 import pose_to_vector, so3_exp, so3_log, vector_to_pose
-from planner.grasp_models.tro_denoiser import DenoiserConfig
+from planner.grasp_models.tro_denoiser import DenoiserConfig, grown_state
 from planner.grasp_models.tro_graph import (
     HandGraphSpec, denormalise_poses, link_link_edges, normalise_poses, object_link_edges, object_nodes,
 )
@@ -216,6 +218,35 @@ def test_the_penetration_term_adds_to_eq15_and_trains_the_denoiser(leap_model):
     (with_term - plain).backward()
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in model.denoiser.parameters())
     model.zero_grad()
+
+
+def test_a_grown_model_starts_as_the_trained_one_and_its_added_depth_learns(leap_model):
+    """grown_state lays a trained 2-layer denoiser into 3 layers: the same noise predictions (the added layer
+    and the old last layer's new edge update add zero), and a training step moves the added layer."""
+    hand, model = leap_model
+    with torch.no_grad():  # trained-looking weights: no zeros anywhere for the growth to hide behind
+        for p in model.denoiser.parameters():
+            p.add_(torch.randn_like(p) * 0.05)
+    deep_cfg = replace(model.config, denoiser=replace(model.config.denoiser, layers=3))
+    torch.manual_seed(1)
+    deep = TROGraspModel(deep_cfg, model.hands, model.palm_links)
+    deep.denoiser.load_state_dict(grown_state(model.denoiser.state_dict(), deep.denoiser))
+    cloud, poses = random_grasps(hand, 3, 6)
+    nodes = model.object_nodes(cloud)
+    psi, t = normalise_poses(poses, nodes), torch.tensor([5, 300, 900])
+    with torch.no_grad():
+        assert torch.allclose(deep.predict_noise(psi, t, nodes, deep.hands["leap"]),
+                              model.predict_noise(psi, t, nodes, model.hands["leap"]), atol=1e-6)
+    added = deep.denoiser.layers[2].robot_robot.node_mlp[2].weight
+    assert (added == 0).all()
+    optimiser = torch.optim.Adam(deep.denoiser.parameters(), lr=1e-3)
+    for step in range(2):  # the head learns to read the added layer first, then the layer learns
+        optimiser.zero_grad()
+        deep.loss(nodes, poses, "leap", torch.Generator().manual_seed(step)).backward()
+        optimiser.step()
+    assert added.abs().sum() > 0
+    with pytest.raises(ValueError, match="does not grow into 2 layers"):
+        grown_state(deep.denoiser.state_dict(), model.denoiser)
 
 
 def test_a_tiny_model_overfits_a_handful_of_grasps(leap_model):

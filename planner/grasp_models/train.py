@@ -16,7 +16,7 @@ import contextlib
 import json
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from collections.abc import Callable
 from pathlib import Path
 
@@ -31,6 +31,7 @@ from planner.grasp_models.ema import WeightAverage
 from planner.grasp_models.patch_vqvae import load_patch_vqvae
 from planner.grasp_models.schedulers import TimestepDraw
 from planner.grasp_models.training_log import append_row
+from planner.grasp_models.tro_denoiser import DenoiserConfig, grown_state
 from planner.grasp_models.tro_model import PhysicsTerm
 from planner.grasp_models.weights import build_model, denoiser_tensors, save_checkpoint
 
@@ -98,7 +99,9 @@ class TrainConfig:
     as in the paper; empty: the patch encoder is learned end to end (the ablation)."""
     init_from: str = ""
     """A trained checkpoint whose denoiser starts this run (e.g. a LEAP model growing into LEAP + Allegro):
-    weights only, same preset; epochs, optimiser and schedule start from zero. Ignored on resume."""
+    weights only, same preset, or a shallower one of the same width that the run grows in depth
+    (tro_denoiser.grown_state: the deeper model starts as the trained one); epochs, optimiser and schedule
+    start from zero. Ignored on resume."""
 
 
 Validation = Callable[[object], dict[str, float]]
@@ -191,9 +194,15 @@ class Trainer:
             raise FileNotFoundError(f"init_from: no checkpoint at {path}")
         with safe_open(str(path), framework="pt") as f:
             preset = json.loads((f.metadata() or {}).get("preset", "null"))
-        if preset != self.config.preset:
-            raise ValueError(f"init_from: {path} is a {preset!r} model; this run trains {self.config.preset!r}")
-        self.denoiser.load_state_dict(denoiser_tensors(load_file(str(path), device=self.config.device)))
+        tensors = denoiser_tensors(load_file(str(path), device=self.config.device))
+        if preset == self.config.preset:
+            self.denoiser.load_state_dict(tensors)
+            return
+        source, target = DenoiserConfig.preset(str(preset)), self.denoiser.cfg
+        if replace(source, layers=target.layers) != target or source.layers >= target.layers:
+            raise ValueError(f"init_from: {path} is a {preset!r} model; this run trains {self.config.preset!r} "
+                             "(a model grows only into a deeper one of the same width)")
+        self.denoiser.load_state_dict(grown_state(tensors, self.denoiser))
 
     def _batch(self, hand: str, indices: np.ndarray):
         full, partial = self.data[hand]

@@ -40,6 +40,7 @@ class DenoiserConfig:
     def preset(cls, name: str) -> "DenoiserConfig":
         presets = {
             "cpu": cls(),  # sized for training on 2 CPU cores
+            "cpu_deep": cls(layers=6),  # the cpu width at the authors' depth: grown from a trained "cpu" model
             "paper": cls(width=384, edge_width=96, layers=6, heads=12),  # the authors' width/depth/heads
             "tiny": cls(width=32, edge_width=16, layers=2, heads=2),  # tests
         }
@@ -181,3 +182,33 @@ class TRODenoiser(nn.Module):
             outputs.append(links)
         eps = self.head(torch.cat(outputs, dim=-1))
         return eps if link_mask is None else eps * link_mask[..., None]
+
+
+def grown_state(shallow: dict[str, torch.Tensor], deep: TRODenoiser) -> dict[str, torch.Tensor]:
+    """A shallower trained denoiser's weights (`shallow`, a state dict of the same width) laid into `deep`'s
+    layers so that `deep` computes what the shallow one did: its first layers are the trained ones, each layer
+    past them adds a zero residual (node and edge MLPs' last linear zeroed), the trained last layer's new
+    edge update adds zero too, and the head reads the added layers' outputs with zero weights. Training then
+    grows the added depth from the trained function rather than from noise."""
+    state = {k: v.clone() for k, v in deep.state_dict().items()}
+    layers = 1 + max(int(k.split(".")[1]) for k in shallow if k.startswith("layers."))
+    if layers >= deep.cfg.layers:
+        raise ValueError(f"a {layers}-layer denoiser does not grow into {deep.cfg.layers} layers")
+    unknown = [k for k in shallow if k not in state]
+    mismatched = [k for k in shallow if k in state and k != "head.0.weight" and shallow[k].shape != state[k].shape]
+    if unknown or mismatched:
+        raise ValueError(f"the shallower denoiser does not match this one's width: {(unknown + mismatched)[:3]}")
+    for key, value in shallow.items():
+        if key != "head.0.weight":
+            state[key] = value.clone()
+    zeroed = [f"layers.{i}.{a}.node_mlp.2" for i in range(layers, deep.cfg.layers)
+              for a in ("object_robot", "robot_robot")]
+    zeroed += [f"layers.{i}.{a}.edge_mlp.2" for i in range(layers - 1, deep.cfg.layers - 1)
+               for a in ("object_robot", "robot_robot")]
+    for prefix in zeroed:
+        state[f"{prefix}.weight"].zero_()
+        state[f"{prefix}.bias"].zero_()
+    head = torch.zeros_like(state["head.0.weight"])
+    head[:, :shallow["head.0.weight"].shape[1]] = shallow["head.0.weight"]
+    state["head.0.weight"] = head
+    return state
