@@ -1,5 +1,6 @@
 """T(R,O) graph, schedulers and denoiser: invariants that could fail."""
 
+import copy
 from dataclasses import replace
 
 import numpy as np
@@ -223,7 +224,7 @@ def test_the_penetration_term_adds_to_eq15_and_trains_the_denoiser(leap_model):
 def test_a_grown_model_starts_as_the_trained_one_and_its_added_depth_learns(leap_model):
     """grown_state lays a trained 2-layer denoiser into 3 layers: the same noise predictions (the added layer
     and the old last layer's new edge update add zero), and a training step moves the added layer."""
-    hand, model = leap_model
+    hand, model = leap_model[0], copy.deepcopy(leap_model[1])  # the fixture is shared: perturb a copy
     with torch.no_grad():  # trained-looking weights: no zeros anywhere for the growth to hide behind
         for p in model.denoiser.parameters():
             p.add_(torch.randn_like(p) * 0.05)
