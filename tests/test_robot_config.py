@@ -111,3 +111,14 @@ def test_bringup_grasp_joints_are_checked(tmp_path, joints, field, message):
     with pytest.raises(ConfigError) as err:
         load_robot_config(str(path), "hand")
     assert err.value.field == field and message in str(err.value)
+
+
+@pytest.mark.parametrize("max_height,message", [(0.0, "must be > 0 m"), ("low", "expected a number")])
+def test_an_approach_max_height_is_checked(tmp_path, max_height, message):
+    data = yaml.safe_load((configs_dir() / "robots" / "leap.yaml").read_text())
+    data["approaches"][0]["max_height"] = max_height
+    path = tmp_path / "leap_bad.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError) as err:
+        load_robot_config(str(path), "hand")
+    assert err.value.field.startswith("approaches[0].max_height") and message in str(err.value)

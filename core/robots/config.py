@@ -89,6 +89,9 @@ class Approach:
     """The palm's position relative to the object's centre (m)."""
     palm_rpy: tuple[float, float, float]
     """The palm's orientation in the base frame (roll, pitch, yaw; rad)."""
+    max_height: float | None = None
+    """m: the approach is taken only for an object whose top is at most this high above the table (a grasp
+    from above, for objects lying too low for the hand to reach under their sides); None: for any object."""
 
 
 @dataclass(frozen=True)
@@ -221,6 +224,9 @@ def validate_robot_config(cfg: RobotConfig) -> None:
         raise ConfigError(src, "mounts", "only hands have mounts, fingertip_links, contact, bringup_grasp and approaches")
     if cfg.bringup_grasp is not None:
         _check_joint_values(cfg, src, "bringup_grasp.joints", cfg.bringup_grasp.joints)
+    for i, approach in enumerate(cfg.approaches):
+        if approach.max_height is not None and not approach.max_height > 0:
+            raise ConfigError(src, f"approaches[{i}].max_height", f"must be > 0 m (or left out), got {approach.max_height}")
     if cfg.thumb_tip and cfg.thumb_tip not in cfg.fingertip_links:
         raise ConfigError(src, "thumb_tip", f"{cfg.thumb_tip!r} is not one of the fingertip_links {cfg.fingertip_links}")
     if cfg.kind == "hand" and not cfg.mounts:

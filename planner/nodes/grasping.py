@@ -99,9 +99,11 @@ class GraspModelParams:
     """For a model that takes no condition (DGTR): propose this many times `count` grasps and keep the `count`
     whose palm is nearest an approach (a forward pass gives 16 for 65 ms, AB-TTA then refines only those kept)."""
     approaches: list[Approach] = field(default_factory=list)
-    """The approach hand statuses, the batch split evenly between them; default: the hand config's approaches
-    (configs/robots/<hand>.yaml: a side approach for tall objects, a steep one for flat ones, whose side
-    grasps put the robot's wrist into the table), else its bringup grasp's palm."""
+    """The approach hand statuses, the batch split evenly between those the object takes (an approach with a
+    max_height only for an object whose top is that low above the table); default: the hand config's
+    approaches (configs/robots/<hand>.yaml: a side approach for tall objects, a steep one for flat ones, whose
+    side grasps put the robot's wrist into the table, and one from above for objects lying low), else its
+    bringup grasp's palm."""
     threads: int = 1
     period_s: float = 0.0
     """At least this long between updates on the node's clock (0: one per track). In a lockstep graph
@@ -160,8 +162,8 @@ class GraspModelNode(Node):
         """The camera's position in the base frame, from the tf input."""
         self.updates = 0
         self.last_update_ns: int | None = None
-        self.approach_palms: list[np.ndarray] = []
-        """Palm poses of the approaches relative to the object's centre, base-frame axes."""
+        self.approach_palms: list[tuple[np.ndarray, float | None]] = []
+        """Palm poses of the approaches relative to the object's centre, base-frame axes, with their max_height."""
         p = self.params
         if p.approach:
             hand = self.generator.hands[p.hand]
@@ -173,30 +175,44 @@ class GraspModelNode(Node):
                                  "approaches in the node's params, or approach: false")
             self.approach_joints = default.joints if default is not None else {}
             approaches = approaches or [Approach(default.palm_xyz, default.palm_rpy)]
-            self.approach_palms = [pose_from_xyz_rpy(a.palm_xyz, a.palm_rpy) for a in approaches]
+            if all(a.max_height is not None for a in approaches):
+                raise ValueError(f"grasp model: every approach of {p.hand} has a max_height: an object taller than "
+                                 "all of them would have none (leave max_height out of at least one)")
+            self.approach_palms = [(pose_from_xyz_rpy(a.palm_xyz, a.palm_rpy), a.max_height) for a in approaches]
 
-    def approach_palm_poses(self, object_pose: np.ndarray) -> np.ndarray:
-        """(A, 4, 4) the approaches' palm poses in the object frame of an object at `object_pose` (base <-
-        object): approaches are set along the base frame's axes, the object's own frame may be turned any way
-        (the tracker's model frame)."""
+    def approach_palm_poses(self, object_pose: np.ndarray, height: float | None = None) -> np.ndarray:
+        """(A, 4, 4) the palm poses, in the object frame, of the approaches an object at `object_pose` (base <-
+        object) whose top is `height` above the table takes (None: not known, those without a max_height):
+        approaches are set along the base frame's axes, the object's own frame may be turned any way (the
+        tracker's model frame)."""
         at_object = np.eye(4)
         at_object[:3, 3] = object_pose[:3, 3]
-        return np.stack([np.linalg.inv(object_pose) @ at_object @ palm for palm in self.approach_palms])
+        return np.stack([np.linalg.inv(object_pose) @ at_object @ palm for palm, max_height in self.approach_palms
+                         if max_height is None or (height is not None and height <= max_height)])
 
-    def approach_condition(self, object_pose: np.ndarray) -> np.ndarray:
-        """Link poses (A, L, 4, 4) in the object frame of the approach hand statuses."""
+    def approach_condition(self, object_pose: np.ndarray, height: float | None = None) -> np.ndarray:
+        """Link poses (A, L, 4, 4) in the object frame of the approach hand statuses (approach_palm_poses)."""
         hand = self.generator.hands[self.params.hand]
         return np.stack([_hand_status(hand, palm, self.approach_joints)[2][: len(hand.link_names)]
-                         for palm in self.approach_palm_poses(object_pose)])
+                         for palm in self.approach_palm_poses(object_pose, height)])
+
+    @staticmethod
+    def height(track: ObjectTrack) -> float | None:
+        """m: how high the track's highest point stands above the table; None without a table or a pose."""
+        if track.support_plane is None or track.pose is None or track.points is None or not len(track.points):
+            return None
+        base = track.points @ track.pose[:3, :3].T + track.pose[:3, 3]
+        return float(np.max(base @ np.asarray(track.support_plane[:3]) + track.support_plane[3]))
 
     def conditions(self, track: ObjectTrack) -> np.ndarray | None:
         """(count, L, 4, 4): the batch split evenly between the previous best grasp (closed loop) and the
-        approaches; None to sample unconditioned (always, for a model that takes no condition)."""
+        approaches the object takes; None to sample unconditioned (always, for a model that takes no
+        condition)."""
         if not self.generator.conditioned:
             return None
         options = [self.previous[None]] if self.params.closed_loop and self.previous is not None else []
         if self.approach_palms and track.pose is not None:
-            options.append(self.approach_condition(track.pose))
+            options.append(self.approach_condition(track.pose, self.height(track)))
         if not options:
             return None
         options = np.concatenate(options)
@@ -251,7 +267,7 @@ class GraspModelNode(Node):
         try:
             grasps = self.generator.generate(track.points, self.params.hand, self.params.count, seed=self.updates,
                                              condition=self.conditions(track), support=self.support(track),
-                                             palms=self.approach_palm_poses(track.pose) if select else None,
+                                             palms=self.approach_palm_poses(track.pose, self.height(track)) if select else None,
                                              oversample=self.params.oversample if select else 1,
                                              refine_cloud=self.completed_view(track))
         except (ValueError, RuntimeError) as exc:  # a degenerate cloud, NaN model outputs: skip this frame
