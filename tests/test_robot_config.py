@@ -113,12 +113,16 @@ def test_bringup_grasp_joints_are_checked(tmp_path, joints, field, message):
     assert err.value.field == field and message in str(err.value)
 
 
-@pytest.mark.parametrize("max_height,message", [(0.0, "must be > 0 m"), ("low", "expected a number")])
-def test_an_approach_max_height_is_checked(tmp_path, max_height, message):
+@pytest.mark.parametrize("bounds,field,message", [
+    ({"max_height": 0.0}, "approaches[1].max_height", "must be > 0 m"),
+    ({"min_height": "low"}, "approaches[1].min_height", "expected a number"),
+    ({"min_height": 0.05, "max_height": 0.04}, "approaches[1].max_height", "not above min_height 0.05 m"),
+])
+def test_an_approach_height_bounds_are_checked(tmp_path, bounds, field, message):
     data = yaml.safe_load((configs_dir() / "robots" / "leap.yaml").read_text())
-    data["approaches"][0]["max_height"] = max_height
+    data["approaches"][1].update(bounds)
     path = tmp_path / "leap_bad.yaml"
     path.write_text(yaml.safe_dump(data))
     with pytest.raises(ConfigError) as err:
         load_robot_config(str(path), "hand")
-    assert err.value.field.startswith("approaches[0].max_height") and message in str(err.value)
+    assert err.value.field == field and message in str(err.value)

@@ -363,8 +363,8 @@ def test_grasp_model_node_first_update_asks_for_the_approach(tmp_path):
     path = save_checkpoint(model.denoiser, tmp_path / "tiny.safetensors", {"preset": "tiny", "hands": ["leap"]})
     node = GraspModelNode(GraspModelParams(checkpoint=str(path), count=2), Collector())
     node.start()
-    approaches = [a for a in load_robot_config("leap", "hand").approaches if a.max_height is None]
-    assert len(approaches) == 2  # an object of unknown height: the approaches for any object
+    approaches = [a for a in load_robot_config("leap", "hand").approaches if a.takes(None)]
+    assert len(approaches) == 2  # an object of unknown height: the side and the steep approach
     palm = hands["leap"].link_names.index(hands["leap"].kinematics.assembly.palm_link)
     for yaw in (0.0, 1.2, -2.5):
         object_pose = np.eye(4)
@@ -389,18 +389,20 @@ def test_grasp_model_node_first_update_asks_for_the_approach(tmp_path):
     assert not np.allclose(approaches[0], node.approach_condition(object_pose)[0])  # the node's own, not the config's
 
 
-def test_an_object_lying_low_is_also_approached_from_above(tmp_path):
-    """An approach with a max_height conditions the batch only for an object whose tracked top is that low
-    above the table: a lying hammer takes the hand's approach from above as well, a standing bottle (or an
-    object whose table is not yet seen) does not; an approach set without one for any object is refused."""
+def test_an_object_lying_low_is_approached_from_above_instead_of_the_side(tmp_path):
+    """Approaches with height bounds condition the batch only for an object whose tracked top is within them:
+    a lying hammer takes the steep approach and the one from above, a standing bottle the side and the steep
+    one, as does an object whose table is not yet seen; approaches that all have bounds are refused."""
     from core.messages import ObjectTrack
     from planner.grasp_models.weights import build_model, save_checkpoint
     from planner.nodes.grasping import Approach, GraspModelNode, GraspModelParams
 
     model, _ = build_model("tiny", ["leap"])
     path = save_checkpoint(model.denoiser, tmp_path / "tiny.safetensors", {"preset": "tiny", "hands": ["leap"]})
-    side, above = Approach((-0.065, 0.0, 0.05), (1.0472, 0.0, -1.5708)), Approach((0.0, 0.0, 0.085), (0.0, 0.0, -1.5708), 0.045)
-    node = GraspModelNode(GraspModelParams(checkpoint=str(path), count=4, approaches=[side, above]), Collector())
+    side = Approach((-0.065, 0.0, 0.05), (1.0472, 0.0, -1.5708), min_height=0.045)
+    steep = Approach((-0.03, 0.0, 0.08), (0.35, 0.0, -1.5708))
+    above = Approach((0.0, 0.0, 0.085), (0.0, 0.0, -1.5708), max_height=0.045)
+    node = GraspModelNode(GraspModelParams(checkpoint=str(path), count=4, approaches=[side, steep, above]), Collector())
     node.start()
     table = np.array([0.0, 0.0, 1.0, -0.02])  # z = 2 cm
     rng = np.random.default_rng(0)
@@ -412,15 +414,15 @@ def test_an_object_lying_low_is_also_approached_from_above(tmp_path):
               for name, points in (("lying", lying), ("standing", standing))}
     assert node.height(tracks["lying"]) == pytest.approx(0.037, abs=1e-3)
     assert node.height(tracks["standing"]) == pytest.approx(0.12, abs=2e-3)
-    conditions = {name: node.conditions(track) for name, track in tracks.items()}
-    both = node.approach_condition(pose, 0.03)
-    assert len(both) == 2 and len(node.approach_condition(pose, 0.05)) == len(node.approach_condition(pose)) == 1
-    assert np.array_equal(conditions["lying"], both[[0, 0, 1, 1]])
-    assert np.array_equal(conditions["standing"], both[[0, 0, 0, 0]])
+    tall, low = node.approach_condition(pose, 0.12), node.approach_condition(pose, 0.03)
+    assert len(tall) == len(low) == 2 and np.array_equal(tall[1], low[0])  # the steep approach in both
+    assert not np.allclose(tall[0], low[1])
+    assert np.array_equal(node.conditions(tracks["lying"]), low[[0, 0, 1, 1]])
+    assert np.array_equal(node.conditions(tracks["standing"]), tall[[0, 0, 1, 1]])
     unseen = ObjectTrack(1, "link_base", "tracking", "", pose, lying)  # no table yet: the height is not known
-    assert node.height(unseen) is None and np.array_equal(node.conditions(unseen), conditions["standing"])
-    bounded = GraspModelNode(GraspModelParams(checkpoint=str(path), approaches=[above]), Collector())
-    with pytest.raises(ValueError, match="every approach of leap has a max_height"):
+    assert node.height(unseen) is None and np.array_equal(node.conditions(unseen), node.conditions(tracks["standing"]))
+    bounded = GraspModelNode(GraspModelParams(checkpoint=str(path), approaches=[side, above]), Collector())
+    with pytest.raises(ValueError, match="every approach of leap has a min_height or a max_height"):
         bounded.start()
 
 
@@ -435,7 +437,7 @@ def test_each_hands_approaches_place_the_hand_alike():
               @ pose_from_xyz_rpy(allegro.bringup_grasp.palm_xyz, allegro.bringup_grasp.palm_rpy))
     assert len(leap.approaches) == len(allegro.approaches) == 3
     for a, b in zip(leap.approaches, allegro.approaches):
-        assert a.max_height == b.max_height
+        assert (a.min_height, a.max_height) == (b.min_height, b.max_height)
         carried = pose_from_xyz_rpy(a.palm_xyz, a.palm_rpy) @ offset
         np.testing.assert_allclose(pose_from_xyz_rpy(b.palm_xyz, b.palm_rpy), carried, atol=2e-4)
 

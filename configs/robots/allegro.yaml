@@ -74,7 +74,7 @@ approaches:
   # LEAP's two (configs/robots/leap.yaml), carried into this palm's frame by the offset between the two
   # hands' bringup grasps of the same cylinder (the LEAP palm pose times inv(LEAP bringup) @ Allegro bringup):
   # the side approach pitched 30 deg down, the steep one and, for an object lying lower than 4.5 cm, the one
-  # from straight above.
-  - {palm_xyz: [-0.0763, 0.0, 0.0104], palm_rpy: [1.5708, 0.5236, 0.0]}
+  # from straight above in place of the side one.
+  - {palm_xyz: [-0.0763, 0.0, 0.0104], palm_rpy: [1.5708, 0.5236, 0.0], min_height: 0.045}
   - {palm_xyz: [-0.0641, 0.0, 0.0569], palm_rpy: [1.5708, 1.2208, 0.0]}
   - {palm_xyz: [-0.0408, 0.0, 0.0754], palm_rpy: [1.5708, 1.5708, 0.0], max_height: 0.045}

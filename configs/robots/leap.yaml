@@ -65,9 +65,9 @@ approaches:
   # What the grasp model's first update is conditioned on, the batch split between them: the bringup grasp's
   # side approach pitched 30 deg down, so the forearm stays clear of the table, and a steep one that gives
   # flat objects (the composites) executable grasps. With the motion node's lift prediction filtering the
-  # steep approach's bad grasps, the two lift more than one (docs/benchmarks.md). For an object lying lower
-  # than 4.5 cm (a hammer on its side) a third, from straight above (the steep one turned 20 deg further about
-  # the object's centre): fingers that reach down its sides from the side or steeply go into the table.
-  - {palm_xyz: [-0.065, 0.0, 0.05], palm_rpy: [1.0472, 0.0, -1.5708]}
+  # steep approach's bad grasps, the two lift more than one (docs/benchmarks.md). An object lying lower than
+  # 4.5 cm (a hammer on its side) is approached steeply and from straight above (the steep one turned 20 deg
+  # further about the object's centre) instead: the side grasps' lower fingers go into the table beside it.
+  - {palm_xyz: [-0.065, 0.0, 0.05], palm_rpy: [1.0472, 0.0, -1.5708], min_height: 0.045}
   - {palm_xyz: [-0.03, 0.0, 0.08], palm_rpy: [0.35, 0.0, -1.5708]}
   - {palm_xyz: [-0.0008, 0.0, 0.0854], palm_rpy: [0.0, 0.0, -1.5708], max_height: 0.045}

@@ -89,9 +89,20 @@ class Approach:
     """The palm's position relative to the object's centre (m)."""
     palm_rpy: tuple[float, float, float]
     """The palm's orientation in the base frame (roll, pitch, yaw; rad)."""
+    min_height: float | None = None
+    """m: the approach is taken only for an object whose top stands higher than this above the table (a grasp
+    from the side, whose lower fingers would go into the table beside a low object); None: no lower bound."""
     max_height: float | None = None
     """m: the approach is taken only for an object whose top is at most this high above the table (a grasp
-    from above, for objects lying too low for the hand to reach under their sides); None: for any object."""
+    from above, for objects lying too low for the hand to reach under their sides); None: no upper bound."""
+
+    def takes(self, height: float | None) -> bool:
+        """Whether an object whose top is `height` above the table is approached so; an object of unknown
+        height (the table not yet seen) takes the approaches without a max_height."""
+        if height is None:
+            return self.max_height is None
+        return ((self.min_height is None or height > self.min_height)
+                and (self.max_height is None or height <= self.max_height))
 
 
 @dataclass(frozen=True)
@@ -225,8 +236,13 @@ def validate_robot_config(cfg: RobotConfig) -> None:
     if cfg.bringup_grasp is not None:
         _check_joint_values(cfg, src, "bringup_grasp.joints", cfg.bringup_grasp.joints)
     for i, approach in enumerate(cfg.approaches):
-        if approach.max_height is not None and not approach.max_height > 0:
-            raise ConfigError(src, f"approaches[{i}].max_height", f"must be > 0 m (or left out), got {approach.max_height}")
+        for bound in ("min_height", "max_height"):
+            value = getattr(approach, bound)
+            if value is not None and not value > 0:
+                raise ConfigError(src, f"approaches[{i}].{bound}", f"must be > 0 m (or left out), got {value}")
+        if None not in (approach.min_height, approach.max_height) and approach.min_height >= approach.max_height:
+            raise ConfigError(src, f"approaches[{i}].max_height", f"{approach.max_height} m is not above min_height "
+                                                                  f"{approach.min_height} m: no object would take it")
     if cfg.thumb_tip and cfg.thumb_tip not in cfg.fingertip_links:
         raise ConfigError(src, "thumb_tip", f"{cfg.thumb_tip!r} is not one of the fingertip_links {cfg.fingertip_links}")
     if cfg.kind == "hand" and not cfg.mounts:

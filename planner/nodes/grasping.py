@@ -99,11 +99,10 @@ class GraspModelParams:
     """For a model that takes no condition (DGTR): propose this many times `count` grasps and keep the `count`
     whose palm is nearest an approach (a forward pass gives 16 for 65 ms, AB-TTA then refines only those kept)."""
     approaches: list[Approach] = field(default_factory=list)
-    """The approach hand statuses, the batch split evenly between those the object takes (an approach with a
-    max_height only for an object whose top is that low above the table); default: the hand config's
-    approaches (configs/robots/<hand>.yaml: a side approach for tall objects, a steep one for flat ones, whose
-    side grasps put the robot's wrist into the table, and one from above for objects lying low), else its
-    bringup grasp's palm."""
+    """The approach hand statuses, the batch split evenly between those the object takes (by the height of its
+    top above the table: `Approach.takes`); default: the hand config's approaches (configs/robots/<hand>.yaml:
+    a side approach for all but low objects, a steep one for every object - flat ones' side grasps put the
+    robot's wrist into the table - and one from above for objects lying low), else its bringup grasp's palm."""
     threads: int = 1
     period_s: float = 0.0
     """At least this long between updates on the node's clock (0: one per track). In a lockstep graph
@@ -162,8 +161,8 @@ class GraspModelNode(Node):
         """The camera's position in the base frame, from the tf input."""
         self.updates = 0
         self.last_update_ns: int | None = None
-        self.approach_palms: list[tuple[np.ndarray, float | None]] = []
-        """Palm poses of the approaches relative to the object's centre, base-frame axes, with their max_height."""
+        self.approach_palms: list[tuple[np.ndarray, Approach]] = []
+        """Palm poses of the approaches relative to the object's centre, base-frame axes, with the approach."""
         p = self.params
         if p.approach:
             hand = self.generator.hands[p.hand]
@@ -175,20 +174,20 @@ class GraspModelNode(Node):
                                  "approaches in the node's params, or approach: false")
             self.approach_joints = default.joints if default is not None else {}
             approaches = approaches or [Approach(default.palm_xyz, default.palm_rpy)]
-            if all(a.max_height is not None for a in approaches):
-                raise ValueError(f"grasp model: every approach of {p.hand} has a max_height: an object taller than "
-                                 "all of them would have none (leave max_height out of at least one)")
-            self.approach_palms = [(pose_from_xyz_rpy(a.palm_xyz, a.palm_rpy), a.max_height) for a in approaches]
+            if all(a.min_height is not None or a.max_height is not None for a in approaches):
+                raise ValueError(f"grasp model: every approach of {p.hand} has a min_height or a max_height: give at "
+                                 "least one neither, so that an object of any height has an approach")
+            self.approach_palms = [(pose_from_xyz_rpy(a.palm_xyz, a.palm_rpy), a) for a in approaches]
 
     def approach_palm_poses(self, object_pose: np.ndarray, height: float | None = None) -> np.ndarray:
         """(A, 4, 4) the palm poses, in the object frame, of the approaches an object at `object_pose` (base <-
-        object) whose top is `height` above the table takes (None: not known, those without a max_height):
-        approaches are set along the base frame's axes, the object's own frame may be turned any way (the
-        tracker's model frame)."""
+        object) whose top is `height` above the table takes (`Approach.takes`; None: not known): approaches are
+        set along the base frame's axes, the object's own frame may be turned any way (the tracker's model
+        frame)."""
         at_object = np.eye(4)
         at_object[:3, 3] = object_pose[:3, 3]
-        return np.stack([np.linalg.inv(object_pose) @ at_object @ palm for palm, max_height in self.approach_palms
-                         if max_height is None or (height is not None and height <= max_height)])
+        return np.stack([np.linalg.inv(object_pose) @ at_object @ palm for palm, approach in self.approach_palms
+                         if approach.takes(height)])
 
     def approach_condition(self, object_pose: np.ndarray, height: float | None = None) -> np.ndarray:
         """Link poses (A, L, 4, 4) in the object frame of the approach hand statuses (approach_palm_poses)."""
