@@ -180,8 +180,9 @@ def test_the_twin_pipeline_takes_the_allegro_hand():
     assert params.hand == "allegro" and set(node.generator.hands) >= {"allegro"}
     expected = [pose_from_xyz_rpy(a.palm_xyz, a.palm_rpy) for a in load_robot_config("allegro", "hand").approaches]
     leap = [pose_from_xyz_rpy(a.palm_xyz, a.palm_rpy) for a in load_robot_config("leap", "hand").approaches]
-    np.testing.assert_allclose(np.stack(node.approach_palms), np.stack(expected))
-    assert not np.allclose(np.stack(node.approach_palms)[:, :3, :3], np.stack(leap)[:, :3, :3], atol=0.1)
+    palms = np.stack([palm for palm, _ in node.approach_palms])
+    np.testing.assert_allclose(palms, np.stack(expected))
+    assert not np.allclose(palms[:, :3, :3], np.stack(leap)[:, :3, :3], atol=0.1)
 
 
 def test_a_dry_run_plans_and_logs_commands_that_no_driver_receives(tmp_path):
