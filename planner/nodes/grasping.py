@@ -198,10 +198,10 @@ class GraspModelNode(Node):
     @staticmethod
     def height(track: ObjectTrack) -> float | None:
         """m: how high the track's highest point stands above the table; None without a table or a pose."""
-        if track.support_plane is None or track.pose is None or track.points is None or not len(track.points):
+        plane = GraspModelNode.support(track)
+        if plane is None or track.points is None or not len(track.points):
             return None
-        base = track.points @ track.pose[:3, :3].T + track.pose[:3, 3]
-        return float(np.max(base @ np.asarray(track.support_plane[:3]) + track.support_plane[3]))
+        return float(np.max(track.points @ plane[:3] + plane[3]))
 
     def conditions(self, track: ObjectTrack) -> np.ndarray | None:
         """(count, L, 4, 4): the batch split evenly between the previous best grasp (closed loop) and the
