@@ -393,6 +393,8 @@ def test_an_object_lying_low_is_approached_from_above_instead_of_the_side(tmp_pa
     """Approaches with height bounds condition the batch only for an object whose tracked top is within them:
     a lying hammer takes the steep approach and the one from above, a standing bottle the side and the steep
     one, as does an object whose table is not yet seen; approaches that all have bounds are refused."""
+    from scipy.spatial.transform import Rotation
+
     from core.messages import ObjectTrack
     from planner.grasp_models.weights import build_model, save_checkpoint
     from planner.nodes.grasping import Approach, GraspModelNode, GraspModelParams
@@ -414,6 +416,10 @@ def test_an_object_lying_low_is_approached_from_above_instead_of_the_side(tmp_pa
               for name, points in (("lying", lying), ("standing", standing))}
     assert node.height(tracks["lying"]) == pytest.approx(0.037, abs=1e-3)
     assert node.height(tracks["standing"]) == pytest.approx(0.12, abs=2e-3)
+    turned = pose.copy()  # the tracker's object frame turned any way: the same points in base, the same height
+    turned[:3, :3] = Rotation.from_euler("xyz", [1.1, -0.4, 2.0]).as_matrix()
+    in_turned = (lying + pose[:3, 3] - turned[:3, 3]) @ turned[:3, :3]
+    assert node.height(replace(tracks["lying"], pose=turned, points=in_turned)) == pytest.approx(node.height(tracks["lying"]))
     tall, low = node.approach_condition(pose, 0.12), node.approach_condition(pose, 0.03)
     assert len(tall) == len(low) == 2 and np.array_equal(tall[1], low[0])  # the steep approach in both
     assert not np.allclose(tall[0], low[1])
