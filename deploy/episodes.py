@@ -39,6 +39,12 @@ def motion_verdict(events):
     return next((e for e in events if e.node == "motion" and e.event == "verdict"), None)
 
 
+def ends_an_attempt(status) -> bool:
+    """The motion node's attempt is over: it ended (done, failed, aborted), or a verdict came without one (no
+    feasible grasp). A dry run has shown its plan then: nothing moves, so its approach times out."""
+    return status.node == "motion" and status.event in ("grasp_done", "grasp_failed", "grasp_aborted", "verdict")
+
+
 def run_episode(graph: GraphConfig, log_path: Path, timeout_s: float = 240.0, hold_s: float = 1.0) -> Episode:
     """Run until the verdict plus `hold_s`, or `timeout_s`, both on the graph's clock."""
     graph = replace(graph, nodes={"recorder": recorder_spec(graph, log_path), **graph.nodes})

@@ -23,6 +23,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Protocol
@@ -89,8 +90,11 @@ ESTOP_ACK = "estop_received"
 
 
 class Supervisor:
-    def __init__(self, graph: GraphConfig, bus: Bus, host: str = "local"):
-        self.graph, self.bus, self.host = graph, bus, host
+    def __init__(self, graph: GraphConfig, bus: Bus, host: str = "local",
+                 stop_on: Callable[[Status], bool] | None = None):
+        """`stop_on`: a status event after which the run has done its job and stops cleanly (e.g. a dry run's
+        first attempt)."""
+        self.graph, self.bus, self.host, self.stop_on = graph, bus, host, stop_on
         self.nodes = [n for n, s in graph.nodes.items() if s.host == host]
         self.last_beat: dict[str, float] = {}
         self.failures: list[Status] = []
@@ -127,6 +131,8 @@ class Supervisor:
             if status.event == "node_failed" and status.node in self.nodes:
                 self.failures.append(("node_failed", status.node, status.message))
             if status.event == END_OF_INPUT:  # a finite source (a replay) is done
+                self._stop_requested.set()
+            if self.stop_on is not None and self.stop_on(status):
                 self._stop_requested.set()
 
     def _on_safe_stop(self, stop: SafeStop) -> None:
@@ -315,9 +321,11 @@ class _SignalStop:
 class ProcessLauncher:
     """One OS process per process group of `host`; this process is the host's Zenoh router."""
 
-    def __init__(self, graph: GraphConfig, host: str = "local", insecure: bool = False):
+    def __init__(self, graph: GraphConfig, host: str = "local", insecure: bool = False,
+                 stop_on: Callable[[Status], bool] | None = None):
         """`insecure`: listen off loopback on endpoints that authenticate nobody (a trusted lab network);
-        `tls/` endpoints of a host with `tls` need no such leave: mutual TLS lets in only the lab CA's hosts."""
+        `tls/` endpoints of a host with `tls` need no such leave: mutual TLS lets in only the lab CA's hosts.
+        `stop_on`: as Supervisor's."""
         if host not in graph.hosts:
             raise ValueError(f"host {host!r} not in the graph's hosts {sorted(graph.hosts)}")
         self.graph, self.host = graph, host
@@ -332,7 +340,7 @@ class ProcessLauncher:
         # a peer host publishes its own nodes' topics only: a lab machine of the CA cannot pose as another's node
         self.bus = ZenohBus(graph.name, "router", listen, spec.connect, spec.tls,
                             graph.peer_publish_denials(host) if spec.tls is not None else None)
-        self.supervisor = Supervisor(graph, self.bus, host)
+        self.supervisor = Supervisor(graph, self.bus, host, stop_on)
         self.workers: list[ProcessWorker] = []
 
     def run(self, duration_s: float | None = None) -> GraphResult:

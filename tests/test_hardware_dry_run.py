@@ -30,7 +30,9 @@ def test_a_hardware_dry_run_plans_on_the_fakes_and_moves_nothing(tmp_path, capsy
         spec["nodes"]["hand"]["params"]["driver"]["port"] = bus.port
         graph = tmp_path / "lab_on_fakes.yaml"
         graph.write_text(yaml.safe_dump(spec))
-        assert deploy(["run", "--graph", str(graph), "--dry-run", "--duration", "40", "--log", str(log_path)]) == 0
+        # the run ends by itself after the first attempt, however long the machine takes to plan it; the
+        # duration only bounds a run that plans nothing
+        assert deploy(["run", "--graph", str(graph), "--dry-run", "--duration", "300", "--log", str(log_path)]) == 0
     assert "no driver receives them" in capsys.readouterr().out
     log = read_log(log_path)
     assert not log.topic("/arm/targets") and not log.topic("/hand/targets")  # nothing reached a driver
@@ -46,3 +48,8 @@ def test_a_hardware_dry_run_plans_on_the_fakes_and_moves_nothing(tmp_path, capsy
     # the lift was simulated on the solid completed from the camera's view: the motion node found the camera
     assert predicted and not any("no object cloud or camera pose" in m for m in predicted), predicted
     assert any(e.event == "grasp_selected" for e in events)
+    # the arm stayed put, so the approach timed out, and that attempt's end stopped the run (not the duration):
+    # no second attempt was started
+    assert [e.event for e in events if e.event in ("grasp_selected", "grasp_failed")] == ["grasp_selected",
+                                                                                           "grasp_failed"]
+    assert "approach timed out" in next(e.message for e in events if e.event == "grasp_return")

@@ -7,7 +7,6 @@ from __future__ import annotations
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -107,14 +106,17 @@ def test_a_good_setup_passes_every_check(controller_socket, tmp_path):
     assert any("16/16 motors answer" in c.detail for c in checks)
 
 
-def test_run_on_hardware_with_nothing_connected_refuses_in_seconds_without_a_traceback():
-    start = time.monotonic()
+def test_run_on_hardware_with_nothing_connected_refuses_before_starting_without_a_traceback():
     out = subprocess.run([sys.executable, "-m", "deploy.cli", "run", "--robot", "xarm7", "--hand", "leap",
                           "--duration", "10", "--no-log"], capture_output=True, text=True, timeout=60)
-    elapsed = time.monotonic() - start
     assert out.returncode == 2 and "Traceback" not in out.stdout + out.stderr
     assert "preflight:" in out.stdout and "not starting grasp_xarm7_leap" in out.stderr
     assert "[SDK]" not in out.stdout  # the xArm SDK's own log lines are not printed
-    assert elapsed < 15  # the checks take seconds (under 5 on an idle machine; the test allows for load)
+    # refused by the checks, each bounded by its own device timeout: no node was started, so the run's 10 s
+    # were never spent (no timing asserted: a loaded machine only makes the checks slower)
+    assert "recording to" not in out.stdout and "stopped:" not in out.stdout
+    lines = out.stdout.splitlines()
+    fixes = [lines[k + 1].strip() for k, line in enumerate(lines[:-1]) if line.startswith("[FAIL]")]
+    assert fixes and all(f.startswith("fix: ") for f in fixes)  # each failure says how to mend it
     doctor = subprocess.run([sys.executable, "-m", "deploy.cli", "doctor"], capture_output=True, text=True, timeout=60)
     assert doctor.returncode == 1 and "preflight:" in doctor.stdout and "Traceback" not in doctor.stderr

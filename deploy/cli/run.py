@@ -22,6 +22,7 @@ def cmd_run(args) -> int:
     import tempfile
     from dataclasses import replace
 
+    from deploy.episodes import ends_an_attempt
     from deploy.graph import DRY_RUN_PREFIX, bringup, dry_run, load_graph, node_class, validate
     from deploy.launcher import ProcessLauncher
     from deploy.live_view import live_view_spec
@@ -48,7 +49,8 @@ def cmd_run(args) -> int:
                       "replaces the grasp model")
             if args.dry_run:
                 graph = dry_run(graph)
-                print(f"dry run: joint commands go to {DRY_RUN_PREFIX}/..., no driver receives them")
+                print(f"dry run: joint commands go to {DRY_RUN_PREFIX}/..., no driver receives them; the run "
+                      "ends after the first planned attempt")
             validate(graph, source)
             if needs_hardware(graph) and not args.no_preflight:
                 checks = graph_checks(graph)
@@ -74,7 +76,8 @@ def cmd_run(args) -> int:
                 path = args.log or _default_log_path()
                 graph = replace(graph, nodes={"recorder": recorder_spec(graph, path, attachments), **graph.nodes})
                 print(f"recording to {path}")
-            launcher = ProcessLauncher(graph, args.host, insecure=args.insecure)
+            launcher = ProcessLauncher(graph, args.host, insecure=args.insecure,
+                                       stop_on=ends_an_attempt if args.dry_run else None)
         except (ConfigError, ValueError, ImportError, DescriptionError, UnknownRobotError, BusError) as exc:
             print(f"deploy: error: {exc}", file=sys.stderr)
             return 2
