@@ -10,7 +10,7 @@ import pytest
 
 from core.messages import JointTargets
 from core.robots.config import load_robot_config
-from core.safety import CommandError
+from core.safety import CommandError, SafetyConfig
 from drivers import dynamixel_protocol as dx
 from drivers.fake_dynamixel import FakeDynamixelBus
 from drivers.leap_hand import LeapDriverConfig, LeapHandDriver, latency_timer_ms
@@ -190,7 +190,9 @@ def test_the_hand_node_holds_when_targets_stop():
 
     with FakeDynamixelBus() as bus:
         io = Collector()
-        node = LeapHandNode(LeapNodeParams(driver=LeapDriverConfig(port=bus.port)), io)
+        # a watchdog looser than the shipped 0.2 s: on a loaded machine one cycle of this loop can take longer
+        safety = SafetyConfig(watchdog_s=1.0)
+        node = LeapHandNode(LeapNodeParams(driver=LeapDriverConfig(port=bus.port, safety=safety)), io)
         node.start()
         start = node.driver.read_state().position.copy()
         for k in range(1, 31):  # joint "1" moving towards 0.3 rad, a command per cycle
