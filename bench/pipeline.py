@@ -79,7 +79,8 @@ def episode_objects(count: int, seed: int, conveyor: float = 0.0, nudges: bool =
 def measure(log_path: Path) -> dict:
     """From an episode's log: how far the object rose by the end (lifted and still held) above where it rested
     when the last lift began (an object an earlier attempt knocked over is lifted from where it lies), the
-    simulated time from the first depth frame to the first lift, and the feasible share of each ranking."""
+    simulated time from the first depth frame to the first lift, the feasible share of each ranking, and what the
+    lift prediction said of each executed candidate (pushed how far, held by which fingers)."""
     log = read_log(log_path)
     truth = [(t.stamp_ns, t.transforms[0].matrix[2, 3]) for t in map(log.decode, log.topic("/twin/object_truth"))]
     depth = log.topic("/camera/depth")
@@ -89,13 +90,18 @@ def measure(log_path: Path) -> dict:
     lift = lifts[0] if lifts else None
     rested = [z for t, z in truth if lifts and t <= lifts[-1]] or [z for _, z in truth[:1]]
     heights = [rested[-1], truth[-1][1]] if truth else []
-    rankings = Counter()
+    rankings, simulated, predicted = Counter(), {}, []
     for e in events:
         if e.node == "motion" and e.event == "grasp_ranking":
             rankings["feasible" if ": score inf:" not in e.message else "infeasible"] += 1
+        if e.node == "motion" and e.event == "lift_prediction" and " on the completed solid (" in e.message:
+            simulated[" ".join(e.message.split()[:2]).rstrip(":")] = e.message
+        if e.node == "motion" and e.event == "grasp_selected":  # what its last simulation said of each attempt
+            predicted.append(simulated.get(" ".join(e.message.split()[:2]), "not simulated"))
     return dict(rise_m=float(heights[-1] - heights[0]) if heights else float("nan"),
                 depth_to_lift_s=(lift - first_depth) / 1e9 if lift is not None and first_depth is not None else None,
-                candidates_ranked=sum(rankings.values()), candidates_feasible=rankings["feasible"])
+                candidates_ranked=sum(rankings.values()), candidates_feasible=rankings["feasible"],
+                attempts_predicted=predicted)
 
 
 def reason_class(verdict: str, rise_m: float) -> str:
