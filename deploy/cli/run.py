@@ -197,7 +197,7 @@ def add_commands(sub) -> None:
                      help="serve the running graph to Foxglove over WebSocket on 127.0.0.1 (default port 8765)")
     run.add_argument("--dry-run", action="store_true",
                      help="everything runs and the drivers connect and report, but no joint command reaches them "
-                          "(they are logged under /dry_run)")
+                          "(they are logged under /dry_run); the run ends after the motion node's first attempt")
     run.add_argument("--insecure", action="store_true",
                      help="let a host listen off loopback although the bus authenticates nobody (isolated lab networks)")
     run.add_argument("--host", default="local", help="run this host's nodes of a multi-host graph")
